@@ -1,0 +1,40 @@
+"""particles: cinematic particle systems on OpenCL.
+
+>>> import particles
+>>> system = particles.load("systems/simple-gravity.psys")   # doctest: +SKIP
+>>> sim = particles.Simulation(system)                         # doctest: +SKIP
+>>> sim.step(10); image = sim.render()                         # doctest: +SKIP
+"""
+
+from particles.errors import (
+    DeviceError,
+    KernelBuildError,
+    ParticlesError,
+    SceneError,
+    SimulationError,
+)
+from particles.scene import from_dict, load, loads
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DeviceError",
+    "KernelBuildError",
+    "ParticlesError",
+    "SceneError",
+    "Simulation",
+    "SimulationError",
+    "__version__",
+    "from_dict",
+    "load",
+    "loads",
+]
+
+
+def __getattr__(name: str):
+    # Importing the package stays light (no OpenCL) until the simulation is needed.
+    if name == "Simulation":
+        from particles.simulation import Simulation
+
+        return Simulation
+    raise AttributeError(f"module 'particles' has no attribute {name!r}")

@@ -1,0 +1,125 @@
+"""``particles-sim``: run, plan and list devices. Subcommands import their work lazily."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"expected 0 <= seed < 2**63, got {value}")
+    return value
+
+
+def _add_device(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--device", metavar="DEV",
+                   help="OpenCL device: a name substring or 'platform:device' index "
+                        "(default: PYOPENCL_CTX, else the PoCL CPU device)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="particles-sim",
+        description="Simulate and render .psys particle systems with OpenCL.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="simulate a scene and write one PNG per frame")
+    run.add_argument("scene", help="the .psys file")
+    run.add_argument("--frames", "-n", type=_positive_int, default=120,
+                     help="frames to simulate (default 120)")
+    run.add_argument("-o", "--out", metavar="DIR",
+                     help="folder for frame_0001.png ... (default: out/<scene name>)")
+    run.add_argument("--no-output", action="store_true",
+                     help="simulate only: render and write nothing")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace frames an earlier run left in the output folder")
+    run.add_argument("--seed", type=_seed, help="override the scene's seed")
+    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    _add_device(run)
+
+    plan = sub.add_parser("plan", help="show what a scene compiles, launches and transfers")
+    plan.add_argument("scene", help="the .psys file")
+    plan.add_argument("--json", action="store_true", help="print the plan as JSON")
+
+    sub.add_parser("devices", help="list the OpenCL devices")
+    return parser
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from particles.scene import load
+    from particles.simulation import Simulation
+
+    system = load(args.scene)
+    out = None if args.no_output else Path(args.out or Path("out") / Path(args.scene).stem)
+    sim = Simulation(system, device=args.device, seed=args.seed)
+    summary = sim.run(args.frames, out, progress=not args.quiet, overwrite=args.overwrite)
+    print(f"{summary.line()} on {sim.device_name}")
+    return 0
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from particles.plan import plan_frame
+    from particles.scene import load
+
+    plan = plan_frame(load(args.scene))
+    print(plan.to_json() if args.json else plan.describe())
+    return 0
+
+
+def _cmd_devices(args: argparse.Namespace) -> int:
+    from particles.runtime import describe_devices
+    from particles.runtime.device import select_device
+
+    try:
+        default = select_device()
+    except Exception:  # listing must work even when no default can be chosen
+        default = None
+    for d in describe_devices():
+        mark = "*" if default is not None and d.name == default.name.strip() else " "
+        print(f"{mark} {d.index}  {d.name}  [{d.platform}]  {d.kind}, {d.compute_units} compute "
+              f"units, {d.global_mem_bytes / 2**30:.1f} GiB, fp64 {'yes' if d.fp64 else 'no'}")
+    print("(* default device)")
+    return 0
+
+
+COMMANDS = {"run": _cmd_run, "plan": _cmd_plan, "devices": _cmd_devices}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from particles.errors import ParticlesError, SceneError
+
+    try:
+        return COMMANDS[args.command](args)
+    except SceneError as exc:
+        print(f"particles-sim: error: {exc}", file=sys.stderr)
+        return 2
+    except ParticlesError as exc:
+        print(f"particles-sim: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("particles-sim: interrupted; frames written so far are complete", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""NumPy references for the force kernels and the integrator.
+
+Written for clarity, in float64 unless told otherwise, straight from the formulas
+that the kernel files cite. Tests compare the OpenCL kernels against these on random
+inputs; benchmarks time them as "what a user would write by hand".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from particles.scene.model import GRAVITATIONAL_CONSTANT, Force, System
+
+
+def _unit_or_zero(r: np.ndarray, d: np.ndarray) -> np.ndarray:
+    safe = np.where(d > 0, d, 1.0)
+    return np.where((d > 0)[..., None], r / safe[..., None], 0.0)
+
+
+def gravity_accel(pos: np.ndarray, force: Force) -> np.ndarray:
+    """``strength * G * mass * dir / (d + 1)^2`` toward the well."""
+    r = np.asarray(force.position, dtype=pos.dtype) - pos
+    d = np.sqrt((r * r).sum(axis=1))
+    k = force.strength * GRAVITATIONAL_CONSTANT * force.mass / (d + 1.0) ** 2
+    return _unit_or_zero(r, d) * k[:, None]
+
+
+def normal_accel(pos: np.ndarray, force: Force) -> np.ndarray:
+    """``strength * dir_away / (d + 1)^falloff``, zero outside ``[min, max]``."""
+    r = pos - np.asarray(force.position, dtype=pos.dtype)
+    d = np.sqrt((r * r).sum(axis=1))
+    scale = force.strength / (d + 1.0) ** force.falloff.strength
+    inside = (d >= force.falloff.min) & (d <= force.falloff.max)
+    return _unit_or_zero(r, d) * np.where(inside, scale, 0.0)[:, None]
+
+
+def wind_accel(pos: np.ndarray, force: Force) -> np.ndarray:
+    """``strength * point / (d + 1)^falloff``, zero outside ``[min, max]``."""
+    v = np.asarray(force.position, dtype=pos.dtype)
+    d = np.sqrt(((v - pos) ** 2).sum(axis=1))
+    scale = force.strength / (d + 1.0) ** force.falloff.strength
+    inside = (d >= force.falloff.min) & (d <= force.falloff.max)
+    return v[None, :] * np.where(inside, scale, 0.0)[:, None]
+
+
+def nbody_accel(pos: np.ndarray, mass: np.ndarray, strength: float = 1.0,
+                chunk: int = 1024) -> np.ndarray:
+    """``strength * G * sum_j m_j dir_ij / (d_ij + 1)^2`` over all j (self and coincident: 0)."""
+    out = np.empty_like(pos)
+    for lo in range(0, len(pos), chunk):
+        r = pos[None, :, :] - pos[lo:lo + chunk, None, :]
+        d = np.sqrt((r * r).sum(axis=2))
+        w = mass[None, :] / (d + 1.0) ** 2
+        out[lo:lo + chunk] = (_unit_or_zero(r, d) * w[..., None]).sum(axis=1)
+    return out * (strength * GRAVITATIONAL_CONSTANT)
+
+
+def boids_accel(pos: np.ndarray, prev: np.ndarray, dt_prev: float, force: Force) -> np.ndarray:
+    """Cohesion, separation and alignment (see kernels/pairwise.cl)."""
+    n = len(pos)
+    b = force.boids
+    vel = (pos - prev) / dt_prev
+    out = np.zeros_like(pos)
+    if n > 1:
+        out += ((pos.sum(0) - pos) / (n - 1) - pos) * (force.strength * b.cohesion)
+        out += ((vel.sum(0) - vel) / (n - 1) - vel) * (force.strength * b.alignment)
+    r = pos[None, :, :] - pos[:, None, :]
+    d = np.sqrt((r * r).sum(axis=2))
+    near = (d < b.separation_radius) & ~np.eye(n, dtype=bool)
+    out += -(r * near[..., None]).sum(axis=1) * (force.strength * b.separation)
+    return out
+
+
+def total_accel(system: System, pos: np.ndarray, prev: np.ndarray, mass: np.ndarray,
+                dt_prev: float) -> np.ndarray:
+    """The acceleration every force of ``system`` puts on each particle (noise off)."""
+    a = np.zeros_like(pos)
+    for force in system.forces:
+        if force.kernel == "gravity":
+            a += gravity_accel(pos, force)
+        elif force.kernel == "normal":
+            a += normal_accel(pos, force)
+        elif force.kernel == "wind":
+            a += wind_accel(pos, force)
+        elif force.kernel == "nbody":
+            a += nbody_accel(pos, mass, force.strength)
+        elif force.kernel == "boids":
+            a += boids_accel(pos, prev, dt_prev, force)
+    return a
+
+
+def verlet_step(pos: np.ndarray, prev: np.ndarray, accel: np.ndarray, dt: float,
+                dt_prev: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Time-corrected position Verlet; returns ``(p_next, p)``."""
+    dt_prev = dt if dt_prev is None else dt_prev
+    nxt = pos + (pos - prev) * (dt / dt_prev) + accel * (dt * (dt + dt_prev) / 2)
+    return nxt, pos

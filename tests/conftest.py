@@ -1,0 +1,47 @@
+"""Shared fixtures: one OpenCL runtime per device, skipped cleanly where none exists."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SYSTEMS = REPO / "systems"
+SHARED_SYSTEMS = REPO.parent / "shared" / "original-systems"
+
+
+def _device_specs() -> list[str]:
+    """Devices to test on: PARTICLES_TEST_DEVICES (comma-separated specs) or the default."""
+    spec = os.environ.get("PARTICLES_TEST_DEVICES", "")
+    return [s.strip() for s in spec.split(",") if s.strip()] or ["default"]
+
+
+_runtimes: dict[str, object] = {}
+
+
+@pytest.fixture(scope="session", params=_device_specs())
+def runtime(request):
+    """A :class:`particles.runtime.Runtime` on each test device; skips when absent."""
+    from particles.errors import DeviceError
+    from particles.runtime import Runtime
+
+    spec = request.param
+    if spec not in _runtimes:
+        try:
+            _runtimes[spec] = Runtime(None if spec == "default" else spec)
+        except (DeviceError, ImportError) as exc:
+            _runtimes[spec] = exc
+    rt = _runtimes[spec]
+    if isinstance(rt, Exception):
+        pytest.skip(f"OpenCL device {spec!r} not available: {rt}")
+    return rt
+
+
+@pytest.fixture
+def seed() -> int:
+    """A fresh random seed per test, reported on failure so that it can be reproduced."""
+    import secrets
+
+    return secrets.randbits(32)

@@ -1,0 +1,189 @@
+"""Each force kernel and one Verlet step against the NumPy reference, on random inputs.
+
+Tolerances: float64 runs must agree to 1e-12 relative (only summation order and
+libm differ); float32 runs to 2e-5 of the state's magnitude (float32 carries ~6e-8
+relative per operation, a step is a few dozen operations, and pos ~ 1 here).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from particles.reference import physics as ref
+from particles.scene.model import (
+    Boids,
+    ExplicitParticle,
+    Falloff,
+    Force,
+    InitialParticles,
+    Integration,
+    System,
+)
+from particles.simulation import Simulation
+
+TOL = {"float32": 2e-5, "float64": 1e-12}
+
+
+def random_particles(rng: np.random.Generator, n: int, spread: float = 1.0):
+    pos = rng.uniform(-spread, spread, (n, 3))
+    vel = rng.normal(0.0, 0.2, (n, 3))
+    mass = rng.uniform(0.5, 2.0, n) * 1e9
+    return pos, vel, mass
+
+
+def scene(pos, vel, mass, forces, precision="float64", dt=0.5, fixed=None) -> System:
+    fixed = np.zeros(len(pos), bool) if fixed is None else fixed
+    particles = tuple(
+        ExplicitParticle(tuple(p), tuple(v), float(m), bool(f))
+        for p, v, m, f in zip(pos, vel, mass, fixed, strict=True)
+    )
+    return System(
+        initial_particles=InitialParticles(particles=particles),
+        forces=tuple(forces),
+        integration=Integration(timestep=dt, precision=precision),
+    )
+
+
+def one_step_reference(system: System, pos, vel, mass):
+    dt = system.integration.timestep
+    prev = pos - vel * dt
+    a = ref.total_accel(system, pos, prev, mass, dt)
+    nxt, _ = ref.verlet_step(pos, prev, a, dt)
+    fixed = np.array([p.fixed for p in system.initial_particles.particles])
+    nxt[fixed] = pos[fixed]
+    return nxt
+
+
+def check_step(runtime, system, pos, vel, mass, seed):
+    sim = Simulation(system, runtime=runtime)
+    sim.step()
+    got = sim.positions
+    want = one_step_reference(system, pos, vel, mass)
+    prec = system.integration.precision
+    scale = max(1.0, float(np.abs(want).max()))
+    err = float(np.abs(got - want).max())
+    assert np.isfinite(got).all(), f"seed {seed}"
+    assert err <= TOL[prec] * scale, f"seed {seed}: max error {err:.3g} ({prec})"
+    # The step must actually move particles by much more than the tolerance,
+    # or the comparison above would prove nothing about the force law.
+    moved = float(np.abs(want - pos).max())
+    assert moved > 1e3 * TOL[prec] * scale, f"seed {seed}: forces too weak to test"
+
+
+PRECISIONS = ["float32", "float64"]
+
+POINT_FORCES = {
+    "gravity": lambda rng: Force("gravity", strength=rng.uniform(0.5, 2), mass=3e10,
+                                 position=tuple(rng.uniform(-1, 1, 3))),
+    "normal-int-falloff": lambda rng: Force("normal", strength=rng.uniform(0.5, 2),
+                                            falloff=Falloff(2.0, 0.1, 1.5),
+                                            position=tuple(rng.uniform(-1, 1, 3))),
+    "normal-real-falloff": lambda rng: Force("normal", strength=1.0,
+                                             falloff=Falloff(1.5, 0.0, 10000.0),
+                                             position=tuple(rng.uniform(-1, 1, 3))),
+    "wind": lambda rng: Force("wind", strength=0.5, falloff=Falloff(1.0, 0.0, 2.5),
+                              position=tuple(rng.uniform(-1, 1, 3))),
+}
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("kind", sorted(POINT_FORCES))
+def test_point_force_step_matches_numpy(runtime, seed, kind, precision):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 257)
+    forces = [POINT_FORCES[kind](rng), POINT_FORCES[kind](rng)]
+    check_step(runtime, scene(pos, vel, mass, forces, precision), pos, vel, mass, seed)
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_nbody_step_matches_numpy(runtime, seed, precision):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 300, spread=0.5)
+    mass = mass * 20
+    check_step(runtime, scene(pos, vel, mass, [Force("nbody", strength=1.5)], precision),
+               pos, vel, mass, seed)
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_boids_step_matches_numpy(runtime, seed, precision):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 200, spread=0.3)
+    boids = Force("boids", boids=Boids(cohesion=0.5, separation=2.0, separation_radius=0.1,
+                                       alignment=0.3))
+    check_step(runtime, scene(pos, vel, mass, [boids], precision), pos, vel, mass, seed)
+
+
+def test_every_force_together_matches_numpy(runtime, seed):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 130)
+    mass = mass * 20
+    forces = [f(rng) for f in POINT_FORCES.values()] + [Force("nbody")]
+    check_step(runtime, scene(pos, vel, mass, forces, "float64"), pos, vel, mass, seed)
+
+
+def test_fixed_particles_never_move(runtime, seed):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 64)
+    fixed = rng.random(64) < 0.5
+    system = scene(pos, vel, mass, [POINT_FORCES["gravity"](rng)], "float64", fixed=fixed)
+    sim = Simulation(system, runtime=runtime)
+    sim.step(3)
+    np.testing.assert_array_equal(sim.positions[fixed], pos[fixed])
+    assert not np.allclose(sim.positions[~fixed], pos[~fixed])
+
+
+def test_plain_verlet_is_the_papers_formula_in_float32(runtime, seed):
+    """With a constant timestep the step is exactly p + (p - p_prev) + a*dt^2 in float32."""
+    rng = np.random.default_rng(seed)
+    pos, vel, _ = random_particles(rng, 100)
+    wind = Force("wind", strength=1.0, position=(0.25, -0.5, 1.0))  # falloff 0: a constant
+    system = scene(pos, vel, np.ones(100), [wind], "float32", dt=0.125)
+    sim = Simulation(system, runtime=runtime)
+    p = sim.state.download("particle_pos", 100)[:, :3]
+    q = sim.state.download("particle_prev_pos", 100)[:, :3]
+    sim.step()
+    f32 = np.float32
+    a = np.array([0.25, -0.5, 1.0], f32)
+    dt = f32(0.125)
+    want = p + (p - q) + a * (dt * dt)
+    np.testing.assert_array_equal(sim.positions.astype(f32), want)
+
+
+@pytest.mark.parametrize("kind", ["gravity", "normal", "wind"])
+def test_particle_exactly_on_force_point_is_finite(runtime, kind):
+    pos = np.array([[0.5, 0.5, 0.5], [0.0, 0.0, 0.0]])
+    force = Force(kind, mass=1e11, position=(0.5, 0.5, 0.5))
+    system = scene(pos, np.zeros((2, 3)), np.ones(2), [force], "float32")
+    sim = Simulation(system, runtime=runtime)
+    sim.step(5)
+    assert np.isfinite(sim.positions).all()
+    if kind != "wind":  # wind pushes everywhere; a point force exerts nothing on its point
+        np.testing.assert_array_equal(sim.positions[0], pos[0])
+
+
+def test_coincident_nbody_particles_are_finite(runtime):
+    pos = np.array([[0.5, 0.5, 0.5]] * 3 + [[0.7, 0.5, 0.5]])
+    system = scene(pos, np.zeros((4, 3)), np.full(4, 1e10), [Force("nbody")], "float32")
+    sim = Simulation(system, runtime=runtime)
+    sim.step(3)
+    got = sim.positions
+    assert np.isfinite(got).all()
+    # The three coincident ones feel only the fourth: they stay together and move toward it.
+    np.testing.assert_array_equal(got[0], got[1])
+    assert got[0, 0] > 0.5
+
+
+@pytest.mark.parametrize("n", [0, 1, 63, 64, 65, 255, 257])
+def test_counts_around_work_group_sizes(runtime, seed, n):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, n)
+    if n == 0:
+        system = System(forces=(Force("nbody"), POINT_FORCES["gravity"](rng)))
+        sim = Simulation(system, runtime=runtime)
+        sim.step(2)
+        assert sim.positions.shape == (0, 3)
+        return
+    system = scene(pos, vel, mass * 20, [Force("nbody"), POINT_FORCES["gravity"](rng)],
+                   "float64")
+    check_step(runtime, system, pos, vel, mass * 20, seed)
