@@ -133,7 +133,7 @@ class EmitterManager:
             rate = max(0.0, rate * (1.0 + e.birth_rate_noise * rng.uniform(-1.0, 1.0)))
         # Fractional rates accumulate, so 0.5 per frame gives one particle every other frame.
         self._accumulated[index] += rate
-        n = int(math.floor(self._accumulated[index] + 1e-9))
+        n = math.floor(self._accumulated[index] + 1e-9)
         self._accumulated[index] -= n
         position = np.tile(np.asarray(e.position, dtype=np.float64), (n, 1))
         speed = e.initial_velocity + e.initial_velocity_noise * rng.uniform(-1.0, 1.0, n)

@@ -128,7 +128,10 @@ class Simulation:
 
     def _launch(self, name: str, n: int, *args) -> None:
         if n:  # OpenCL rejects an empty range
-            self._kernels[name](self.runtime.queue, (n,), None, *args)
+            # A fixed work-group size, with the range rounded up (kernels guard gid >= count):
+            # letting the driver choose makes PoCL compile a new variant for each new count.
+            wg = self.runtime.work_group_size
+            self._kernels[name](self.runtime.queue, (-(-n // wg) * wg,), (wg,), *args)
             self.launch_counts[name] += 1
 
     def _spawn(self) -> None:
@@ -255,7 +258,7 @@ class Simulation:
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
             progress: bool = False, overwrite: bool = False):
-        """Simulate ``frames`` frames, writing ``frame_0001.png``... into ``out`` (None: no files)."""
+        """Simulate ``frames`` frames, writing ``frame_0001.png``... into ``out`` (None: none)."""
         from particles.frames import run_frames
 
         return run_frames(self, frames, None if out is None else Path(out),

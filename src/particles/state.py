@@ -28,7 +28,7 @@ class ParticleState:
     - ``particle_prev_pos`` (real4): the position one step earlier (Verlet's state).
     - ``particle_mass`` (real): mass, read by the n-body force and the diagnostics.
     - ``particle_death`` (int32, scenes with mortal particles only): frame of death, -1 never.
-    - ``particle_fixed`` (uint8, scenes with fixed particles only): 1 for a particle that never moves.
+    - ``particle_fixed`` (uint8, scenes with fixed particles only): 1 where a particle never moves.
     - ``particle_pair_accel`` (real4, scenes with n-body or boids only): pairwise acceleration.
     """
 

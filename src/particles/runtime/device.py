@@ -101,7 +101,9 @@ def _match(spec: str, entries: list) -> tuple[int, int, cl.Platform, cl.Device]:
         for entry in entries:
             if needle in f"{entry[2].name} {entry[3].name}".lower():
                 return entry
-    listing = "; ".join(f"{pi}:{di} {d.name.strip()} ({p.name.strip()})" for pi, di, p, d in entries)
+    listing = "; ".join(
+        f"{pi}:{di} {d.name.strip()} ({p.name.strip()})" for pi, di, p, d in entries
+    )
     raise DeviceError(
         f"no OpenCL device matches {spec!r}; expected a name substring or a "
         f"'platform:device' index among: {listing or 'no devices'}"
@@ -118,10 +120,10 @@ def select_device(spec: str | None = None) -> cl.Device:
     env = os.environ.get("PYOPENCL_CTX", "").strip()
     if env:
         return _match(env, entries)[3]
-    for pi, di, platform, device in entries:
+    for _, _, platform, device in entries:
         if _is_pocl_cpu(platform, device):
             return device
-    for pi, di, platform, device in entries:
+    for _, _, platform, device in entries:
         if not _is_oclgrind(platform, device):
             return device
     raise DeviceError(

@@ -23,6 +23,9 @@ from particles.runtime.device import select_device
 
 Define = str | int | float | bool | None
 
+#: Work-group size of the 1-D kernels (a multiple of every vendor's SIMD width).
+PREFERRED_WORK_GROUP = 128
+
 
 @cache
 def kernel_dir() -> Path:
@@ -62,6 +65,11 @@ class Runtime:
         except cl.Error as exc:
             raise DeviceError(f"cannot open OpenCL device {self.device.name!r}: {exc}") from None
         self._programs: dict[tuple[str, tuple[str, ...]], cl.Program] = {}
+
+    @property
+    def work_group_size(self) -> int:
+        """The work-group size every 1-D launch uses on this device."""
+        return min(PREFERRED_WORK_GROUP, self.device.max_work_group_size)
 
     @property
     def device_name(self) -> str:

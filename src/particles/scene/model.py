@@ -67,7 +67,7 @@ class Force:
 
     @property
     def integer_falloff(self) -> int | None:
-        """The falloff exponent when it is a small non-negative integer (compiled as multiplications)."""
+        """The falloff exponent if it is a small non-negative integer (compiled as products)."""
         s = self.falloff.strength
         if s == int(s) and 0 <= s <= 8:
             return int(s)
