@@ -1,0 +1,128 @@
+"""End to end: the ``particles-sim`` command as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import SYSTEMS
+
+
+def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run the CLI in a child process, exactly as a user would (entry point module)."""
+    return subprocess.run([sys.executable, "-m", "particles", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300, env=os.environ.copy())
+
+
+@pytest.fixture(scope="module")
+def gravity_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("frames") / "out"
+    result = cli("run", str(SYSTEMS / "simple-gravity.psys"), "--frames", "12", "-o", str(out))
+    return result, out
+
+
+def test_run_writes_numbered_png_frames(gravity_run):
+    result, out = gravity_run
+    assert result.returncode == 0, result.stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [f"frame_{i:04d}.png" for i in range(1, 13)]
+    img = Image.open(out / "frame_0012.png")
+    assert img.mode == "L" and img.size == (512, 512)
+    pixels = np.asarray(img)
+    assert pixels.max() > 0, "the emitted particles must show"
+    assert (pixels == 0).mean() > 0.5, "most of the sky is dark"
+
+
+def test_run_prints_one_summary_line(gravity_run):
+    result, _ = gravity_run
+    lines = result.stdout.strip().splitlines()
+    assert len(lines) == 1
+    assert "12 frames" in lines[0] and "live particles" in lines[0] and "frames/s" in lines[0]
+    assert "481 live particles" in lines[0]  # 1 initial + 2 emitters x 20 x 12 frames
+
+
+def test_frames_are_deterministic(gravity_run, tmp_path):
+    _, first = gravity_run
+    again = tmp_path / "again"
+    result = cli("run", str(SYSTEMS / "simple-gravity.psys"), "--frames", "12", "-o", str(again),
+                 "-q")
+    assert result.returncode == 0, result.stderr
+    for name in ("frame_0001.png", "frame_0012.png"):
+        assert (first / name).read_bytes() == (again / name).read_bytes()
+
+
+def test_frame_names_widen_past_9999_frames():
+    from particles.frames import frame_name
+
+    assert frame_name(1, 120) == "frame_0001.png"
+    assert frame_name(7, 12345) == "frame_00007.png"
+
+
+def test_bad_scene_exits_2_with_a_message_and_writes_nothing(tmp_path):
+    scene = tmp_path / "broken.psys"
+    scene.write_text('{"forces": [{"kernel": "gravity", "falloff": {"min": 5, "max": 1}}]}')
+    original = scene.read_bytes()
+    out = tmp_path / "out"
+    result = cli("run", str(scene), "--frames", "3", "-o", str(out))
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "broken.psys" in result.stderr and "forces[0].falloff" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+    assert scene.read_bytes() == original
+
+
+def test_missing_scene_exits_2(tmp_path):
+    result = cli("run", str(tmp_path / "nope.psys"))
+    assert result.returncode == 2 and "nope.psys" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_usage_errors_exit_2():
+    assert cli("run").returncode == 2
+    result = cli("run", str(SYSTEMS / "figure-2.psys"), "--frames", "0")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+
+
+def test_earlier_frames_are_never_overwritten_by_default(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    keep = out / "frame_0002.png"
+    keep.write_bytes(b"precious")
+    result = cli("run", str(SYSTEMS / "figure-2.psys"), "--frames", "3", "-o", str(out), "-q")
+    assert result.returncode == 2 and "--overwrite" in result.stderr
+    assert keep.read_bytes() == b"precious"
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0002.png"]
+    result = cli("run", str(SYSTEMS / "figure-2.psys"), "--frames", "3", "-o", str(out), "-q",
+                 "--overwrite")
+    assert result.returncode == 0, result.stderr
+    assert keep.read_bytes().startswith(b"\x89PNG")
+
+
+def test_unknown_device_is_a_clear_error():
+    result = cli("run", str(SYSTEMS / "figure-2.psys"), "--device", "no-such-device-xyz",
+                 "--no-output")
+    assert result.returncode == 1
+    assert "no-such-device-xyz" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_plan_command_reports_kernels_and_bytes():
+    result = cli("plan", str(SYSTEMS / "two-forces.psys"))
+    assert result.returncode == 0, result.stderr
+    assert "integrate" in result.stdout and "pair_forces" not in result.stdout
+    assert "NORMAL_FALLOFF_POW=2" in result.stdout
+    data = json.loads(cli("plan", str(SYSTEMS / "n-body.psys"), "--json").stdout)
+    assert [lc["kernel"] for lc in data["launches"]] == ["pair_forces", "integrate"]
+
+
+def test_devices_lists_the_default():
+    result = cli("devices")
+    assert result.returncode == 0, result.stderr
+    assert "*" in result.stdout

@@ -1,0 +1,65 @@
+"""Every scene in systems/ runs, renders and repeats itself exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import particles
+from conftest import SHARED_SYSTEMS, SYSTEMS
+from particles.simulation import Simulation
+
+SCENES = sorted(p.name for p in SYSTEMS.glob("*.psys"))
+#: Few frames for the heavy ones: n-body is 16,384^2 pairs a frame on two CPU cores.
+FRAMES = {"n-body.psys": 2, "two-forces.psys": 3}
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_scene_runs_and_renders(runtime, name):
+    system = particles.load(SYSTEMS / name)
+    sim = Simulation(system, runtime=runtime)
+    start = sim.positions
+    sim.step(FRAMES.get(name, 8))
+    pos = sim.positions
+    assert np.isfinite(pos).all()
+    assert len(pos) == sim.live_count >= len(start)
+    image = sim.render()
+    assert image.shape == tuple(reversed(system.render.resolution))
+    assert image.dtype == np.float32 and np.isfinite(image).all()
+    if sim.live_count:
+        assert image.max() > 0
+
+
+@pytest.mark.parametrize("name", ["simple-gravity.psys", "sample.psys", "orbits.psys"])
+def test_same_seed_same_device_same_frames(runtime, name):
+    system = particles.load(SYSTEMS / name)
+    images = []
+    for _ in range(2):
+        sim = Simulation(system, runtime=runtime)
+        sim.step(5)
+        images.append((sim.positions, sim.render()))
+    np.testing.assert_array_equal(images[0][0], images[1][0])
+    np.testing.assert_array_equal(images[0][1], images[1][1])
+
+
+def test_seed_changes_the_initial_cloud(runtime):
+    system = particles.load(SYSTEMS / "sample.psys")
+    a = Simulation(system, runtime=runtime, seed=1).positions
+    b = Simulation(system, runtime=runtime, seed=2).positions
+    assert a.shape == b.shape and not np.array_equal(a, b)
+    # The paper's initial cloud: the unit cube, masses in [0, 5e7].
+    assert a.min() >= 0 and a.max() <= 1
+    m = Simulation(system, runtime=runtime, seed=1).masses
+    assert m.min() >= 0 and m.max() <= 5e7
+
+
+def test_original_scenes_run_unchanged(runtime):
+    if not SHARED_SYSTEMS.is_dir():
+        pytest.skip(f"{SHARED_SYSTEMS} is absent (a user's clone has no ../shared)")
+    for path in sorted(SHARED_SYSTEMS.glob("*.psys")):
+        system = particles.load(path)
+        if system.initial_particles.total > 100_000:
+            continue  # two-forces at full size runs in test_scene_runs_and_renders
+        sim = Simulation(system, runtime=runtime)
+        sim.step(2)
+        assert np.isfinite(sim.positions).all(), path.name
