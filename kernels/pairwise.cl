@@ -3,6 +3,8 @@
  *
  * HAS_NBODY: the paper's n-body law, each particle pulled by every other one's mass:
  *     a_i = NBODY_STRENGTH * G * sum_j m_j * dir_ij / (d_ij + 1)^2
+ * or, with NBODY_PLUMMER, Plummer softening (Newtonian for NBODY_EPS2 = 0):
+ *     a_i = NBODY_STRENGTH * G * sum_j m_j * r_ij / (d_ij^2 + eps^2)^(3/2)
  * Coincident particles (d = 0) contribute nothing instead of a NaN.
  *
  * HAS_BOIDS: Reynolds' flocking rules as accelerations (the original's boids kernel,
@@ -43,8 +45,14 @@ __kernel void pair_forces(__global const real4 *particle_pos,
         const real4 r = (real4)(pj.x - pi.x, pj.y - pi.y, pj.z - pi.z, R(0));
         const real d = length(r);
 #ifdef HAS_NBODY
+#ifdef NBODY_PLUMMER
+        const real s2 = d * d + R(NBODY_EPS2);
+        if (s2 > R(0))
+            a_grav += r * (particle_mass[j] / (s2 * sqrt(s2)));
+#else
         const real d1 = d + R(1);
         a_grav += unit_or_zero(r, d) * (particle_mass[j] / (d1 * d1));
+#endif
 #endif
 #ifdef HAS_BOIDS
         if (j != gid) {

@@ -18,6 +18,7 @@ from particles.scene.model import (
     Force,
     InitialParticles,
     Integration,
+    Softening,
     System,
 )
 from particles.simulation import Simulation
@@ -76,6 +77,12 @@ PRECISIONS = ["float32", "float64"]
 POINT_FORCES = {
     "gravity": lambda rng: Force("gravity", strength=rng.uniform(0.5, 2), mass=3e10,
                                  position=tuple(rng.uniform(-1, 1, 3))),
+    "gravity-plummer": lambda rng: Force("gravity", mass=1e10,
+                                         position=tuple(rng.uniform(-1, 1, 3)),
+                                         softening=Softening("plummer", 0.3)),
+    "gravity-newton": lambda rng: Force("gravity", mass=1e9,
+                                        position=tuple(rng.uniform(-1, 1, 3)),
+                                        softening=Softening("plummer", 0.0)),
     "normal-int-falloff": lambda rng: Force("normal", strength=rng.uniform(0.5, 2),
                                             falloff=Falloff(2.0, 0.1, 1.5),
                                             position=tuple(rng.uniform(-1, 1, 3))),
@@ -103,6 +110,15 @@ def test_nbody_step_matches_numpy(runtime, seed, precision):
     mass = mass * 20
     check_step(runtime, scene(pos, vel, mass, [Force("nbody", strength=1.5)], precision),
                pos, vel, mass, seed)
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("epsilon", [0.0, 0.05])
+def test_plummer_nbody_step_matches_numpy(runtime, seed, precision, epsilon):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 200, spread=0.5)
+    force = Force("nbody", softening=Softening("plummer", epsilon))
+    check_step(runtime, scene(pos, vel, mass, [force], precision), pos, vel, mass, seed)
 
 
 @pytest.mark.parametrize("precision", PRECISIONS)
@@ -150,10 +166,12 @@ def test_plain_verlet_is_the_papers_formula_in_float32(runtime, seed):
     np.testing.assert_array_equal(sim.positions.astype(f32), want)
 
 
-@pytest.mark.parametrize("kind", ["gravity", "normal", "wind"])
+@pytest.mark.parametrize("kind", ["gravity", "newton", "normal", "wind"])
 def test_particle_exactly_on_force_point_is_finite(runtime, kind):
     pos = np.array([[0.5, 0.5, 0.5], [0.0, 0.0, 0.0]])
-    force = Force(kind, mass=1e11, position=(0.5, 0.5, 0.5))
+    soft = Softening("plummer", 0.0) if kind == "newton" else Softening()
+    kind = "gravity" if kind == "newton" else kind
+    force = Force(kind, mass=1e11, position=(0.5, 0.5, 0.5), softening=soft)
     system = scene(pos, np.zeros((2, 3)), np.ones(2), [force], "float32")
     sim = Simulation(system, runtime=runtime)
     sim.step(5)
@@ -162,9 +180,12 @@ def test_particle_exactly_on_force_point_is_finite(runtime, kind):
         np.testing.assert_array_equal(sim.positions[0], pos[0])
 
 
-def test_coincident_nbody_particles_are_finite(runtime):
+@pytest.mark.parametrize("softening", [Softening(), Softening("plummer", 0.0),
+                                       Softening("plummer", 0.01)], ids=str)
+def test_coincident_nbody_particles_are_finite(runtime, softening):
     pos = np.array([[0.5, 0.5, 0.5]] * 3 + [[0.7, 0.5, 0.5]])
-    system = scene(pos, np.zeros((4, 3)), np.full(4, 1e10), [Force("nbody")], "float32")
+    system = scene(pos, np.zeros((4, 3)), np.full(4, 1e10),
+                   [Force("nbody", softening=softening)], "float32")
     sim = Simulation(system, runtime=runtime)
     sim.step(3)
     got = sim.positions

@@ -826,8 +826,9 @@ def _snake(name: str) -> str:
 @pytest.mark.parametrize(
     ("definition", "cls", "skip"),
     [
-        ("force", Force, {"kernel", "falloff", "particle"}),
-        ("force", Boids, {"kernel", "strength", "noise", "mass", "falloff", "particle"}),
+        ("force", Force, {"kernel", "falloff", "particle", "softening"}),
+        ("force", Boids, {"kernel", "strength", "noise", "mass", "falloff", "particle",
+                          "softening"}),
         ("falloff", Falloff, set()),
         ("emitter", Emitter, {"particle"}),
         ("integration", Integration, set()),
@@ -844,3 +845,30 @@ def test_schema_defaults_match_the_dataclasses(definition: str, cls: type, skip:
         assert "default" in sub, key
         default = tuple(sub["default"]) if isinstance(sub["default"], list) else sub["default"]
         assert default == value, key
+
+
+@pytest.mark.parametrize(
+    ("text", "json_path"),
+    [
+        ('{"forces": [{"kernel": "normal", "softening": {"law": "plummer"}}]}',
+         "forces[0].softening"),
+        ('{"forces": [{"kernel": "nbody", "softening": {"law": "plumer"}}]}',
+         "forces[0].softening.law"),
+        ('{"forces": [{"kernel": "nbody", "softening": {"epsilon": 0.1}}]}',
+         "forces[0].softening.epsilon"),
+        ('{"forces": [{"kernel": "gravity", "softening": {"law": "plummer", "epsilon": -1}}]}',
+         "forces[0].softening.epsilon"),
+    ],
+)
+def test_bad_softening_is_reported_where_it_is(text: str, json_path: str) -> None:
+    with pytest.raises(SceneError) as info:
+        loads(text, source="soft.psys")
+    assert info.value.json_path == json_path
+    assert f"soft.psys: {json_path}:" in str(info.value)
+
+
+def test_softening_loads() -> None:
+    system = loads('{"forces": [{"kernel": "nbody", "softening": {"law": "plummer", '
+                   '"epsilon": 0.05}}, {"kernel": "gravity"}]}')
+    assert system.forces[0].softening.plummer and system.forces[0].softening.epsilon == 0.05
+    assert system.forces[1].softening.law == "paper"

@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from particles.errors import SceneError
 from particles.scene.model import GRAVITATIONAL_CONSTANT, Force, System
 
 Define = str | int | float | bool | None
@@ -26,6 +27,8 @@ POINT_FORCE_LAYOUT: dict[str, tuple[Callable[[Force], float], ...]] = {
         lambda f: f.strength,
         lambda f: f.mass,
         lambda f: f.noise,
+        lambda f: 1.0 if f.softening.plummer else 0.0,
+        lambda f: f.softening.epsilon**2,
     ),
     "normal": (
         lambda f: f.position[0],
@@ -78,6 +81,17 @@ def pair_force_defines(system: System) -> dict[str, Define]:
         defines["HAS_NBODY"] = True
         # Several n-body forces obey the same law: their strengths add.
         defines["NBODY_STRENGTH"] = float(sum(f.strength for f in nbody))
+        softenings = {f.softening for f in nbody}
+        if len(softenings) > 1:
+            raise SceneError(
+                f"{system.source or '<scene>'}: forces: nbody forces with different softening: "
+                f"got {sorted(s.law for s in softenings)}; expected one softening for all of them.",
+                path=str(system.source), json_path="forces", expected="one nbody softening",
+            )
+        softening = softenings.pop()
+        if softening.plummer:
+            defines["NBODY_PLUMMER"] = True
+            defines["NBODY_EPS2"] = float(softening.epsilon**2)
     boids = system.forces_of("boids")
     if boids:
         defines["HAS_BOIDS"] = True

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from particles.scene.model import GRAVITATIONAL_CONSTANT, Force, System
+from particles.scene.model import GRAVITATIONAL_CONSTANT, Force, Softening, System
 
 
 def _unit_or_zero(r: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -17,12 +17,21 @@ def _unit_or_zero(r: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.where((d > 0)[..., None], r / safe[..., None], 0.0)
 
 
+def _pull(r: np.ndarray, softening: Softening) -> np.ndarray:
+    """``dir / (d + 1)^2`` (paper) or ``r / (d^2 + eps^2)^(3/2)`` (Plummer), 0 where singular."""
+    d2 = (r * r).sum(axis=-1)
+    if softening.plummer:
+        s2 = d2 + softening.epsilon**2
+        safe = np.where(s2 > 0, s2, 1.0)
+        return np.where((s2 > 0)[..., None], r / (safe * np.sqrt(safe))[..., None], 0.0)
+    d = np.sqrt(d2)
+    return _unit_or_zero(r, d) / ((d + 1.0) ** 2)[..., None]
+
+
 def gravity_accel(pos: np.ndarray, force: Force) -> np.ndarray:
-    """``strength * G * mass * dir / (d + 1)^2`` toward the well."""
+    """``strength * G * mass`` times the softened pull toward the well."""
     r = np.asarray(force.position, dtype=pos.dtype) - pos
-    d = np.sqrt((r * r).sum(axis=1))
-    k = force.strength * GRAVITATIONAL_CONSTANT * force.mass / (d + 1.0) ** 2
-    return _unit_or_zero(r, d) * k[:, None]
+    return _pull(r, force.softening) * (force.strength * GRAVITATIONAL_CONSTANT * force.mass)
 
 
 def normal_accel(pos: np.ndarray, force: Force) -> np.ndarray:
@@ -44,14 +53,13 @@ def wind_accel(pos: np.ndarray, force: Force) -> np.ndarray:
 
 
 def nbody_accel(pos: np.ndarray, mass: np.ndarray, strength: float = 1.0,
-                chunk: int = 1024) -> np.ndarray:
-    """``strength * G * sum_j m_j dir_ij / (d_ij + 1)^2`` over all j (self and coincident: 0)."""
+                softening: Softening | None = None, chunk: int = 512) -> np.ndarray:
+    """``strength * G * sum_j m_j pull(r_ij)`` over all j (self and coincident pairs: 0)."""
+    softening = softening or Softening()
     out = np.empty_like(pos)
     for lo in range(0, len(pos), chunk):
         r = pos[None, :, :] - pos[lo:lo + chunk, None, :]
-        d = np.sqrt((r * r).sum(axis=2))
-        w = mass[None, :] / (d + 1.0) ** 2
-        out[lo:lo + chunk] = (_unit_or_zero(r, d) * w[..., None]).sum(axis=1)
+        out[lo:lo + chunk] = (_pull(r, softening) * mass[None, :, None]).sum(axis=1)
     return out * (strength * GRAVITATIONAL_CONSTANT)
 
 
@@ -83,7 +91,7 @@ def total_accel(system: System, pos: np.ndarray, prev: np.ndarray, mass: np.ndar
         elif force.kernel == "wind":
             a += wind_accel(pos, force)
         elif force.kernel == "nbody":
-            a += nbody_accel(pos, mass, force.strength)
+            a += nbody_accel(pos, mass, force.strength, force.softening)
         elif force.kernel == "boids":
             a += boids_accel(pos, prev, dt_prev, force)
     return a

@@ -40,6 +40,7 @@ from particles.scene.model import (
     InitialParticles,
     Integration,
     Render,
+    Softening,
     System,
     Vec3,
 )
@@ -56,6 +57,8 @@ _BOIDS_KEYS = {
     "separationRadius": "separation_radius",
     "alignment": "alignment",
 }
+#: Forces whose law has a softening choice.
+_SOFTENED_KERNELS = ("gravity", "nbody")
 #: Forces whose point is a place in the scene (wind's point is a direction, nbody/boids ignore it).
 _FRAMED_FORCE_KERNELS = ("gravity", "normal")
 #: Fraction of the scene's larger extent added as a margin on each side when framing.
@@ -601,8 +604,20 @@ def _build_force(block: Mapping[str, Any], source: str, path: JsonPath) -> Force
                     value=block[key],
                     expected=f"no {key} key (or kernel boids)",
                 )
+    softening = block.get("softening")
+    if softening is not None:
+        if kernel not in _SOFTENED_KERNELS:
+            raise _error(source, (*path, "softening"),
+                         f'softening only applies to gravity and nbody forces, this is a "{kernel}"'
+                         " force", value=softening, expected="no softening key")
+        if softening.get("law", "paper") != "plummer" and "epsilon" in softening:
+            raise _error(source, (*path, "softening", "epsilon"),
+                         'epsilon only applies to the "plummer" law', value=softening["epsilon"],
+                         expected='no epsilon, or "law": "plummer"')
     return Force(
         kernel=kernel,
+        softening=Softening(**_kwargs(softening or {}, {"law": "law", "epsilon": "epsilon"},
+                                      convert=lambda v: v if isinstance(v, str) else float(v))),
         **_kwargs(block, {"strength": "strength", "noise": "noise", "mass": "mass"}),
         falloff=_build_falloff(block.get("falloff", {}), source, (*path, "falloff")),
         position=_point(block.get("particle")),

@@ -38,6 +38,26 @@ class Falloff:
     max: float = 10000.0
 
 
+#: Softening laws of gravity and n-body forces.
+SOFTENING_LAWS = ("paper", "plummer")
+
+
+@dataclass(frozen=True)
+class Softening:
+    """How gravity avoids the singularity at d = 0.
+
+    ``paper``: the original's ``1 / (d + 1)^2``; ``plummer``: ``r / (d^2 + epsilon^2)^(3/2)``,
+    true Newtonian gravity for ``epsilon = 0`` (still finite at d = 0: no force there).
+    """
+
+    law: str = "paper"
+    epsilon: float = 0.0
+
+    @property
+    def plummer(self) -> bool:
+        return self.law == "plummer"
+
+
 @dataclass(frozen=True)
 class Boids:
     """Weights of the flocking force (cohesion, separation, alignment), all optional in the file."""
@@ -64,6 +84,7 @@ class Force:
     falloff: Falloff = field(default_factory=Falloff)
     position: Vec3 = (0.0, 0.0, 0.0)
     boids: Boids = field(default_factory=Boids)
+    softening: Softening = field(default_factory=Softening)
 
     @property
     def integer_falloff(self) -> int | None:
