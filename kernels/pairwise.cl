@@ -11,12 +11,20 @@
  * with its weights as parameters):
  *     cohesion   * (centroid of the others - p_i)
  *   + separation * sum over neighbours closer than BOIDS_RADIUS of (p_i - p_j)
- *   + alignment  * (mean velocity of the others - v_i),   v = (p - p_prev) / dt_prev
+ *   + alignment  * (mean velocity of the others - v_i)
+ * where velocities come from particle_motion: the previous positions, v = (p - p_prev)
+ * / dt_prev, for position Verlet (VELOCITY_FROM_PREV), else the velocities themselves.
  */
 #include "common.h"
 
+#ifdef VELOCITY_FROM_PREV
+#define VELOCITY(k, p) (((p) - particle_motion[k]) / dt_prev)
+#else
+#define VELOCITY(k, p) (particle_motion[k])
+#endif
+
 __kernel void pair_forces(__global const real4 *particle_pos,
-                          __global const real4 *particle_prev_pos,
+                          __global const real4 *particle_motion,
                           __global const real *particle_mass,
                           __global const int *particle_death,
                           __global real4 *particle_pair_accel,
@@ -32,7 +40,7 @@ __kernel void pair_forces(__global const real4 *particle_pos,
     real4 a_grav = (real4)(R(0));
 #endif
 #ifdef HAS_BOIDS
-    const real4 vi = (pi - particle_prev_pos[gid]) / dt_prev;
+    const real4 vi = VELOCITY(gid, pi);
     real4 centroid = (real4)(R(0));
     real4 push = (real4)(R(0));
     real4 mean_v = (real4)(R(0));
@@ -57,7 +65,7 @@ __kernel void pair_forces(__global const real4 *particle_pos,
 #ifdef HAS_BOIDS
         if (j != gid) {
             centroid += pj;
-            mean_v += (pj - particle_prev_pos[j]) / dt_prev;
+            mean_v += VELOCITY(j, pj);
             others += 1;
             if (d < R(BOIDS_RADIUS))
                 push -= r;

@@ -170,7 +170,8 @@ def plan_frame(system: System) -> FramePlan:
             )
         )
     if pair_defines:
-        programs.append(ProgramBuild("pairwise.cl", dict(shared) | pair_defines))
+        motion = {"VELOCITY_FROM_PREV": True} if system.integration.kernel == "verlet" else {}
+        programs.append(ProgramBuild("pairwise.cl", dict(shared) | pair_defines | motion))
         launches.append(
             Launch("pair_forces", "pairwise.cl", "substep", "slots in use, each over all slots")
         )
