@@ -1,18 +1,18 @@
 /* Writes newly emitted particles into their slots.
  *
  * The emitter manager on the host chooses the slots (reusing dead ones first) and
- * uploads only the newborns: per particle one real4 position (w: mass), one real4
- * previous position and an (slot, death frame) int pair. Nothing else of the state
- * crosses to the device.
+ * uploads only the newborns: per particle one real4 position (w: mass), one real4 of
+ * motion (the previous position for position Verlet, else the velocity) and an
+ * (slot, death frame) int pair. Nothing else of the state crosses to the device.
  */
 #include "common.h"
 
 __kernel void spawn(__global real4 *particle_pos,
-                    __global real4 *particle_prev_pos,
+                    __global real4 *particle_motion,
                     __global real *particle_mass,
                     __global int *particle_death,
                     __global const real4 *new_pos_mass,
-                    __global const real4 *new_prev_pos,
+                    __global const real4 *new_motion,
                     __global const int2 *new_slot_death,
                     const uint n_new)
 {
@@ -22,7 +22,7 @@ __kernel void spawn(__global real4 *particle_pos,
     const int2 sd = new_slot_death[gid];
     const real4 pm = new_pos_mass[gid];
     particle_pos[sd.x] = (real4)(pm.x, pm.y, pm.z, R(0));
-    particle_prev_pos[sd.x] = new_prev_pos[gid];
+    particle_motion[sd.x] = new_motion[gid];
     particle_mass[sd.x] = pm.w;
 #ifdef HAS_LIFETIME
     particle_death[sd.x] = sd.y;

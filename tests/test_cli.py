@@ -119,7 +119,8 @@ def test_plan_command_reports_kernels_and_bytes():
     assert "integrate" in result.stdout and "pair_forces" not in result.stdout
     assert "NORMAL_FALLOFF_POW=2" in result.stdout
     data = json.loads(cli("plan", str(SYSTEMS / "n-body.psys"), "--json").stdout)
-    assert [lc["kernel"] for lc in data["launches"]] == ["pair_forces", "integrate"]
+    per_step = [lc["kernel"] for lc in data["launches"] if lc["per"] == "substep"]
+    assert per_step == ["pair_forces", "integrate"]
 
 
 def test_devices_lists_the_default():

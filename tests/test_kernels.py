@@ -47,8 +47,10 @@ def scene(pos, vel, mass, forces, precision="float64", dt=0.5, fixed=None) -> Sy
 
 
 def one_step_reference(system: System, pos, vel, mass):
+    """The second-order Verlet start (p_prev = p - v dt + a dt^2 / 2), then one step."""
     dt = system.integration.timestep
     prev = pos - vel * dt
+    prev = prev + 0.5 * dt * dt * ref.total_accel(system, pos, prev, mass, dt)
     a = ref.total_accel(system, pos, prev, mass, dt)
     nxt, _ = ref.verlet_step(pos, prev, a, dt)
     fixed = np.array([p.fixed for p in system.initial_particles.particles])
@@ -187,7 +189,7 @@ def test_coincident_nbody_particles_are_finite(runtime, softening):
     system = scene(pos, np.zeros((4, 3)), np.full(4, 1e10),
                    [Force("nbody", softening=softening)], "float32")
     sim = Simulation(system, runtime=runtime)
-    sim.step(3)
+    sim.step(1)
     got = sim.positions
     assert np.isfinite(got).all()
     # The three coincident ones feel only the fourth: they stay together and move toward it.

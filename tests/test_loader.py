@@ -522,9 +522,9 @@ BROKEN: list[tuple[str, str, str, tuple[str, ...]]] = [
     ("zero substeps", scene(integration={"substeps": 0}), "integration.substeps", (">= 1",)),
     (
         "unknown integrator",
-        scene(integration={"kernel": "euler"}),
+        scene(integration={"kernel": "runge-kutta"}),
         "integration.kernel",
-        ("unknown kernel", "verlet"),
+        ("unknown kernel", "verlet", "leapfrog", "rk4"),
     ),
     (
         "unknown precision",

@@ -30,7 +30,8 @@ def all_defines(plan):
 def test_scene_without_nbody_or_emitters_compiles_only_its_point_forces():
     plan = plan_frame(SCENES["wells only"])
     assert plan.kernels == ("integrate",)
-    assert [p.source for p in plan.programs] == ["integrators/verlet.cl", "render.cl"]
+    assert [p.source for p in plan.programs] == ["integrators/verlet.cl", "check.cl",
+                                                 "render.cl"]
     defines = all_defines(plan)
     assert {"HAS_GRAVITY", "HAS_NORMAL", "NORMAL_FALLOFF_POW"} <= defines
     assert not defines & {"HAS_NBODY", "HAS_PAIR_FORCES", "HAS_LIFETIME", "HAS_WIND",
@@ -77,6 +78,13 @@ def test_run_executes_exactly_the_plan(runtime, name):
         if program.when == "at start":
             assert program.source in built
     assert not built - {p.source for p in plan.programs}
+    at_start = {}
+    for lc in plan.launches:
+        if lc.per == "start":
+            at_start[lc.kernel] = at_start.get(lc.kernel, 0) + 1
+    # Nothing to start from when the scene begins empty (OpenCL has no empty launches).
+    assert dict(sim.launch_counts) == (at_start if sim.count else {})
+    sim.launch_counts.clear()
     up0, frames = sim.bytes_up, 6
     sim.step(frames)
     per_frame = plan.launches_per_frame()

@@ -44,3 +44,54 @@ __kernel void integrate(__global real4 *particle_pos,
     particle_prev_pos[gid] = p;
     particle_pos[gid] = next;
 }
+
+/* The start of a run from known velocities, second-order correct: the host uploads
+ * p_prev = p - v * dt, and this adds a(p) * dt^2 / 2, so that the first step gives
+ * p + v * dt + a * dt^2 / 2 (with p_prev = p - v * dt alone the method is only
+ * first order globally). */
+__kernel void verlet_start(__global const real4 *particle_pos,
+                           __global real4 *particle_prev_pos,
+                           __global const int *particle_death,
+                           __global const uchar *particle_fixed,
+                           __global const real4 *particle_pair_accel,
+                           __constant const real *force_params,
+                           const uint count,
+                           const int frame,
+                           const real dt,
+                           const uint step_index,
+                           const uint seed)
+{
+    const uint gid = get_global_id(0);
+    if (gid >= count || !PARTICLE_ALIVE(particle_death, gid, frame))
+        return;
+#ifdef HAS_FIXED
+    if (particle_fixed[gid])
+        return;
+#endif
+    const real4 a = total_accel(particle_pos[gid], force_params, particle_pair_accel, gid,
+                                step_index, seed);
+    real4 q = particle_prev_pos[gid] + a * (dt * dt * R(0.5));
+    q.w = particle_prev_pos[gid].w;
+    particle_prev_pos[gid] = q;
+}
+
+/* a(p) of every live particle, for the velocity estimate v = (p - p_prev) / dt_prev
+ * + a * dt_prev / 2 (second order, what velocity Verlet would carry); never launched
+ * by the frame loop, only when velocities or energies are asked for. */
+__kernel void acceleration(__global const real4 *particle_pos,
+                           __global real4 *particle_accel,
+                           __global const int *particle_death,
+                           __global const real4 *particle_pair_accel,
+                           __constant const real *force_params,
+                           const uint count,
+                           const int frame,
+                           const uint step_index,
+                           const uint seed)
+{
+    const uint gid = get_global_id(0);
+    if (gid >= count)
+        return;
+    particle_accel[gid] = PARTICLE_ALIVE(particle_death, gid, frame)
+        ? total_accel(particle_pos[gid], force_params, particle_pair_accel, gid, step_index, seed)
+        : (real4)(R(0));
+}

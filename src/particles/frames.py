@@ -70,21 +70,30 @@ def prepare_output(out: Path, first: int, last: int, overwrite: bool) -> None:
 
 
 def run_frames(sim, frames: int, out: Path | None, *, progress: bool = False,
-               overwrite: bool = False) -> RunSummary:
-    """Simulate ``frames`` frames and write one PNG per frame into ``out`` (None: none)."""
+               overwrite: bool = False, energy_log: Path | None = None) -> RunSummary:
+    """Simulate ``frames`` frames and write one PNG per frame into ``out`` (None: none).
+
+    Without output the state is still checked once at the end, so a blown-up run never
+    reports success.
+    """
     if frames < 0:
         raise SceneError(f"frames: got {frames}; expected a non-negative number of frames.",
                          value=frames, expected="frames >= 0")
     first, last = sim.frame + 1, sim.frame + frames
     if out is not None:
         prepare_output(out, first, last, overwrite)
+    log = _EnergyLog(energy_log) if energy_log is not None else None
     bar = _progress_bar(frames) if progress else None
     pending: deque[Future] = deque()
     start = time.perf_counter()
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="png") as writers:
         try:
+            if log is not None and sim.frame == 0:
+                log.write(sim)
             for _ in range(frames):
                 sim.step()
+                if log is not None:
+                    log.write(sim)
                 if out is not None:
                     image = sim.render()
                     path = out / frame_name(sim.frame, last)
@@ -95,10 +104,14 @@ def run_frames(sim, frames: int, out: Path | None, *, progress: bool = False,
                     bar.update(1)
             while pending:
                 pending.popleft().result()
+            if out is None:
+                sim.check()
             sim.runtime.queue.finish()
         finally:
             if bar is not None:
                 bar.close()
+            if log is not None:
+                log.close()
     seconds = time.perf_counter() - start
     return RunSummary(frames, sim.live_count, seconds, out)
 
@@ -107,3 +120,24 @@ def _progress_bar(total: int):
     from tqdm import tqdm
 
     return tqdm(total=total, unit="frame", file=sys.stderr, dynamic_ncols=True, leave=False)
+
+
+class _EnergyLog:
+    """CSV rows of frame, time, energies and angular momentum (float64, host side)."""
+
+    def __init__(self, path: Path) -> None:
+        try:
+            self.file = path.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise SceneError(f"{path}: cannot write the energy log: {exc.strerror}.",
+                             path=str(path), expected="a writable file") from None
+        self.file.write("frame,time,kinetic,potential,total,Lx,Ly,Lz\n")
+
+    def write(self, sim) -> None:
+        e = sim.energy_terms()
+        lx, ly, lz = sim.angular_momentum()
+        self.file.write(f"{sim.frame},{sim.time!r},{e['kinetic']!r},{e['potential']!r},"
+                        f"{e['total']!r},{lx!r},{ly!r},{lz!r}\n")
+
+    def close(self) -> None:
+        self.file.close()

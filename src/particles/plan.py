@@ -15,10 +15,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from particles.forces import Define, pair_force_defines, point_force_params
+from particles.integrators import INTEGRATORS
 from particles.scene.model import GRAVITATIONAL_CONSTANT, System
-
-#: Files under kernels/ that hold each integrator's ``step`` kernel.
-INTEGRATOR_FILES = {"verlet": "integrators/verlet.cl"}
 
 
 @dataclass(frozen=True)
@@ -32,12 +30,29 @@ class ProgramBuild:
 
 @dataclass(frozen=True)
 class Launch:
-    """A kernel enqueued ``per`` frame or substep over ``work_items``."""
+    """A kernel enqueued once ``per`` start, frame, substep or written frame.
+
+    ``pair_at``: for ``pair_forces``, the positions it reads (``pos`` or ``stage_pos``);
+    ``cached``: skipped when the previous step left valid pairwise forces behind;
+    ``rk_stage``: the stage argument of ``rk4_stage``.
+    """
 
     kernel: str
     source: str
-    per: str  # "frame" or "substep"
+    per: str  # "start", "frame", "substep" or "written frame"
     work_items: str
+    pair_at: str | None = None
+    cached: bool = False
+    rk_stage: int | None = None
+
+    @property
+    def note(self) -> str:
+        notes = []
+        if self.pair_at == "stage_pos":
+            notes.append("at the stage positions")
+        if self.cached:
+            notes.append("only on the first step and after births")
+        return f" [{'; '.join(notes)}]" if notes else ""
 
 
 @dataclass(frozen=True)
@@ -64,11 +79,18 @@ class FramePlan:
 
     @property
     def kernels(self) -> tuple[str, ...]:
-        return tuple(launch.kernel for launch in self.launches)
+        """Kernels launched every frame, in order (those of start and output aside)."""
+        return tuple(lc.kernel for lc in self.launches if lc.per in ("frame", "substep"))
 
-    def launches_per_frame(self) -> dict[str, int]:
+    def launches_per_frame(self, steady: bool = True) -> dict[str, int]:
+        """Launches of each kernel in a frame without output (``steady``: cached ones skipped)."""
         substeps = self.system.integration.substeps
-        return {lc.kernel: (substeps if lc.per == "substep" else 1) for lc in self.launches}
+        counts: dict[str, int] = {}
+        for lc in self.launches:
+            if lc.per not in ("frame", "substep") or (steady and lc.cached):
+                continue
+            counts[lc.kernel] = counts.get(lc.kernel, 0) + (substeps if lc.per == "substep" else 1)
+        return counts
 
     def bytes_per_frame(self, direction: str, writing: bool) -> float:
         return sum(
@@ -107,12 +129,12 @@ class FramePlan:
                 for k, v in sorted(p.defines.items())
             )
             lines.append(f"  {p.source:<24} {p.when:<26} {flags}")
-        lines += ["", "launched each frame:"]
-        per_frame = self.launches_per_frame()
+        lines += ["", "launched:"]
+        substeps = self.system.integration.substeps
         for lc in self.launches:
-            lines.append(
-                f"  {per_frame[lc.kernel]} x {lc.kernel:<12} ({lc.source}) over {lc.work_items}"
-            )
+            times = f"{substeps} x" if lc.per == "substep" else "1 x"
+            lines.append(f"  {times} {lc.kernel:<12} per {lc.per:<13} ({lc.source}) over "
+                         f"{lc.work_items}{lc.note}")
         lines += ["", "host <-> device per frame:"]
         if not self.transfers:
             lines.append("  nothing")
@@ -151,7 +173,9 @@ def plan_frame(system: System) -> FramePlan:
         step_defines["HAS_PAIR_FORCES"] = True
     if system.has_fixed_particles:
         step_defines["HAS_FIXED"] = True
-    integrator = INTEGRATOR_FILES[system.integration.kernel]
+    integrator = INTEGRATORS[system.integration.kernel]
+    verlet = integrator.motion == "previous"
+    state_bytes = 4 * real_bytes
 
     programs = []
     launches = []
@@ -160,31 +184,47 @@ def plan_frame(system: System) -> FramePlan:
         programs.append(ProgramBuild("spawn.cl", dict(shared)))
         launches.append(Launch("spawn", "spawn.cl", "frame", "the particles born this frame"))
         births = sum(e.birth_rate for e in system.emitters)
-        per_particle = 2 * 4 * real_bytes + 2 * 4  # pos+mass, prev pos, (slot, death)
+        per_particle = 2 * state_bytes + 2 * 4  # pos+mass, prev pos or velocity, (slot, death)
+        what = "previous position" if verlet else "velocity"
         transfers.append(
             Transfer(
-                f"newborn particles ({per_particle} B each, {births:g} per frame)",
+                f"newborn particles ({per_particle} B each: position+mass, {what}, slot+death;"
+                f" {births:g} per frame)",
                 "host->device",
                 births * per_particle,
                 "frames with births",
             )
         )
     if pair_defines:
-        motion = {"VELOCITY_FROM_PREV": True} if system.integration.kernel == "verlet" else {}
+        motion = {"VELOCITY_FROM_PREV": True} if verlet else {}
         programs.append(ProgramBuild("pairwise.cl", dict(shared) | pair_defines | motion))
-        launches.append(
-            Launch("pair_forces", "pairwise.cl", "substep", "slots in use, each over all slots")
-        )
-    programs.append(ProgramBuild(integrator, step_defines))
-    launches.append(Launch("integrate", integrator, "substep", "slots in use"))
+    programs.append(ProgramBuild(integrator.source, step_defines))
+    pair_work = "slots in use, each over all slots"
+    if verlet:
+        if pair_defines:
+            launches.append(Launch("pair_forces", "pairwise.cl", "start", pair_work, "pos"))
+        launches.append(Launch("verlet_start", integrator.source, "start",
+                               "slots in use (second-order start from the velocities)"))
+    for stage in integrator.stages:
+        if pair_defines:
+            launches.append(Launch("pair_forces", "pairwise.cl", "substep", pair_work,
+                                   stage.pair_at, cached=stage.reuses_pairs))
+        launches.append(Launch(stage.kernel, integrator.source, "substep", "slots in use",
+                               rk_stage=stage.rk_stage))
+    programs.append(ProgramBuild("check.cl", dict(shared), "on the first check"))
+    launches.append(Launch("check_state", "check.cl", "written frame",
+                           "slots in use (non-finite or exploded positions)"))
+    transfers.append(Transfer("state check flags", "device->host", 8, "written frames only"))
     w, h = system.render.resolution
     programs.append(ProgramBuild("render.cl", dict(shared), "on the first written frame"))
     transfers.append(Transfer("rendered image (float32)", "device->host", w * h * 4 + 4,
                               "written frames only"))
 
-    bytes_per_particle = 2 * 4 * real_bytes + real_bytes  # pos, prev pos, mass
+    bytes_per_particle = 2 * state_bytes + real_bytes  # pos, prev pos or velocity, mass
     if pair_defines:
-        bytes_per_particle += 4 * real_bytes
+        bytes_per_particle += state_bytes
+    if integrator.needs_rk_buffers:
+        bytes_per_particle += 4 * state_bytes
     if system.has_mortal_particles:
         bytes_per_particle += 4
     if system.has_fixed_particles:

@@ -11,9 +11,11 @@ import pyopencl as cl
 
 from particles.emitters import EmitterManager
 from particles.errors import SceneError, SimulationError
-from particles.forces import point_force_params
-from particles.initial import initial_state
-from particles.plan import FramePlan, plan_frame
+from particles.forces import POINT_FORCE_LAYOUT, point_force_params
+from particles.initial import InitialState, initial_state
+from particles.integrators import INTEGRATORS
+from particles.plan import FramePlan, Launch, plan_frame
+from particles.reference import physics
 from particles.runtime import Runtime
 from particles.scene.model import System
 from particles.state import ParticleState
@@ -21,6 +23,8 @@ from particles.state import ParticleState
 #: Part of the device's global memory the particle state may take (the rest is for the
 #: renderer, the driver and other programs).
 MEMORY_FRACTION = 0.8
+#: A coordinate beyond this has exploded: its square overflows (float32) or nearly so.
+EXPLOSION_LIMIT = {4: 1e18, 8: 1e150}
 
 
 class Simulation:
@@ -35,10 +39,12 @@ class Simulation:
     """
 
     def __init__(self, system: System, device: str | cl.Device | None = None,
-                 seed: int | None = None, runtime: Runtime | None = None) -> None:
+                 seed: int | None = None, runtime: Runtime | None = None, *,
+                 second_order_start: bool = True) -> None:
         self.system = system
         self.seed = system.seed if seed is None else int(seed)
         self.plan: FramePlan = plan_frame(system)
+        self.integrator = INTEGRATORS[system.integration.kernel]
         self.runtime = runtime or Runtime(device)
         if system.integration.precision == "float64" and not self.runtime.has_fp64:
             raise SceneError(
@@ -47,6 +53,7 @@ class Simulation:
                 path=str(system.source), json_path="integration.precision", value="float64",
                 expected="float32 on this device",
             )
+        #: Frames simulated so far.
         self.frame = 0
         #: Kernel launches and bytes moved so far, counted where they happen.
         self.launch_counts: Counter[str] = Counter()
@@ -58,29 +65,48 @@ class Simulation:
         self.emitters = EmitterManager(system.emitters, np.random.default_rng(emitter_seq),
                                        len(init.mass))
         self._check_memory(self.emitters.slots.capacity)
-        queue = self.runtime.queue
-        self.state = ParticleState(self.runtime.context, queue, self.plan,
+        self.state = ParticleState(self.runtime.context, self.runtime.queue, self.plan,
                                    self.emitters.slots.capacity)
         self.real = self.state.real
-        self._programs = {p.source: self.runtime.program(p.source, p.defines)
-                          for p in self.plan.programs if p.when == "at start"}
-        self._kernels = {lc.kernel: cl.Kernel(self._programs[lc.source], lc.kernel)
-                         for lc in self.plan.launches}
+        self._programs: dict[str, cl.Program] = {}
+        self._kernels: dict[tuple[str, str], cl.Kernel] = {}
         params, _ = point_force_params(system, self.real)
         self._force_params = cl.Buffer(self.runtime.context,
                                        cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                                        hostbuf=params)
-        self._launchers = {"spawn": self._spawn, "pair_forces": self._pair_forces,
-                           "integrate": self._integrate}
         self._renderer = None
         self._staging_capacity = 0
         self._staging_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
-        self._upload_initial(init)
-        self.dt = self.real(system.integration.timestep)
+        self._scratch: cl.Buffer | None = None
+        self._flags: cl.Buffer | None = None
+        self._timestep = float(system.integration.timestep)
+        self._time = 0.0
+        self.dt = self.real(self._timestep)
         self.dt_prev = self.dt
         self._step_index = 0
+        #: Whether particle_pair_accel holds the pairwise forces at the current positions.
+        self._pairs_current = False
+        for program in self.plan.programs:
+            if program.when == "at start":
+                self._program(program.source)
+        self._upload_initial(init)
+        for launch in self.plan.launches:
+            if launch.per == "start" and (second_order_start or launch.kernel != "verlet_start"):
+                self._dispatch(launch)
 
     # -- set-up ----------------------------------------------------------------------
+
+    def _program(self, source: str) -> cl.Program:
+        if source not in self._programs:
+            self._programs[source] = self.runtime.program(source,
+                                                          self.plan.source_defines(source))
+        return self._programs[source]
+
+    def _kernel(self, source: str, name: str) -> cl.Kernel:
+        key = (source, name)
+        if key not in self._kernels:
+            self._kernels[key] = cl.Kernel(self._program(source), name)
+        return self._kernels[key]
 
     def _check_memory(self, capacity: int) -> None:
         need = capacity * self.plan.bytes_per_particle
@@ -101,23 +127,64 @@ class Simulation:
                 expected=f"at most {max_n} particles",
             )
 
-    def _upload_initial(self, init) -> None:
+    def _motion(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """The second half of the state for newborns: previous position or velocity.
+
+        Verlet's previous position is ``p - v*dt``; ``verlet_start`` (initial particles)
+        or :meth:`_point_accel` (emitted ones) then add ``a*dt^2/2``.
+        """
+        out = np.zeros((len(position), 4), dtype=self.real)
+        if self.state.motion == "particle_prev_pos":
+            out[:, :3] = position - velocity * self._timestep
+        else:
+            out[:, :3] = velocity
+        return out
+
+    def _upload_initial(self, init: InitialState) -> None:
         n = len(init.mass)
         if not n:
             return
-        dt = self.system.integration.timestep
         pos = np.zeros((n, 4), dtype=self.real)
         pos[:, :3] = init.position
-        prev = np.zeros((n, 4), dtype=self.real)
-        # A first-order start from the given velocity: the first step moves by about v*dt.
-        prev[:, :3] = init.position - init.velocity * dt
         self.bytes_up += self.state.upload("particle_pos", pos)
-        self.bytes_up += self.state.upload("particle_prev_pos", prev)
+        self.bytes_up += self.state.upload(self.state.motion, self._motion(init.position,
+                                                                           init.velocity))
         self.bytes_up += self.state.upload("particle_mass", init.mass.astype(self.real))
         if self.state.particle_death is not None:
             self.bytes_up += self.state.upload("particle_death", np.full(n, -1, np.int32))
         if self.state.particle_fixed is not None:
             self.bytes_up += self.state.upload("particle_fixed", init.fixed.astype(np.uint8))
+
+    def _point_accel(self, position: np.ndarray) -> np.ndarray:
+        """Point forces at host positions (float64 reference), for newborns' Verlet start."""
+        a = np.zeros_like(position)
+        for force in self.system.forces:
+            if force.kernel in POINT_FORCE_LAYOUT:
+                a += getattr(physics, f"{force.kernel}_accel")(position, force)
+        return a
+
+    # -- time --------------------------------------------------------------------------
+
+    @property
+    def timestep(self) -> float:
+        """The integration step; may be changed between frames (Verlet then uses
+        Dummer's time-corrected form, with ``dt_prev`` the step before)."""
+        return self._timestep
+
+    @timestep.setter
+    def timestep(self, value: float) -> None:
+        value = float(value)
+        if not (np.isfinite(value) and value > 0):
+            raise SceneError(f"timestep: got {value}; expected a finite number > 0.",
+                             json_path="integration.timestep", value=value,
+                             expected="a finite number > 0")
+        self._timestep = value
+        self.dt = self.real(value)
+
+    @property
+    def time(self) -> float:
+        """Simulated time so far (the sum of the steps taken)."""
+        return self._time
 
     # -- the frame loop's pieces -----------------------------------------------------
 
@@ -126,13 +193,24 @@ class Simulation:
         """Slots in use (live or awaiting reuse): the range every kernel covers."""
         return self.emitters.slots.count
 
-    def _launch(self, name: str, n: int, *args) -> None:
+    def _enqueue(self, launch_name: str, kernel: cl.Kernel, n: int, *args) -> None:
         if n:  # OpenCL rejects an empty range
             # A fixed work-group size, with the range rounded up (kernels guard gid >= count):
             # letting the driver choose makes PoCL compile a new variant for each new count.
             wg = self.runtime.work_group_size
-            self._kernels[name](self.runtime.queue, (-(-n // wg) * wg,), (wg,), *args)
-            self.launch_counts[name] += 1
+            kernel(self.runtime.queue, (-(-n // wg) * wg,), (wg,), *args)
+            self.launch_counts[launch_name] += 1
+
+    def _dispatch(self, launch: Launch) -> None:
+        if launch.kernel == "spawn":
+            self._spawn()
+        elif launch.kernel == "pair_forces":
+            if not (launch.cached and self._pairs_current):
+                self._pair_forces(launch.pair_at or "pos")
+        elif launch.kernel == "check_state":
+            self.check()
+        else:
+            self._integrator_kernel(launch)
 
     def _spawn(self) -> None:
         births = self.emitters.births(self.frame)
@@ -143,65 +221,114 @@ class Simulation:
         n = len(births)
         if not n:
             return
-        dt = self.system.integration.timestep
+        self._pairs_current = False
         pos_mass = np.empty((n, 4), dtype=self.real)
         pos_mass[:, :3] = births.position
         pos_mass[:, 3] = births.mass
-        prev = np.zeros((n, 4), dtype=self.real)
-        prev[:, :3] = births.position - births.velocity * dt
+        motion = self._motion(births.position, births.velocity)
+        if self.state.motion == "particle_prev_pos":
+            # Second-order start from the point forces (pairwise ones are left out).
+            motion[:, :3] += 0.5 * self._timestep**2 * self._point_accel(births.position)
         slot_death = np.stack([births.slots, births.death], axis=1).astype(np.int32)
         staging = self._staging(n)
-        for buf, host in zip(staging, (pos_mass, prev, slot_death), strict=True):
+        for buf, host in zip(staging, (pos_mass, motion, slot_death), strict=True):
             cl.enqueue_copy(self.runtime.queue, buf, host)
             self.bytes_up += host.nbytes
         s = self.state
-        self._launch("spawn", n, s.particle_pos, s.particle_prev_pos, s.particle_mass,
-                     s.particle_death, *staging, np.uint32(n))
+        self._enqueue("spawn", self._kernel("spawn.cl", "spawn"), n, s.particle_pos,
+                      s.particle_motion, s.particle_mass, s.particle_death, *staging,
+                      np.uint32(n))
 
     def _staging(self, n: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
         """Upload buffers for ``n`` newborns, grown geometrically and reused across frames."""
         if n > self._staging_capacity:
             self._staging_capacity = max(n, 2 * self._staging_capacity)
-            ctx, rw = self.runtime.context, cl.mem_flags.READ_ONLY
+            ctx, ro = self.runtime.context, cl.mem_flags.READ_ONLY
             row = 4 * self.plan.real_bytes
-            self._staging_bufs = (cl.Buffer(ctx, rw, self._staging_capacity * row),
-                                  cl.Buffer(ctx, rw, self._staging_capacity * row),
-                                  cl.Buffer(ctx, rw, self._staging_capacity * 8))
+            self._staging_bufs = (cl.Buffer(ctx, ro, self._staging_capacity * row),
+                                  cl.Buffer(ctx, ro, self._staging_capacity * row),
+                                  cl.Buffer(ctx, ro, self._staging_capacity * 8))
         return self._staging_bufs
 
-    def _pair_forces(self) -> None:
+    def _pair_forces(self, at: str) -> None:
         s = self.state
-        self._launch("pair_forces", self.count, s.particle_pos, s.particle_prev_pos,
-                     s.particle_mass, s.particle_death, s.particle_pair_accel,
-                     np.uint32(self.count), np.int32(self.frame), self.dt_prev)
+        if at == "stage_pos":
+            pos, motion = s.particle_stage_pos, s.particle_stage_vel
+        else:
+            pos, motion = s.particle_pos, s.particle_motion
+        self._enqueue("pair_forces", self._kernel("pairwise.cl", "pair_forces"), self.count,
+                      pos, motion, s.particle_mass, s.particle_death, s.particle_pair_accel,
+                      np.uint32(self.count), np.int32(self.frame), self.dt_prev)
+        self._pairs_current = at == "pos"
 
-    def _integrate(self) -> None:
+    def _integrator_kernel(self, launch: Launch) -> None:
         s = self.state
-        self._launch("integrate", self.count, s.particle_pos, s.particle_prev_pos, s.particle_death,
-                     s.particle_fixed, s.particle_pair_accel, self._force_params,
-                     np.uint32(self.count), np.int32(self.frame), self.dt, self.dt_prev,
-                     np.uint32(self._step_index & 0xFFFFFFFF), np.uint32(self.seed & 0xFFFFFFFF))
-        self.dt_prev = self.dt
-        self._step_index += 1
+        args = [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
+                s.particle_pair_accel, self._force_params, np.uint32(self.count),
+                np.int32(self.frame), self.dt]
+        if launch.kernel == "integrate" and self.integrator.motion == "previous":
+            args.append(self.dt_prev)
+        args += [np.uint32(self._step_index & 0xFFFFFFFF), np.uint32(self.seed & 0xFFFFFFFF)]
+        if launch.rk_stage is not None:
+            args += [s.particle_stage_pos, s.particle_stage_vel, s.particle_rk_dx,
+                     s.particle_rk_dv, np.int32(launch.rk_stage)]
+        self._enqueue(launch.kernel, self._kernel(launch.source, launch.kernel), self.count,
+                      *args)
+        if launch.kernel != "kick":  # only leapfrog's closing kick leaves positions alone
+            self._pairs_current = False
 
     def step(self, frames: int = 1) -> None:
-        """Advance ``frames`` frames: emit, then ``substeps`` force + integration steps each."""
+        """Advance ``frames`` frames: emit, then ``substeps`` steps of the integrator each."""
         per_frame = [lc for lc in self.plan.launches if lc.per == "frame"]
         per_substep = [lc for lc in self.plan.launches if lc.per == "substep"]
         for _ in range(frames):
             for lc in per_frame:
-                self._launchers[lc.kernel]()
+                self._dispatch(lc)
             for _ in range(self.system.integration.substeps):
                 for lc in per_substep:
-                    self._launchers[lc.kernel]()
+                    self._dispatch(lc)
+                self.dt_prev = self.dt
+                self._time += self._timestep
+                self._step_index += 1
             self.frame += 1
+
+    def check(self) -> None:
+        """Raise :class:`SimulationError` if a live particle is non-finite or has exploded."""
+        if not self.count:
+            return
+        if self._flags is None:
+            self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
+        flags = np.zeros(2, np.int32)
+        cl.enqueue_copy(self.runtime.queue, self._flags, flags)
+        limit = self.real(EXPLOSION_LIMIT[self.plan.real_bytes])
+        self._enqueue("check_state", self._kernel("check.cl", "check_state"), self.count,
+                      self.state.particle_pos, self.state.particle_death, np.uint32(self.count),
+                      np.int32(self._shown_frame), limit, self._flags)
+        cl.enqueue_copy(self.runtime.queue, flags, self._flags)
+        self.bytes_down += flags.nbytes
+        nonfinite, exploded = (int(v) for v in flags)
+        if nonfinite or exploded:
+            what = []
+            if nonfinite:
+                what.append(f"{nonfinite:,} particle(s) with non-finite positions")
+            if exploded:
+                what.append(f"{exploded:,} particle(s) beyond |x| = {float(limit):.0e}")
+            raise SimulationError(
+                f"frame {self.frame}: the simulation blew up ({', '.join(what)}); no frame was "
+                f"written from this state. The integration is unstable here: try a smaller "
+                f"integration.timestep (now {self._timestep:g}) or more integration.substeps."
+            )
 
     # -- reading the state back ------------------------------------------------------
 
     @property
+    def _shown_frame(self) -> int:
+        # The state after frame k's steps is shown as frame k (counted from 0 here).
+        return max(self.frame - 1, 0)
+
+    @property
     def _alive(self) -> np.ndarray:
-        # The frame just simulated decides who is shown.
-        return self.emitters.slots.alive_mask(max(self.frame - 1, 0) if self.frame else 0)
+        return self.emitters.slots.alive_mask(self._shown_frame)
 
     @property
     def live_count(self) -> int:
@@ -219,15 +346,70 @@ class Simulation:
 
     @property
     def velocities(self) -> np.ndarray:
-        """Velocities of the live particles, (n, 3): ``(p - p_prev) / dt`` of the last step."""
+        """Velocities of the live particles, (n, 3) float64 copy.
+
+        Position Verlet stores no velocity: it is estimated to second order as
+        ``(p - p_prev) / dt_prev + a(p) * dt_prev / 2`` (what velocity Verlet carries).
+        """
+        if self.state.motion == "particle_vel":
+            return self._download("particle_vel")[self._alive, :3].astype(np.float64)
         pos = self._download("particle_pos")[:, :3].astype(np.float64)
         prev = self._download("particle_prev_pos")[:, :3].astype(np.float64)
-        return ((pos - prev) / float(self.dt_prev))[self._alive]
+        dt_prev = float(self.dt_prev)
+        v = (pos - prev) / dt_prev + self._device_accel() * (dt_prev / 2)
+        return v[self._alive]
+
+    def _device_accel(self) -> np.ndarray:
+        """a(p) for every slot in use, evaluated by the scene's own kernels."""
+        n = self.count
+        out = np.zeros((n, 3))
+        if not n:
+            return out
+        if "pair_forces" in self.plan.kernels:
+            self._pair_forces("pos")
+        size = self.state.capacity * 4 * self.plan.real_bytes
+        if self._scratch is None or self._scratch.size < size:
+            self._scratch = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, size)
+        s = self.state
+        self._enqueue("acceleration", self._kernel(self.integrator.source, "acceleration"), n,
+                      s.particle_pos, self._scratch, s.particle_death, s.particle_pair_accel,
+                      self._force_params, np.uint32(n), np.int32(self._shown_frame),
+                      np.uint32(self._step_index & 0xFFFFFFFF),
+                      np.uint32(self.seed & 0xFFFFFFFF))
+        a = np.empty((n, 4), dtype=self.real)
+        cl.enqueue_copy(self.runtime.queue, a, self._scratch)
+        self.bytes_down += a.nbytes
+        return a[:, :3].astype(np.float64)
 
     @property
     def masses(self) -> np.ndarray:
         """Masses of the live particles, (n,) float64 copy."""
         return self._download("particle_mass")[self._alive].astype(np.float64)
+
+    # -- diagnostics (host, float64) ---------------------------------------------------
+
+    def energy_terms(self) -> dict[str, float]:
+        """Kinetic, potential and total energy in float64 (fixed wells are external)."""
+        pos, vel, mass = self.positions, self.velocities, self.masses
+        fixed = self._fixed_live()
+        kinetic = 0.5 * float(np.sum(mass[~fixed] * np.sum(vel[~fixed] ** 2, axis=1)))
+        potential = physics.potential_energy(self.system, pos, mass)
+        return {"kinetic": kinetic, "potential": potential, "total": kinetic + potential}
+
+    def energy(self) -> float:
+        """Total energy (kinetic + potential), float64 on the host."""
+        return self.energy_terms()["total"]
+
+    def angular_momentum(self) -> np.ndarray:
+        """Total angular momentum about the origin, ``sum m r x v``, float64 3-vector."""
+        pos, vel, mass = self.positions, self.velocities, self.masses
+        moving = ~self._fixed_live()
+        return np.sum(mass[moving, None] * np.cross(pos[moving], vel[moving]), axis=0)
+
+    def _fixed_live(self) -> np.ndarray:
+        if self.state.particle_fixed is None:
+            return np.zeros(self.live_count, dtype=bool)
+        return self._download("particle_fixed")[self._alive].astype(bool)
 
     # -- output ----------------------------------------------------------------------
 
@@ -243,26 +425,28 @@ class Simulation:
     def render(self) -> np.ndarray:
         """The current frame as (h, w) float32 luminance, before clipping.
 
-        Raises :class:`SimulationError` when a live particle is not finite.
+        Raises :class:`SimulationError` (and renders nothing) when a live particle is not
+        finite or has exploded.
         """
-        shown = max(self.frame - 1, 0)
+        self.check()
         result = self.renderer.render(self.state.particle_pos, self.count,
-                                      self.state.particle_death, shown)
+                                      self.state.particle_death, self._shown_frame)
         self.bytes_down += result.image.nbytes + 4
-        if result.nonfinite:
-            raise SimulationError(
-                f"frame {self.frame}: {result.nonfinite} particle(s) have non-finite positions "
-                f"(the simulation blew up; try a smaller integration.timestep or more substeps)"
-            )
         return result.image
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
-            progress: bool = False, overwrite: bool = False):
-        """Simulate ``frames`` frames, writing ``frame_0001.png``... into ``out`` (None: none)."""
+            progress: bool = False, overwrite: bool = False,
+            energy_log: str | os.PathLike | None = None):
+        """Simulate ``frames`` frames, writing ``frame_0001.png``... into ``out`` (None: none).
+
+        ``energy_log``: a CSV file getting frame, time, energies and angular momentum
+        after every frame (a download and a host evaluation per frame).
+        """
         from particles.frames import run_frames
 
         return run_frames(self, frames, None if out is None else Path(out),
-                          progress=progress, overwrite=overwrite)
+                          progress=progress, overwrite=overwrite,
+                          energy_log=None if energy_log is None else Path(energy_log))
 
     @property
     def device_name(self) -> str:

@@ -103,3 +103,62 @@ def verlet_step(pos: np.ndarray, prev: np.ndarray, accel: np.ndarray, dt: float,
     dt_prev = dt if dt_prev is None else dt_prev
     nxt = pos + (pos - prev) * (dt / dt_prev) + accel * (dt * (dt + dt_prev) / 2)
     return nxt, pos
+
+
+# -- potentials, for the energy diagnostics ---------------------------------------------
+
+
+def _well_potential(d: np.ndarray, softening: Softening) -> np.ndarray:
+    """``phi`` with ``-dphi/dd`` the pull's magnitude: ``-1/(d+1)`` or ``-1/sqrt(d^2+eps^2)``."""
+    if softening.plummer:
+        s = np.sqrt(d * d + softening.epsilon**2)
+        with np.errstate(divide="ignore"):
+            return np.where(s > 0, -1.0 / np.where(s > 0, s, 1.0), -np.inf)
+    return -1.0 / (d + 1.0)
+
+
+def _normal_potential(d: np.ndarray, force: Force) -> np.ndarray:
+    """Per unit mass: ``-d/dd phi = 1/(d+1)^k`` inside [min, max], constant outside."""
+    k = force.falloff.strength
+    x = np.clip(d, force.falloff.min, force.falloff.max) + 1.0
+    phi = -np.log(x) if k == 1 else x ** (1.0 - k) / (k - 1.0)
+    return force.strength * phi
+
+
+def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray,
+                     chunk: int = 512) -> float:
+    """The potential matching every force's law and softening, in float64.
+
+    Gravity wells are external potentials; n-body counts each pair once. Wind and
+    boids are not conservative: a scene with them has no potential energy.
+    """
+    total = 0.0
+    for force in system.forces:
+        if force.kernel == "gravity":
+            d = np.sqrt(((pos - np.asarray(force.position)) ** 2).sum(axis=1))
+            gm = force.strength * GRAVITATIONAL_CONSTANT * force.mass
+            total += gm * float(np.sum(mass * _well_potential(d, force.softening)))
+        elif force.kernel == "normal":
+            d = np.sqrt(((pos - np.asarray(force.position)) ** 2).sum(axis=1))
+            total += float(np.sum(mass * _normal_potential(d, force)))
+        elif force.kernel == "nbody":
+            g = force.strength * GRAVITATIONAL_CONSTANT
+            for lo in range(0, len(pos), chunk):
+                r = pos[None, :, :] - pos[lo:lo + chunk, None, :]
+                d = np.sqrt((r * r).sum(axis=2))
+                phi = _well_potential(d, force.softening)
+                # Each pair once (j > i); a particle has no energy with itself.
+                upper = np.arange(len(pos))[None, :] > np.arange(lo, lo + len(d))[:, None]
+                pair = mass[lo:lo + chunk, None] * mass[None, :] * np.where(upper, phi, 0.0)
+                total += g * float(pair.sum())
+        else:
+            from particles.errors import SceneError
+
+            raise SceneError(
+                f"{system.source or '<scene>'}: forces: a {force.kernel} force has no "
+                f"potential, so the scene's energy is undefined; expected gravity, normal "
+                f"and nbody forces only.",
+                path=str(system.source), json_path="forces", value=force.kernel,
+                expected="conservative forces",
+            )
+    return total

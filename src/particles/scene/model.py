@@ -20,7 +20,7 @@ GRAVITATIONAL_CONSTANT = 6.673e-11
 #: Force kernels this version can simulate.
 FORCE_KERNELS = ("gravity", "normal", "nbody", "wind", "boids")
 #: Integrators this version can run.
-INTEGRATORS = ("verlet",)
+INTEGRATORS = ("verlet", "euler", "symplectic-euler", "leapfrog", "rk4")
 #: Precisions of the device state and force arithmetic.
 PRECISIONS = ("float32", "float64")
 #: Render modes of the paper's section 3.5.
