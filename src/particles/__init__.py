@@ -10,6 +10,7 @@ from particles.errors import (
     DeviceError,
     KernelBuildError,
     ParticlesError,
+    PrecisionWarning,
     SceneError,
     SimulationError,
 )
@@ -21,6 +22,7 @@ __all__ = [
     "DeviceError",
     "KernelBuildError",
     "ParticlesError",
+    "PrecisionWarning",
     "SceneError",
     "Simulation",
     "SimulationError",

@@ -45,3 +45,7 @@ class KernelBuildError(ParticlesError, RuntimeError):
 
 class SimulationError(ParticlesError, ArithmeticError):
     """The simulated state became non-finite or exploded; no frame is written from it."""
+
+
+class PrecisionWarning(UserWarning):
+    """The scene lies so far from the origin that float32 cannot resolve its motion."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.emitters import EmitterManager
-from particles.errors import SceneError, SimulationError
+from particles.errors import PrecisionWarning, SceneError, SimulationError
 from particles.forces import POINT_FORCE_LAYOUT, point_force_params
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
@@ -23,6 +24,10 @@ from particles.state import ParticleState
 #: Part of the device's global memory the particle state may take (the rest is for the
 #: renderer, the driver and other programs).
 MEMORY_FRACTION = 0.8
+#: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
+FLOAT32_SPACING = 1e-4
+#: ... and as a fraction of the largest initial displacement per step.
+FLOAT32_STEP_FRACTION = 1e-2
 #: A coordinate beyond this has exploded: its square overflows (float32) or nearly so.
 EXPLOSION_LIMIT = {4: 1e18, 8: 1e150}
 
@@ -89,6 +94,7 @@ class Simulation:
         for program in self.plan.programs:
             if program.when == "at start":
                 self._program(program.source)
+        self._warn_precision(init)
         self._upload_initial(init)
         for launch in self.plan.launches:
             if launch.per == "start" and (second_order_start or launch.kernel != "verlet_start"):
@@ -125,6 +131,33 @@ class Simulation:
                 f"{self.runtime.device_name}; expected at most about {max_n:,} particles.",
                 path=str(self.system.source), json_path=json_path, value=capacity,
                 expected=f"at most {max_n} particles",
+            )
+
+    def _warn_precision(self, init: InitialState) -> None:
+        """Warn where float32 cannot resolve the scene's motion near its coordinates.
+
+        That is where the float32 spacing there exceeds FLOAT32_SPACING, or exceeds
+        FLOAT32_STEP_FRACTION of the largest initial displacement per step (v * dt).
+        """
+        if self.plan.real_bytes != 4:
+            return
+        points = [init.position.reshape(-1, 3)]
+        points += [np.array([e.position]) for e in self.system.emitters]
+        points += [np.array([f.position]) for f in self.system.forces
+                   if f.kernel in ("gravity", "normal")]
+        far = max(float(np.abs(p).max(initial=0.0)) for p in points)
+        spacing = float(np.spacing(np.float32(far)))
+        speeds = [float(np.linalg.norm(init.velocity, axis=1).max(initial=0.0))]
+        speeds += [abs(e.initial_velocity) + e.initial_velocity_noise for e in self.system.emitters]
+        step = max(speeds) * self._timestep
+        if spacing > FLOAT32_SPACING or (step > 0 and spacing > FLOAT32_STEP_FRACTION * step):
+            warnings.warn(
+                f"{self.system.source or '<scene>'}: the scene reaches {far:.3g} from the "
+                f"origin, where float32 positions are {spacing:.2g} apart (steps move about "
+                f"{step:.2g}), so its motion is lost to rounding; recentre the scene near the "
+                f"origin or set "
+                f'"integration": {{"precision": "float64"}}.',
+                PrecisionWarning, stacklevel=3,
             )
 
     def _motion(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
@@ -291,6 +324,35 @@ class Simulation:
                 self._time += self._timestep
                 self._step_index += 1
             self.frame += 1
+
+    def reverse(self) -> None:
+        """Reverse time: negate every velocity (Verlet: make the next position the previous).
+
+        Running ``n`` steps, reversing and running ``n`` more returns a time-reversible
+        integrator (verlet, leapfrog) to its start up to round-off. Assumes the timestep
+        did not change in the last step.
+        """
+        s, q = self.state, self.runtime.queue
+        n = self.count
+        if not n:
+            return
+        if s.motion == "particle_vel":
+            vel = s.download("particle_vel", n)
+            vel[:, :3] *= -1
+            s.upload("particle_vel", vel)
+        else:
+            # Position Verlet runs backward from (x_N, x_{N+1}): its "previous" position
+            # in reversed time is the next one, x_{N+1} = 2 x_N - x_{N-1} + a(x_N) dt^2.
+            pos, prev = s.download("particle_pos", n), s.download("particle_prev_pos", n)
+            nxt = pos.astype(np.float64)
+            a = self._device_accel()
+            nxt[:, :3] = 2 * nxt[:, :3] - prev[:, :3] + a * self._timestep**2
+            if s.particle_fixed is not None:
+                fixed = s.download("particle_fixed", n).astype(bool)
+                nxt[fixed] = pos[fixed]
+            s.upload("particle_prev_pos", nxt.astype(self.real))
+        q.finish()
+        self._pairs_current = False
 
     def check(self) -> None:
         """Raise :class:`SimulationError` if a live particle is non-finite or has exploded."""

@@ -162,3 +162,28 @@ def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray,
                 expected="conservative forces",
             )
     return total
+
+
+# -- integrators, one step each, for a velocity state ------------------------------------
+
+
+def velocity_step(name: str, accel, x: np.ndarray, v: np.ndarray,
+                  dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step of ``euler``, ``symplectic-euler``, ``leapfrog`` or ``rk4`` for x'' = accel(x)."""
+    if name == "euler":
+        return x + v * dt, v + accel(x) * dt
+    if name == "symplectic-euler":
+        v1 = v + accel(x) * dt
+        return x + v1 * dt, v1
+    if name == "leapfrog":
+        v_half = v + accel(x) * (dt / 2)
+        x1 = x + v_half * dt
+        return x1, v_half + accel(x1) * (dt / 2)
+    if name == "rk4":
+        k1x, k1v = v, accel(x)
+        k2x, k2v = v + dt / 2 * k1v, accel(x + dt / 2 * k1x)
+        k3x, k3v = v + dt / 2 * k2v, accel(x + dt / 2 * k2x)
+        k4x, k4v = v + dt * k3v, accel(x + dt * k3x)
+        return (x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x),
+                v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+    raise ValueError(f"no velocity-state integrator {name!r}")
