@@ -127,3 +127,26 @@ def test_devices_lists_the_default():
     result = cli("devices")
     assert result.returncode == 0, result.stderr
     assert "*" in result.stdout
+
+
+def test_scene_too_big_for_the_device_is_refused_before_allocating(tmp_path):
+    scene = tmp_path / "huge.psys"
+    scene.write_text('{"initialParticles": {"count": 4000000000}}')
+    result = cli("run", str(scene), "--frames", "1", "-o", str(tmp_path / "out"))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "huge.psys: initialParticles.count" in result.stderr
+    assert "expected at most" in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_energy_log_is_csv(tmp_path):
+    log = tmp_path / "energy.csv"
+    result = cli("run", str(SYSTEMS / "orbits.psys"), "--frames", "5", "--no-output", "-q",
+                 "--energy-log", str(log))
+    assert result.returncode == 0, result.stderr
+    rows = [line.split(",") for line in log.read_text().splitlines()]
+    assert rows[0] == ["frame", "time", "kinetic", "potential", "total", "Lx", "Ly", "Lz"]
+    assert [int(r[0]) for r in rows[1:]] == [0, 1, 2, 3, 4, 5]
+    totals = np.array([float(r[4]) for r in rows[1:]])
+    assert np.isfinite(totals).all()
+    assert np.abs(totals / totals[0] - 1).max() < 1e-3  # Verlet, small steps: near-constant

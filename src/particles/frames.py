@@ -135,9 +135,8 @@ class _EnergyLog:
 
     def write(self, sim) -> None:
         e = sim.energy_terms()
-        lx, ly, lz = sim.angular_momentum()
-        self.file.write(f"{sim.frame},{sim.time!r},{e['kinetic']!r},{e['potential']!r},"
-                        f"{e['total']!r},{lx!r},{ly!r},{lz!r}\n")
+        values = [sim.time, e["kinetic"], e["potential"], e["total"], *sim.angular_momentum()]
+        self.file.write(",".join([str(sim.frame), *(repr(float(v)) for v in values)]) + "\n")
 
     def close(self) -> None:
         self.file.close()

@@ -24,12 +24,22 @@ from particles.state import ParticleState
 #: Part of the device's global memory the particle state may take (the rest is for the
 #: renderer, the driver and other programs).
 MEMORY_FRACTION = 0.8
+#: Host bytes per initial particle while it is generated (float64 position, velocity,
+#: mass and their device-precision copies).
+HOST_BYTES_PER_INITIAL_PARTICLE = 160
 #: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
 FLOAT32_SPACING = 1e-4
 #: ... and as a fraction of the largest initial displacement per step.
 FLOAT32_STEP_FRACTION = 1e-2
 #: A coordinate beyond this has exploded: its square overflows (float32) or nearly so.
 EXPLOSION_LIMIT = {4: 1e18, 8: 1e150}
+
+
+def _host_memory() -> float:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not POSIX: do not guess a limit
+        return float("inf")
 
 
 class Simulation:
@@ -66,10 +76,11 @@ class Simulation:
         self.bytes_down = 0
 
         initial_seq, emitter_seq = np.random.SeedSequence(self.seed).spawn(2)
-        init = initial_state(system.initial_particles, np.random.default_rng(initial_seq))
         self.emitters = EmitterManager(system.emitters, np.random.default_rng(emitter_seq),
-                                       len(init.mass))
+                                       system.initial_particles.total)
+        # Checked before anything is allocated, on the device or on the host.
         self._check_memory(self.emitters.slots.capacity)
+        init = initial_state(system.initial_particles, np.random.default_rng(initial_seq))
         self.state = ParticleState(self.runtime.context, self.runtime.queue, self.plan,
                                    self.emitters.slots.capacity)
         self.real = self.state.real
@@ -118,9 +129,14 @@ class Simulation:
         need = capacity * self.plan.bytes_per_particle
         device = self.runtime.device
         largest = capacity * 4 * self.plan.real_bytes
-        if need > MEMORY_FRACTION * device.global_mem_size or largest > device.max_mem_alloc_size:
+        # The initial particles are generated on the host in float64 first.
+        host_need = self.system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
+        host_limit = MEMORY_FRACTION * _host_memory()
+        if (need > MEMORY_FRACTION * device.global_mem_size
+                or largest > device.max_mem_alloc_size or host_need > host_limit):
             max_n = int(min(MEMORY_FRACTION * device.global_mem_size / self.plan.bytes_per_particle,
-                            device.max_mem_alloc_size / (4 * self.plan.real_bytes)))
+                            device.max_mem_alloc_size / (4 * self.plan.real_bytes),
+                            host_limit / HOST_BYTES_PER_INITIAL_PARTICLE))
             spec = self.system.initial_particles
             grow = capacity > spec.total + 2048
             json_path = "emitters" if grow else (
