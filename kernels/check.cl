@@ -11,7 +11,9 @@ __kernel void check_state(__global const real4 *particle_pos,
                           __global int *flags)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count || !PARTICLE_ALIVE(particle_death, gid, frame))
+    if (gid >= count)
+        return;
+    if (!PARTICLE_ALIVE(particle_death, gid, frame))
         return;
     const real4 p = particle_pos[gid];
     if (!(isfinite(p.x) && isfinite(p.y) && isfinite(p.z)))

@@ -19,7 +19,9 @@ __kernel void integrate(__global real4 *particle_pos,
                         const uint seed)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count || !PARTICLE_ALIVE(particle_death, gid, frame))
+    if (gid >= count)
+        return;
+    if (!PARTICLE_ALIVE(particle_death, gid, frame))
         return;
 #ifdef HAS_FIXED
     if (particle_fixed[gid])

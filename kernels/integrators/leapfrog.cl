@@ -23,7 +23,9 @@ __kernel void kick_drift(__global real4 *particle_pos,
                          const uint seed)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count || !PARTICLE_ALIVE(particle_death, gid, frame))
+    if (gid >= count)
+        return;
+    if (!PARTICLE_ALIVE(particle_death, gid, frame))
         return;
 #ifdef HAS_FIXED
     if (particle_fixed[gid])
@@ -51,7 +53,9 @@ __kernel void kick(__global real4 *particle_pos,
                    const uint seed)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count || !PARTICLE_ALIVE(particle_death, gid, frame))
+    if (gid >= count)
+        return;
+    if (!PARTICLE_ALIVE(particle_death, gid, frame))
         return;
 #ifdef HAS_FIXED
     if (particle_fixed[gid])

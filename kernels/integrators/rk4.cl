@@ -33,7 +33,9 @@ __kernel void rk4_stage(__global real4 *particle_pos,
                         const int stage)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count || !PARTICLE_ALIVE(particle_death, gid, frame))
+    if (gid >= count)
+        return;
+    if (!PARTICLE_ALIVE(particle_death, gid, frame))
         return;
     const real4 x = particle_pos[gid];
     const real4 v = particle_vel[gid];
