@@ -1,0 +1,70 @@
+"""Device choice: explicit spec, then PYOPENCL_CTX, then PoCL's CPU device, never Oclgrind."""
+
+from __future__ import annotations
+
+import pyopencl as cl
+import pytest
+
+from particles.errors import DeviceError
+from particles.runtime import device as devmod
+
+
+class FakePlatform:
+    def __init__(self, name):
+        self.name = name
+
+
+class FakeDevice:
+    def __init__(self, name, kind=cl.device_type.CPU):
+        self.name = name
+        self.type = kind
+
+
+ENTRIES = [
+    (0, 0, FakePlatform("Oclgrind"), FakeDevice("Oclgrind Simulator")),
+    (1, 0, FakePlatform("NVIDIA CUDA"), FakeDevice("NVIDIA H100", cl.device_type.GPU)),
+    (2, 0, FakePlatform("Portable Computing Language"), FakeDevice("pthread-Xeon")),
+]
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    monkeypatch.delenv("PYOPENCL_CTX", raising=False)
+    entries = list(ENTRIES)
+    monkeypatch.setattr(devmod, "all_devices", lambda: entries)
+    return entries
+
+
+def test_default_is_pocl_cpu(fake):
+    assert devmod.select_device().name == "pthread-Xeon"
+
+
+def test_default_skips_oclgrind_without_pocl(fake):
+    del fake[2]
+    assert devmod.select_device().name == "NVIDIA H100"
+
+
+def test_oclgrind_alone_is_never_chosen_silently(fake):
+    del fake[1:]
+    with pytest.raises(DeviceError, match="oclgrind"):
+        devmod.select_device()
+    assert devmod.select_device("oclgrind").name == "Oclgrind Simulator"
+
+
+def test_pyopencl_ctx_is_honoured(fake, monkeypatch):
+    monkeypatch.setenv("PYOPENCL_CTX", "1:0")
+    assert devmod.select_device().name == "NVIDIA H100"
+    monkeypatch.setenv("PYOPENCL_CTX", "0")
+    assert devmod.select_device().name == "Oclgrind Simulator"  # asked for explicitly
+
+
+def test_explicit_spec_beats_environment(fake, monkeypatch):
+    monkeypatch.setenv("PYOPENCL_CTX", "1:0")
+    assert devmod.select_device("pthread").name == "pthread-Xeon"
+    assert devmod.select_device("2:0").name == "pthread-Xeon"
+
+
+def test_unknown_spec_lists_devices(fake):
+    with pytest.raises(DeviceError) as info:
+        devmod.select_device("radeon")
+    assert "radeon" in str(info.value) and "1:0 NVIDIA H100" in str(info.value)
