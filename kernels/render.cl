@@ -1,0 +1,268 @@
+/* The paper's section 3.5 renderer: particles projected orthographically onto the xy
+ * plane (z ignored) into a greyscale image.
+ *
+ * Pixel (row r, column c) of a w x h image has its centre at
+ *     x = cx + (c + 0.5 - w/2) * s,   y = cy - (r + 0.5 - h/2) * s,   s = width / w,
+ * so row 0 is the top and +y is up. Every live particle at distance d < epsilon from a
+ * pixel centre adds exposure (RENDER_CLOUDY) or exposure * (epsilon - d) (RENDER_SMOOTH).
+ *
+ * Not pixels x particles: particles are first binned into TILE_SIZE x TILE_SIZE pixel
+ * tiles (bin_particles, counting then filling per-tile particle lists; the host scans the
+ * counts into offsets), then one work-group per tile sums over its own list only
+ * (gather). The cost is particles x tiles touched plus pixels x particles near them.
+ * The host may split the particles into chunks to bound the lists' memory.
+ *
+ * Determinism: the fill order of the tile lists depends on atomics, so the per-pixel
+ * sum is accumulated in 64-bit fixed point, where addition is associative and the
+ * result is the same whatever the order (and whatever the chunking by the host).
+ *   cloudy: the accumulator counts hits exactly; the host scales by exposure.
+ *   smooth: each hit adds round((epsilon - d) / epsilon * 2^30), a weight in [0, 1] in
+ *           units of 2^-30 (9.3e-10) of the largest possible contribution
+ *           exposure * epsilon, so at most 4.7e-10 of it is lost to rounding per hit;
+ *           the float32 weight itself is only good to 2^-24 relative. The host scales
+ *           by exposure * epsilon / 2^30. Normalising by epsilon (not by a fixed
+ *           absolute unit) keeps the resolution relative, so tiny epsilons or
+ *           exposures never round to zero. A pixel overflows only past 2^33
+ *           full-weight hits.
+ *
+ * Every view quantity (centre, pixel size, epsilon, sizes) is a kernel argument;
+ * compile-time options are RENDER_SMOOTH or RENDER_CLOUDY, TILE_SIZE, PIXEL_VEC and
+ * the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
+ */
+#include "common.h"
+
+/* The tile test in bin_particles and the distance test in gather must be compiled
+ * the same way every time; contraction into fused multiply-adds is a compiler choice. */
+#pragma OPENCL FP_CONTRACT OFF
+
+#ifndef TILE_SIZE
+#define TILE_SIZE 16
+#endif
+
+#if !defined(RENDER_SMOOTH) && !defined(RENDER_CLOUDY)
+#error "define RENDER_SMOOTH or RENDER_CLOUDY"
+#endif
+
+/* The fixed-point unit of one full-weight contribution: 2^30 for smooth (a weight in
+ * [0, 1] then converts to a 32-bit int exactly and cheaply, vectorised even without
+ * 64-bit conversions in the SIMD unit, before its 64-bit sum), 1 for cloudy (a hit
+ * counts 1, exactly). */
+#ifdef RENDER_SMOOTH
+#define FIXED_ONE R(1073741824.0)
+#else
+#define FIXED_ONE R(1)
+#endif
+
+/* One pass over particles [start, start + n): with fill == 0, count per tile the
+ * particles whose epsilon-disc may reach a pixel centre of the tile (tile_counts[tiles]
+ * also counts the live particles with a non-finite x or y, which are skipped); with
+ * fill != 0, append each such particle to its tiles' lists. A list entry is the
+ * particle's (x, y) relative to the view centre rather than its index: gather then
+ * streams its tile's entries in order instead of fetching positions scattered over
+ * the whole particle buffer, which is what limited it on CPUs (and costs GPUs
+ * uncoalesced reads); it is twice the memory of an index. Both passes run
+ * this same code, so they find the same tiles; the fill still never writes past a
+ * tile's counted length.
+ *
+ * The disc test is done in pixel units: u, v are the particle's column and row
+ * coordinates (pixel centres at integers) and rad its radius in pixels, padded by half
+ * a pixel plus a relative 1e-5 so that rounding differences with gather's scene-unit
+ * test can only add a tile, never miss one (extra tiles cost work, not correctness:
+ * gather tests every pair exactly). */
+__kernel void bin_particles(__global const real4 *particle_pos,
+                            __global const int *particle_death,
+                            const int frame,
+                            const uint start,
+                            const uint n,
+                            const real cx,
+                            const real cy,
+                            const real inv_s,
+                            const real rad,
+                            const int w,
+                            const int h,
+                            const int tiles_x,
+                            const int tiles,
+                            const int fill,
+                            __global uint *tile_counts,
+                            __global uint *tile_cursor,
+                            __global const uint *tile_offsets,
+                            __global real *tile_list)
+{
+    const uint gid = get_global_id(0);
+    if (gid >= n)
+        return;
+    const uint i = start + gid;
+    if (!PARTICLE_ALIVE(particle_death, i, frame))
+        return;
+    const real4 p = particle_pos[i];
+    if (!isfinite(p.x) || !isfinite(p.y)) {
+        if (!fill)
+            atomic_inc(&tile_counts[tiles]);
+        return;
+    }
+    /* Relative to the view centre, as the lists store it. Far particles (1e30) may
+     * overflow to infinity here; the negated range test below rejects them (and NaN). */
+    const real rx = p.x - cx;
+    const real ry = p.y - cy;
+    const real u = rx * inv_s + ((real)w * R(0.5) - R(0.5));
+    const real v = -ry * inv_s + ((real)h * R(0.5) - R(0.5));
+    if (!(u + rad >= R(0) && u - rad <= (real)(w - 1) && v + rad >= R(0)
+          && v - rad <= (real)(h - 1)))
+        return;
+    /* Clamp in floating point before converting: the conversion of an out-of-range
+     * value to int is undefined. */
+    const int c0 = (int)fmax(ceil(u - rad), R(0));
+    const int c1 = (int)fmin(floor(u + rad), (real)(w - 1));
+    const int r0 = (int)fmax(ceil(v - rad), R(0));
+    const int r1 = (int)fmin(floor(v + rad), (real)(h - 1));
+    const real rad2 = rad * rad;
+    for (int ty = r0 / TILE_SIZE; ty <= r1 / TILE_SIZE; ++ty) {
+        /* Distance from the particle to the tile's pixel-centre rectangle. */
+        const real top = (real)(ty * TILE_SIZE);
+        const real bottom = (real)min(ty * TILE_SIZE + TILE_SIZE - 1, h - 1);
+        const real dy = fmax(fmax(top - v, v - bottom), R(0));
+        for (int tx = c0 / TILE_SIZE; tx <= c1 / TILE_SIZE; ++tx) {
+            const real left = (real)(tx * TILE_SIZE);
+            const real right = (real)min(tx * TILE_SIZE + TILE_SIZE - 1, w - 1);
+            const real dx = fmax(fmax(left - u, u - right), R(0));
+            if (dx * dx + dy * dy > rad2)
+                continue;
+            const int tile = ty * tiles_x + tx;
+            if (!fill) {
+                atomic_inc(&tile_counts[tile]);
+            } else {
+                const uint slot = atomic_inc(&tile_cursor[tile]);
+                if (slot < tile_counts[tile]) {
+                    const size_t at = 2 * ((size_t)tile_offsets[tile] + slot);
+                    tile_list[at] = rx;
+                    tile_list[at + 1] = ry;
+                }
+            }
+        }
+    }
+}
+
+/* PIXEL_VEC consecutive pixels of a row per work item, as one vector: CPU devices
+ * (PoCL) run explicit vectors as SIMD, several times faster than pixel loops they
+ * would have to vectorise themselves; GPUs take PIXEL_VEC 1 (plain scalars). The
+ * arithmetic per lane is the same expression either way, so the image is too. */
+#ifndef PIXEL_VEC
+#define PIXEL_VEC 1
+#endif
+#if TILE_SIZE % PIXEL_VEC != 0
+#error "TILE_SIZE must be a multiple of PIXEL_VEC"
+#endif
+
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#ifdef PRECISION_DOUBLE
+#define REAL_NAME double
+#else
+#define REAL_NAME float
+#endif
+
+#if PIXEL_VEC == 1
+typedef real vreal;
+typedef int vint;
+typedef long vlong;
+#define LANES R(0)
+#define PICK(mask, value) ((mask) ? (value) : R(0))
+#define convert_vint_rte convert_int_rte
+#define convert_vlong convert_long
+#define STORE_LANES(v, out) ((out)[0] = (v))
+#else
+typedef CAT(REAL_NAME, PIXEL_VEC) vreal;
+typedef CAT(int, PIXEL_VEC) vint;
+typedef CAT(long, PIXEL_VEC) vlong;
+#if PIXEL_VEC == 2
+#define LANES ((vreal)(0, 1))
+#elif PIXEL_VEC == 4
+#define LANES ((vreal)(0, 1, 2, 3))
+#elif PIXEL_VEC == 8
+#define LANES ((vreal)(0, 1, 2, 3, 4, 5, 6, 7))
+#elif PIXEL_VEC == 16
+#define LANES ((vreal)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#else
+#error "PIXEL_VEC must be 1, 2, 4, 8 or 16"
+#endif
+#define PICK(mask, value) select((vreal)R(0), (value), (mask))
+#define convert_vint_rte CAT(CAT(convert_int, PIXEL_VEC), _rte)
+#define convert_vlong CAT(convert_long, PIXEL_VEC)
+#define STORE_LANES(v, out) CAT(vstore, PIXEL_VEC)((v), 0, (out))
+#endif
+
+/* One work-group per tile, (TILE_SIZE / PIXEL_VEC) x TILE_SIZE work items, each
+ * summing the hits of its PIXEL_VEC pixels over the tile's list into the fixed-point
+ * accumulator (kept across the host's chunks; each pixel has one owner, so no
+ * atomics). Lanes beyond w or h compute but never write. */
+__kernel __attribute__((reqd_work_group_size(TILE_SIZE / PIXEL_VEC, TILE_SIZE, 1)))
+void gather(__global const uint *tile_counts,
+            __global const uint *tile_cursor,
+            __global const uint *tile_offsets,
+            __global const real *tile_list,
+            const real s,
+            const real epsilon,
+            const real inv_epsilon,
+            const int w,
+            const int h,
+            const int tiles_x,
+            __global long *accum)
+{
+    const int c0 = (int)get_group_id(0) * TILE_SIZE + (int)get_local_id(0) * PIXEL_VEC;
+    const int r = (int)get_global_id(1);
+    const int tile = (int)get_group_id(1) * tiles_x + (int)get_group_id(0);
+    __global const real *entry = tile_list + 2 * (size_t)tile_offsets[tile];
+    /* min() guards against a fill that found fewer entries than the count. */
+    const uint n = min(tile_counts[tile], tile_cursor[tile]);
+    /* The pixel centres relative to the view centre; the first and last lane again as
+     * scalars, computed by the same operations, for the segment test below. */
+    const real half_w = (real)w * R(0.5);
+    const vreal ox = (((vreal)((real)c0) + LANES) + R(0.5) - half_w) * s;
+    const real ox_first = ((real)c0 + R(0.5) - half_w) * s;
+    const real ox_last = ((real)(c0 + PIXEL_VEC - 1) + R(0.5) - half_w) * s;
+    const real oy = ((real)h * R(0.5) - (real)r - R(0.5)) * s;
+    const real eps2 = epsilon * epsilon;
+    vlong sum = (vlong)(0);
+    for (uint k = 0; k < n; ++k) {
+        const real rx = entry[2 * k];
+        const real dy = entry[2 * k + 1] - oy;
+        const real dy2 = dy * dy;
+        /* Skip a particle whose disc misses this row, or this work item's segment of
+         * it: exact (never skips a hit), since rounding is monotone, a lane's dx is at
+         * least the nearer end's and d2 >= dx * dx, dy2. */
+        if (!(dy2 < eps2) || !(rx - ox_last < epsilon) || !(ox_first - rx < epsilon))
+            continue;
+        const vreal dx = (vreal)(rx) - ox;
+        const vreal d2 = dx * dx + (vreal)(dy2);
+#ifdef RENDER_SMOOTH
+        /* With a correctly rounded sqrt, d2 < eps2 keeps epsilon - d >= 0; fmax keeps
+         * a device's merely faithful sqrt from making a hit negative. */
+        const vreal weight = PICK(
+            d2 < (vreal)(eps2), fmax((vreal)(epsilon) - sqrt(d2), (vreal)(R(0))) * inv_epsilon);
+#else
+        const vreal weight = PICK(d2 < (vreal)(eps2), (vreal)(R(1)));
+#endif
+        sum += convert_vlong(convert_vint_rte(weight * FIXED_ONE));
+    }
+    if (r >= h)
+        return;
+    long out[PIXEL_VEC];
+    STORE_LANES(sum, out);
+    const size_t row = (size_t)r * (size_t)w;
+    for (int j = 0; j < PIXEL_VEC; ++j)
+        if (c0 + j < w)
+            accum[row + (size_t)(c0 + j)] += out[j];
+}
+
+/* The fixed-point accumulator to float luminance, scale = exposure (cloudy) or
+ * exposure * epsilon / 2^30 (smooth), both set by the host. */
+__kernel void finish(__global const long *accum,
+                     const real scale,
+                     const uint pixels,
+                     __global float *image)
+{
+    const uint gid = get_global_id(0);
+    if (gid >= pixels)
+        return;
+    image[gid] = (float)((real)accum[gid] * scale);
+}

@@ -1,0 +1,1 @@
+"""Direct NumPy evaluations of the device kernels' formulas, for testing them."""

@@ -1,0 +1,56 @@
+"""The section 3.5 renderer evaluated directly: every pixel against every particle.
+
+No tiles, no fixed point, float64 throughout: obviously correct and slow, for
+checking :class:`particles.render.Renderer`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from particles.scene.model import Render
+
+#: Pixel x particle pairs evaluated at once (bounds the temporary arrays to ~70 MB).
+_PAIRS_PER_CHUNK = 2_000_000
+
+
+def pixel_centres(settings: Render) -> tuple[np.ndarray, np.ndarray]:
+    """Scene x of each column's centre and scene y of each row's centre (row 0 on top)."""
+    w, h = settings.resolution
+    s = settings.width / w
+    cx, cy = settings.center
+    xs = cx + (np.arange(w, dtype=np.float64) + 0.5 - w / 2) * s
+    ys = cy - (np.arange(h, dtype=np.float64) + 0.5 - h / 2) * s
+    return xs, ys
+
+
+def render_reference(xy: np.ndarray, settings: Render) -> np.ndarray:
+    """The float32 ``(h, w)`` luminance of particles ``xy`` (``(n, 2)`` or more columns;
+    only x and y are used), before clipping.
+
+    A particle at distance ``d < epsilon`` from a pixel centre adds ``exposure``
+    (``cloudy``) or ``exposure * (epsilon - d)`` (``smooth``). Particles with a
+    non-finite x or y are skipped, as the device renderer does.
+    """
+    pts = np.asarray(xy, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] < 2:
+        raise ValueError(f"xy must have shape (n, 2), got {pts.shape}")
+    pts = pts[:, :2]
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    w, h = settings.resolution
+    xs, ys = pixel_centres(settings)
+    px = np.broadcast_to(xs[None, :], (h, w)).reshape(-1)
+    py = np.broadcast_to(ys[:, None], (h, w)).reshape(-1)
+    eps = settings.epsilon
+    image = np.zeros(h * w, np.float64)
+    step = max(1, _PAIRS_PER_CHUNK // (h * w))
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e300 - x overflows to inf: fine
+        for i in range(0, len(pts), step):
+            chunk = pts[i : i + step]
+            d = np.hypot(chunk[:, 0, None] - px[None, :], chunk[:, 1, None] - py[None, :])
+            inside = d < eps
+            if settings.mode == "cloudy":
+                image += inside.sum(axis=0) * settings.exposure
+            else:
+                image += np.where(inside, settings.exposure * (eps - d), 0.0).sum(axis=0)
+    return image.reshape(h, w).astype(np.float32)
