@@ -3,35 +3,16 @@
  *     p_next = p + v * dt
  *     v_next = v + a(p) * dt
  */
-#include "forces.h"
-#pragma OPENCL FP_CONTRACT OFF
+#include "integrators/integrator.h"
 
-__kernel void integrate(__global real4 *particle_pos,
-                        __global real4 *particle_vel,
-                        __global const int *particle_death,
-                        __global const uchar *particle_fixed,
-                        __global const real4 *particle_pair_accel,
-                        __constant const real *force_params,
-                        const uint count,
-                        const int frame,
-                        const real dt,
-                        const uint step_index,
-                        const uint seed)
+__kernel void integrate(INTEGRATOR_ARGS)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count)
-        return;
-    if (!PARTICLE_ALIVE(particle_death, gid, frame))
-        return;
-#ifdef HAS_FIXED
-    if (particle_fixed[gid])
-        return;
-#endif
+    RETURN_UNLESS_MOVING(gid)
+    __global real4 *particle_vel = particle_motion;
     const real4 p = particle_pos[gid];
     const real4 v = particle_vel[gid];
-    const real4 a = total_accel(p, force_params, particle_pair_accel, gid, step_index, seed);
-    real4 p_next = p + v * dt;
-    p_next.w = p.w;
-    particle_pos[gid] = p_next;
+    const real4 a = ACCEL_AT(p, gid);
+    particle_pos[gid] = moved(p, v * dt);
     particle_vel[gid] = v + a * dt;
 }

@@ -12,20 +12,9 @@
  * (stage 0 evaluates at the state itself); particle_rk_dx / particle_rk_dv accumulate
  * the weighted sums. Noise, if any, uses one hash per step so all stages see one force.
  */
-#include "forces.h"
-#pragma OPENCL FP_CONTRACT OFF
+#include "integrators/integrator.h"
 
-__kernel void rk4_stage(__global real4 *particle_pos,
-                        __global real4 *particle_vel,
-                        __global const int *particle_death,
-                        __global const uchar *particle_fixed,
-                        __global const real4 *particle_pair_accel,
-                        __constant const real *force_params,
-                        const uint count,
-                        const int frame,
-                        const real dt,
-                        const uint step_index,
-                        const uint seed,
+__kernel void rk4_stage(INTEGRATOR_ARGS,
                         __global real4 *particle_stage_pos,
                         __global real4 *particle_stage_vel,
                         __global real4 *particle_rk_dx,
@@ -33,10 +22,8 @@ __kernel void rk4_stage(__global real4 *particle_pos,
                         const int stage)
 {
     const uint gid = get_global_id(0);
-    if (gid >= count)
-        return;
-    if (!PARTICLE_ALIVE(particle_death, gid, frame))
-        return;
+    RETURN_UNLESS_ALIVE(gid)
+    __global real4 *particle_vel = particle_motion;
     const real4 x = particle_pos[gid];
     const real4 v = particle_vel[gid];
 #ifdef HAS_FIXED
@@ -51,7 +38,7 @@ __kernel void rk4_stage(__global real4 *particle_pos,
 #endif
     const real4 xs = stage == 0 ? x : particle_stage_pos[gid];
     const real4 vs = stage == 0 ? v : particle_stage_vel[gid];
-    const real4 a = total_accel(xs, force_params, particle_pair_accel, gid, step_index, seed);
+    const real4 a = ACCEL_AT(xs, gid);
     if (stage == 0) {
         particle_rk_dx[gid] = vs;
         particle_rk_dv[gid] = a;
@@ -61,15 +48,11 @@ __kernel void rk4_stage(__global real4 *particle_pos,
     }
     if (stage < 3) {
         const real h = stage == 2 ? dt : dt * R(0.5);
-        real4 x_next = x + vs * h;
-        x_next.w = x.w;
-        particle_stage_pos[gid] = x_next;
+        particle_stage_pos[gid] = moved(x, vs * h);
         particle_stage_vel[gid] = v + a * h;
     } else {
         const real sixth = dt / R(6);
-        real4 x_next = x + (particle_rk_dx[gid] + vs) * sixth;
-        x_next.w = x.w;
-        particle_pos[gid] = x_next;
+        particle_pos[gid] = moved(x, (particle_rk_dx[gid] + vs) * sixth);
         particle_vel[gid] = v + (particle_rk_dv[gid] + a) * sixth;
     }
 }

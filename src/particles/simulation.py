@@ -310,14 +310,19 @@ class Simulation:
                       np.uint32(self.count), np.int32(self.frame), self.dt_prev)
         self._pairs_current = at == "pos"
 
+    def _integrator_args(self, frame: int) -> list:
+        """The arguments every integrator kernel starts with (INTEGRATOR_ARGS)."""
+        s = self.state
+        return [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
+                s.particle_pair_accel, self._force_params, np.uint32(self.count),
+                np.int32(frame), self.dt, np.uint32(self._step_index & 0xFFFFFFFF),
+                np.uint32(self.seed & 0xFFFFFFFF)]
+
     def _integrator_kernel(self, launch: Launch) -> None:
         s = self.state
-        args = [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
-                s.particle_pair_accel, self._force_params, np.uint32(self.count),
-                np.int32(self.frame), self.dt]
+        args = self._integrator_args(self.frame)
         if launch.kernel == "integrate" and self.integrator.motion == "previous":
             args.append(self.dt_prev)
-        args += [np.uint32(self._step_index & 0xFFFFFFFF), np.uint32(self.seed & 0xFFFFFFFF)]
         if launch.rk_stage is not None:
             args += [s.particle_stage_pos, s.particle_stage_vel, s.particle_rk_dx,
                      s.particle_rk_dv, np.int32(launch.rk_stage)]
@@ -435,6 +440,8 @@ class Simulation:
         prev = self._download("particle_prev_pos")[:, :3].astype(np.float64)
         dt_prev = float(self.dt_prev)
         v = (pos - prev) / dt_prev + self._device_accel() * (dt_prev / 2)
+        if self.state.particle_fixed is not None:
+            v[self._download("particle_fixed").astype(bool)] = 0.0
         return v[self._alive]
 
     def _device_accel(self) -> np.ndarray:
@@ -448,12 +455,8 @@ class Simulation:
         size = self.state.capacity * 4 * self.plan.real_bytes
         if self._scratch is None or self._scratch.size < size:
             self._scratch = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, size)
-        s = self.state
         self._enqueue("acceleration", self._kernel(self.integrator.source, "acceleration"), n,
-                      s.particle_pos, self._scratch, s.particle_death, s.particle_pair_accel,
-                      self._force_params, np.uint32(n), np.int32(self._shown_frame),
-                      np.uint32(self._step_index & 0xFFFFFFFF),
-                      np.uint32(self.seed & 0xFFFFFFFF))
+                      *self._integrator_args(self._shown_frame), self._scratch)
         a = np.empty((n, 4), dtype=self.real)
         cl.enqueue_copy(self.runtime.queue, a, self._scratch)
         self.bytes_down += a.nbytes
