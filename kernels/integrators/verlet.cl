@@ -19,8 +19,11 @@ __kernel void integrate(INTEGRATOR_ARGS, const real dt_prev)
     const real4 a = ACCEL_AT(p, gid);
     const real ratio = dt / dt_prev;
     const real h2 = dt * (dt + dt_prev) * R(0.5);
+    /* Summed left to right, as the paper's formula reads: (p + (p - q)) + a dt^2. */
+    real4 next = p + (p - q) * ratio + a * h2;
+    next.w = p.w;
     particle_prev_pos[gid] = p;
-    particle_pos[gid] = moved(p, (p - q) * ratio + a * h2);
+    particle_pos[gid] = next;
 }
 
 /* The start of a run from known velocities, second-order correct: the host uploads
