@@ -342,7 +342,7 @@ class Simulation:
                 for lc in per_substep:
                     self._dispatch(lc)
                 self.dt_prev = self.dt
-                self._time += self._timestep
+                self._time += float(self.dt)  # the step the device took, in its precision
                 self._step_index += 1
             self.frame += 1
 
