@@ -14,14 +14,45 @@
  *   + alignment  * (mean velocity of the others - v_i)
  * where velocities come from particle_motion: the previous positions, v = (p - p_prev)
  * / dt_prev, for position Verlet (VELOCITY_FROM_PREV), else the velocities themselves.
+ *
+ * Three ways to lay the same sum out, chosen per device by particles.tuning (same
+ * signature, same launch: one work item per slot, any work-group size, gid >= count
+ * guarded; dead slots contribute nothing; results differ only by rounding):
+ *   PAIR_VARIANT 0  one work item per particle, j read straight from global memory
+ *                   (the plain version: the reference for the other two).
+ *   PAIR_VARIANT 1  CPU: PAIR_VW particles i in the lanes of one vector (PAIR_I such
+ *                   vectors per work item), j read once per work item and broadcast,
+ *                   so the vector units do PAIR_VW * PAIR_I interactions per j. A
+ *                   work-group still covers get_local_size(0) slots: its first
+ *                   local_size / (PAIR_VW * PAIR_I) work items do the work and the
+ *                   rest return at once (cheap on a CPU device), so the launch is the
+ *                   same as every other kernel's.
+ *   PAIR_VARIANT 2  GPU: one particle per work item; the work-group stages PAIR_TILE
+ *                   j particles (position and mass) in local memory, then every work
+ *                   item sweeps the tile from there.
+ * Both fast variants evaluate the paper's law with one square root and one division
+ *     q = 1 / (d (d + 1)),   a_i += (r_ij q) (q d m_j)   (q = 0 at d = 0)
+ * (r q is dir / (d + 1) and q d m is m / (d + 1): each factor stays in range wherever
+ * the plain form's dir and m / (d + 1)^2 do) instead of the plain one's two
+ * divisions; PAIR_NATIVE (float builds only, set by tuning where it pays) evaluates
+ * it as (r native_rsqrt(d^2)) (m native_recip((d + 1)^2)), the d = 0 guard explicit.
+ * n-body and boids both work in every variant: boids' centroid and mean velocity sum
+ * over all live j (the same sum for every i) and drop i's own term afterwards; i's own
+ * separation term is 0.
  */
 #include "common.h"
+
+#ifndef PAIR_VARIANT
+#define PAIR_VARIANT 0
+#endif
 
 #ifdef VELOCITY_FROM_PREV
 #define VELOCITY(k, p) (((p) - particle_motion[k]) / dt_prev)
 #else
 #define VELOCITY(k, p) (particle_motion[k])
 #endif
+
+#if PAIR_VARIANT == 0
 
 __kernel void pair_forces(__global const real4 *particle_pos,
                           __global const real4 *particle_motion,
@@ -87,3 +118,320 @@ __kernel void pair_forces(__global const real4 *particle_pos,
     a.w = R(0);
     particle_pair_accel[gid] = a;
 }
+
+#else /* the fast variants share the per-pair law */
+
+#if defined(PAIR_NATIVE) && !defined(PRECISION_DOUBLE)
+#define PAIR_RSQRT(x) native_rsqrt(x)
+#define PAIR_RECIP(x) native_recip(x)
+#else
+#define PAIR_RSQRT(x) rsqrt(x)
+#define PAIR_RECIP(x) (R(1) / (x))
+#endif
+
+/* Adds the pair (rx, ry, rz), d2 = |r|^2, of mass m to (ax, ay, az); works on scalars
+ * and vectors alike (T: their type; SQRT: the square root to use). Never a NaN: d = 0
+ * contributes 0 and an overflowing d2 gives 0 as the exact law's limit (the native
+ * form clamps d2 at 1e36, d at 1e18, so that rsqrt(inf) = 0 never meets inf and
+ * (d + 1)^2 never overflows: beyond that the pull is below float32's range anyway). */
+#ifdef NBODY_PLUMMER
+#define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
+    do {                                                                                \
+        const T s2_ = (d2) + R(NBODY_EPS2);                                             \
+        const T w_ = (s2_ > R(0)) ? (m) / (s2_ * SQRT(s2_)) : (T)(R(0));                \
+        ax += (rx) * w_; ay += (ry) * w_; az += (rz) * w_;                              \
+    } while (0)
+#elif defined(PAIR_NATIVE) && !defined(PRECISION_DOUBLE)
+#define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
+    do {                                                                                \
+        const T d2c_ = ((d2) <= R(1e36)) ? (d2) : (T)(R(1e36));                        \
+        const T rinv_ = (d2c_ > R(0)) ? PAIR_RSQRT(d2c_) : (T)(R(0));                   \
+        const T d1_ = d2c_ * rinv_ + R(1);                                              \
+        const T w_ = (m) * PAIR_RECIP(d1_ * d1_);                                       \
+        ax += ((rx) * rinv_) * w_; ay += ((ry) * rinv_) * w_; az += ((rz) * rinv_) * w_; \
+    } while (0)
+#else
+#define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
+    do {                                                                                \
+        const T d_ = SQRT(d2);                                                          \
+        const T d1_ = d_ + R(1);                                                        \
+        const T q_ = ((d2) > R(0)) ? R(1) / (d_ * d1_) : (T)(R(0));                     \
+        const T w_ = (q_ > R(0)) ? (q_ * d_) * (m) : (T)(R(0));                         \
+        ax += ((rx) * q_) * w_; ay += ((ry) * q_) * w_; az += ((rz) * q_) * w_;         \
+    } while (0)
+#endif
+
+/* The acceleration of particle i from the sums over all live j (see the top). */
+inline real4 pair_result(real4 pi, real4 a_grav, real4 sum_p, real4 sum_v, real4 push,
+                         real4 vi, int alive_j, int i_alive)
+{
+    real4 a = (real4)(R(0));
+#ifdef HAS_NBODY
+    a += a_grav * (R(NBODY_STRENGTH) * R(GRAVITATIONAL_CONSTANT));
+#endif
+#ifdef HAS_BOIDS
+    const int others = alive_j - i_alive;
+    if (i_alive) {
+        sum_p -= pi;
+        sum_v -= vi;
+    }
+    if (others > 0) {
+        const real inv = R(1) / (real)others;
+        a += (sum_p * inv - pi) * R(BOIDS_COHESION);
+        a += (sum_v * inv - vi) * R(BOIDS_ALIGNMENT);
+    }
+    a += push * R(BOIDS_SEPARATION);
+#endif
+    a.w = R(0);
+    return a;
+}
+
+#endif
+
+#if PAIR_VARIANT == 1
+
+#ifndef PAIR_VW
+#define PAIR_VW 16
+#endif
+#ifndef PAIR_I
+#define PAIR_I 1
+#endif
+#define PAIR_LANES (PAIR_VW * PAIR_I)
+#define PAIR_CAT_(a, b) a##b
+#define PAIR_CAT(a, b) PAIR_CAT_(a, b)
+#ifdef PRECISION_DOUBLE
+typedef PAIR_CAT(double, PAIR_VW) realv;
+#else
+typedef PAIR_CAT(float, PAIR_VW) realv;
+#endif
+#define PAIR_UNROLL_ALL _Pragma("unroll")
+#define VLOADV PAIR_CAT(vload, PAIR_VW)
+#define VSTOREV PAIR_CAT(vstore, PAIR_VW)
+
+/* PARTICLES_SQRT_BUILTIN (a clang-based compiler): the vector square root as one compiler
+ * builtin per lane, which the compiler turns back into one vector instruction inline,
+ * where PoCL's library sqrt() is an out-of-line call that spills every live vector
+ * register around it in the innermost loop. Same IEEE result. */
+#ifdef PARTICLES_SQRT_BUILTIN
+#ifdef PRECISION_DOUBLE
+#define PAIR_S1(x, c) __builtin_sqrt((x).c)
+#else
+#define PAIR_S1(x, c) __builtin_sqrtf((x).c)
+#endif
+#if PAIR_VW == 16
+#define PAIR_VSQRT(x) ((realv)(PAIR_S1(x, s0), PAIR_S1(x, s1), PAIR_S1(x, s2), PAIR_S1(x, s3),   \
+                               PAIR_S1(x, s4), PAIR_S1(x, s5), PAIR_S1(x, s6), PAIR_S1(x, s7),   \
+                               PAIR_S1(x, s8), PAIR_S1(x, s9), PAIR_S1(x, sa), PAIR_S1(x, sb),   \
+                               PAIR_S1(x, sc), PAIR_S1(x, sd), PAIR_S1(x, se), PAIR_S1(x, sf)))
+#elif PAIR_VW == 8
+#define PAIR_VSQRT(x) ((realv)(PAIR_S1(x, s0), PAIR_S1(x, s1), PAIR_S1(x, s2), PAIR_S1(x, s3),   \
+                               PAIR_S1(x, s4), PAIR_S1(x, s5), PAIR_S1(x, s6), PAIR_S1(x, s7)))
+#elif PAIR_VW == 4
+#define PAIR_VSQRT(x) ((realv)(PAIR_S1(x, s0), PAIR_S1(x, s1), PAIR_S1(x, s2), PAIR_S1(x, s3)))
+#else
+#define PAIR_VSQRT(x) sqrt(x)
+#endif
+#else
+#define PAIR_VSQRT(x) sqrt(x)
+#endif
+
+__kernel void pair_forces(__global const real4 *particle_pos,
+                          __global const real4 *particle_motion,
+                          __global const real *particle_mass,
+                          __global const int *particle_death,
+                          __global real4 *particle_pair_accel,
+                          const uint count,
+                          const int frame,
+                          const real dt_prev)
+{
+    const uint lid = get_local_id(0);
+    const uint group_lo = get_global_id(0) - lid;
+    const uint group_hi = min(group_lo + (uint)get_local_size(0), count);
+    const uint i0 = group_lo + lid * PAIR_LANES;
+    if (i0 >= group_hi)
+        return;
+    real hx[PAIR_LANES], hy[PAIR_LANES], hz[PAIR_LANES];
+    for (int l = 0; l < PAIR_LANES; ++l) {
+        const uint i = i0 + l;
+        const real4 p = i < group_hi ? particle_pos[i] : (real4)(R(0));
+        hx[l] = p.x; hy[l] = p.y; hz[l] = p.z;
+    }
+    realv xi[PAIR_I], yi[PAIR_I], zi[PAIR_I];
+#ifdef HAS_NBODY
+    realv ax[PAIR_I], ay[PAIR_I], az[PAIR_I];
+#endif
+#ifdef HAS_BOIDS
+    realv px[PAIR_I], py[PAIR_I], pz[PAIR_I];
+    real4 sum_p = (real4)(R(0)), sum_v = (real4)(R(0));
+    int alive_j = 0;
+#endif
+    for (int k = 0; k < PAIR_I; ++k) {
+        xi[k] = VLOADV(k, hx); yi[k] = VLOADV(k, hy); zi[k] = VLOADV(k, hz);
+#ifdef HAS_NBODY
+        ax[k] = ay[k] = az[k] = (realv)(R(0));
+#endif
+#ifdef HAS_BOIDS
+        px[k] = py[k] = pz[k] = (realv)(R(0));
+#endif
+    }
+    for (uint j = 0; j < count; ++j) {
+        if (!PARTICLE_ALIVE(particle_death, j, frame))
+            continue;
+        const real4 pj = particle_pos[j];
+#ifdef HAS_NBODY
+        const real mj = particle_mass[j];
+#endif
+#ifdef HAS_BOIDS
+        sum_p += pj;
+        sum_v += VELOCITY(j, pj);
+        alive_j += 1;
+#endif
+        PAIR_UNROLL_ALL
+        for (int k = 0; k < PAIR_I; ++k) {
+            const realv rx = pj.x - xi[k], ry = pj.y - yi[k], rz = pj.z - zi[k];
+            const realv d2 = rx * rx + ry * ry + rz * rz;
+#ifdef HAS_NBODY
+            NBODY_PAIR(realv, PAIR_VSQRT, rx, ry, rz, d2, mj, ax[k], ay[k], az[k]);
+#endif
+#ifdef HAS_BOIDS
+            const realv zero = (realv)(R(0));
+            const realv rr = (realv)(R(BOIDS_RADIUS));
+            /* d < radius, compared squared (both sides non-negative). */
+            px[k] -= (d2 < rr * rr) ? rx : zero;
+            py[k] -= (d2 < rr * rr) ? ry : zero;
+            pz[k] -= (d2 < rr * rr) ? rz : zero;
+#endif
+        }
+    }
+#ifdef HAS_NBODY
+    real gx[PAIR_LANES], gy[PAIR_LANES], gz[PAIR_LANES];
+    for (int k = 0; k < PAIR_I; ++k) {
+        VSTOREV(ax[k], k, gx); VSTOREV(ay[k], k, gy); VSTOREV(az[k], k, gz);
+    }
+#endif
+#ifdef HAS_BOIDS
+    real qx[PAIR_LANES], qy[PAIR_LANES], qz[PAIR_LANES];
+    for (int k = 0; k < PAIR_I; ++k) {
+        VSTOREV(px[k], k, qx); VSTOREV(py[k], k, qy); VSTOREV(pz[k], k, qz);
+    }
+#endif
+    for (int l = 0; l < PAIR_LANES; ++l) {
+        const uint i = i0 + l;
+        if (i >= group_hi)
+            break;
+        const real4 pi = (real4)(hx[l], hy[l], hz[l], R(0));
+        real4 a_grav = (real4)(R(0)), push = (real4)(R(0)), vi = (real4)(R(0));
+        int alive_all = 0, i_alive = 0;
+#ifdef HAS_NBODY
+        a_grav = (real4)(gx[l], gy[l], gz[l], R(0));
+#endif
+#ifdef HAS_BOIDS
+        push = (real4)(qx[l], qy[l], qz[l], R(0));
+        vi = VELOCITY(i, particle_pos[i]);
+        alive_all = alive_j;
+        i_alive = PARTICLE_ALIVE(particle_death, i, frame) ? 1 : 0;
+        particle_pair_accel[i] = pair_result(pi, a_grav, sum_p, sum_v, push, vi, alive_all,
+                                             i_alive);
+#else
+        particle_pair_accel[i] = pair_result(pi, a_grav, push, push, push, vi, alive_all,
+                                             i_alive);
+#endif
+    }
+}
+
+#elif PAIR_VARIANT == 2
+
+#ifndef PAIR_TILE
+#define PAIR_TILE 128
+#endif
+#ifndef PAIR_UNROLL
+#define PAIR_UNROLL 8
+#endif
+#define PAIR_STR(x) #x
+#define PAIR_UNROLL_BY(n) _Pragma(PAIR_STR(unroll n))
+
+__kernel void pair_forces(__global const real4 *particle_pos,
+                          __global const real4 *particle_motion,
+                          __global const real *particle_mass,
+                          __global const int *particle_death,
+                          __global real4 *particle_pair_accel,
+                          const uint count,
+                          const int frame,
+                          const real dt_prev)
+{
+    /* x, y, z, mass; dead slots and the slots past count as (0, 0, 0, 0), which
+     * adds exactly nothing to the n-body sum (d = 0 there, or m = 0). */
+    __local real4 tile[PAIR_TILE];
+#ifdef HAS_BOIDS
+    __local real4 tile_v[PAIR_TILE]; /* velocity; w: 1 for a live particle, else 0 */
+#endif
+    const uint gid = get_global_id(0);
+    const uint lid = get_local_id(0);
+    const uint ls = get_local_size(0);
+    const real4 pi = gid < count ? particle_pos[gid] : (real4)(R(0));
+    real ax = R(0), ay = R(0), az = R(0);
+#ifdef HAS_BOIDS
+    real4 sum_p = (real4)(R(0)), sum_v = (real4)(R(0)), push = (real4)(R(0));
+    int alive_j = 0;
+#endif
+    for (uint base = 0; base < count; base += PAIR_TILE) {
+        for (uint t = lid; t < PAIR_TILE; t += ls) {
+            const uint j = base + t;
+            real4 e = (real4)(R(0));
+#ifdef HAS_BOIDS
+            real4 v = (real4)(R(0));
+#endif
+            if (j < count && PARTICLE_ALIVE(particle_death, j, frame)) {
+                const real4 pj = particle_pos[j];
+#ifdef HAS_NBODY
+                e = (real4)(pj.x, pj.y, pj.z, particle_mass[j]);
+#else
+                e = (real4)(pj.x, pj.y, pj.z, R(0));
+#endif
+#ifdef HAS_BOIDS
+                v = VELOCITY(j, pj);
+                v.w = R(1);
+#endif
+            }
+            tile[t] = e;
+#ifdef HAS_BOIDS
+            tile_v[t] = v;
+#endif
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+#ifdef HAS_BOIDS
+        const real rr = R(BOIDS_RADIUS) * R(BOIDS_RADIUS);
+#endif
+        PAIR_UNROLL_BY(PAIR_UNROLL)
+        for (uint t = 0; t < PAIR_TILE; ++t) {
+            const real4 e = tile[t];
+            const real rx = e.x - pi.x, ry = e.y - pi.y, rz = e.z - pi.z;
+            const real d2 = rx * rx + ry * ry + rz * rz;
+#ifdef HAS_NBODY
+            NBODY_PAIR(real, sqrt, rx, ry, rz, d2, e.w, ax, ay, az);
+#endif
+#ifdef HAS_BOIDS
+            const real4 v = tile_v[t];
+            sum_p += (real4)(e.x, e.y, e.z, R(0));
+            sum_v += (real4)(v.x, v.y, v.z, R(0));
+            alive_j += v.w > R(0) ? 1 : 0;
+            if (v.w > R(0) && d2 < rr)
+                push -= (real4)(rx, ry, rz, R(0));
+#endif
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+    if (gid >= count)
+        return;
+    const real4 a_grav = (real4)(ax, ay, az, R(0));
+#ifdef HAS_BOIDS
+    const int i_alive = PARTICLE_ALIVE(particle_death, gid, frame) ? 1 : 0;
+    particle_pair_accel[gid] = pair_result(pi, a_grav, sum_p, sum_v, push,
+                                           VELOCITY(gid, pi), alive_j, i_alive);
+#else
+    const real4 z = (real4)(R(0));
+    particle_pair_accel[gid] = pair_result(pi, a_grav, z, z, z, z, 0, 0);
+#endif
+}
+
+#endif

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 
@@ -51,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--overwrite", action="store_true",
                      help="replace frames an earlier run left in the output folder")
     run.add_argument("--seed", type=_seed, help="override the scene's seed")
+    run.add_argument("--energy-log", metavar="CSV",
+                     help="write energies and angular momentum after every frame to CSV")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     _add_device(run)
 
@@ -59,6 +62,12 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--json", action="store_true", help="print the plan as JSON")
 
     sub.add_parser("devices", help="list the OpenCL devices")
+
+    # Tools with many options define them in their own module (imported only to build
+    # their parser, so a module must stay import-light: no OpenCL at import time).
+    for name, help_text in TOOLS.items():
+        module = importlib.import_module(f"particles.{name}")
+        module.configure(sub.add_parser(name, help=help_text, description=help_text))
     return parser
 
 
@@ -71,7 +80,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     system = load(args.scene)
     out = None if args.no_output else Path(args.out or Path("out") / Path(args.scene).stem)
     sim = Simulation(system, device=args.device, seed=args.seed)
-    summary = sim.run(args.frames, out, progress=not args.quiet, overwrite=args.overwrite)
+    summary = sim.run(args.frames, out, progress=not args.quiet, overwrite=args.overwrite,
+                      energy_log=args.energy_log)
     print(f"{summary.line()} on {sim.device_name}")
     return 0
 
@@ -101,7 +111,19 @@ def _cmd_devices(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Subcommands living in their own module ``particles.<name>`` with configure()/main().
+TOOLS = {
+    "bench": "reproduce the paper's figure 7 on every OpenCL device, beside NumPy and C",
+    "accuracy": "measure what accuracy costs in time across integrators, steps and precisions",
+}
+
 COMMANDS = {"run": _cmd_run, "plan": _cmd_plan, "devices": _cmd_devices}
+
+
+def _command(name: str):
+    if name in COMMANDS:
+        return COMMANDS[name]
+    return importlib.import_module(f"particles.{name}").main
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -109,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from particles.errors import ParticlesError, SceneError
 
     try:
-        return COMMANDS[args.command](args)
+        return _command(args.command)(args)
     except SceneError as exc:
         print(f"particles-sim: error: {exc}", file=sys.stderr)
         return 2

@@ -20,6 +20,7 @@ import pyopencl as cl
 
 from particles.errors import DeviceError, KernelBuildError
 from particles.runtime.device import select_device
+from particles.tuning import tuned_defines
 
 Define = str | int | float | bool | None
 
@@ -85,8 +86,10 @@ class Runtime:
         return tuple(opts)
 
     def program(self, source: str, defines: Mapping[str, Define] | None = None) -> cl.Program:
-        """The built program for ``kernels/<source>`` with ``defines``; built at most once."""
-        options = self.options(defines or {})
+        """The built program for ``kernels/<source>`` with ``defines``; built at most once.
+
+        The device's layout choices (:mod:`particles.tuning`) are added to ``defines``."""
+        options = self.options(tuned_defines(self.device, source, defines or {}))
         key = (source, options)
         if key not in self._programs:
             path = kernel_dir() / source

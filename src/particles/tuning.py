@@ -1,0 +1,120 @@
+"""Per-device choices for kernels whose fastest layout differs between devices.
+
+Only ``kernels/pairwise.cl`` has such choices today (see the comment at its top): the
+same sum laid out for a CPU's vector units (``PAIR_VARIANT=1``: particles i in vector
+lanes) or for a GPU's local memory (``PAIR_VARIANT=2``: j tiles shared by a
+work-group). Every variant keeps the kernel's signature and the launch every other
+kernel uses (one work item per slot, the runtime's fixed work-group size), so the
+choice is a set of ``-D`` defines added when the program is built and nothing else;
+on PoCL every program also gets ``PARTICLES_SQRT_BUILTIN`` (see :func:`sqrt_builtin`);
+:meth:`particles.runtime.Runtime.program` asks :func:`tuned_defines` for them. The
+scene's plan (``particles-sim plan``) is device-independent and does not list them.
+
+A caller that passes ``PAIR_VARIANT`` itself (tests, ``particles-sim bench --sweep``)
+gets exactly what it asked for; the environment variable ``PARTICLES_PAIR_LAYOUT``
+(``NAME=VALUE`` or ``NAME`` items, comma-separated, e.g.
+``PAIR_VARIANT=2,PAIR_TILE=256,PAIR_NATIVE``) replaces the device's choice, for trying
+a layout on a whole run. The numbers behind each choice are in docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+Define = str | int | float | bool | None
+
+
+@dataclass(frozen=True)
+class PairLayout:
+    """How ``pair_forces`` is laid out on one device (see kernels/pairwise.cl)."""
+
+    variant: int
+    vector_width: int = 16  # variant 1: particles i per vector
+    vectors: int = 1  # variant 1: vectors of i per work item
+    tile: int = 128  # variant 2: j particles staged in local memory at a time
+    unroll: int = 8  # variant 2: inner-loop unrolling
+    native: bool = False  # float builds: native_rsqrt / native_recip
+    sqrt_builtin: bool = False  # clang-based compilers: inline sqrt (PARTICLES_SQRT_BUILTIN)
+
+    def defines(self) -> dict[str, Define]:
+        out: dict[str, Define] = {"PAIR_VARIANT": self.variant}
+        if self.variant == 1:
+            out["PAIR_VW"] = self.vector_width
+            out["PAIR_I"] = self.vectors
+        elif self.variant == 2:
+            out["PAIR_TILE"] = self.tile
+            out["PAIR_UNROLL"] = self.unroll
+        if self.native:
+            out["PAIR_NATIVE"] = True
+        if self.sqrt_builtin:
+            out["PARTICLES_SQRT_BUILTIN"] = True
+        return out
+
+
+def _is_pocl(device) -> bool:
+    return "portable computing language" in device.platform.name.lower()
+
+
+def _is_cpu(device) -> bool:
+    import pyopencl as cl
+
+    return bool(device.type & cl.device_type.CPU)
+
+
+def _is_nvidia(device) -> bool:
+    return "nvidia" in (device.platform.name + " " + device.vendor).lower()
+
+
+def pair_layout(device, double: bool) -> PairLayout:
+    """The layout of ``pair_forces`` for ``device`` (``double``: a float64 build)."""
+    if _is_cpu(device):
+        # 512-bit vectors of i (16 floats or 8 doubles), two per work item: the square
+        # root and the division (both on the divider) and about 17 other vector
+        # operations per pair bound the loop; two vectors per j broadcast gain ~4%
+        # (docs/benchmarks.md).
+        return PairLayout(variant=1, vector_width=8 if double else 16, vectors=2,
+                          sqrt_builtin=sqrt_builtin(device))
+    if _is_nvidia(device):
+        # Not yet measured on an NVIDIA card (docs/benchmarks.md): the textbook layout,
+        # one tile per work-group load, rsqrt and reciprocal in hardware for float.
+        return PairLayout(variant=2, tile=128, unroll=8, native=not double)
+    # Other GPUs and accelerators: the local-memory layout, IEEE arithmetic.
+    return PairLayout(variant=2, tile=128, unroll=8)
+
+
+def sqrt_builtin(device) -> bool:
+    """Whether kernels should take sqrt as the compiler's builtin (PARTICLES_SQRT_BUILTIN).
+
+    PoCL (clang) calls its library's sqrt() out of line, which keeps loops from being
+    vectorised and spills registers around each call; ``__builtin_sqrt`` is the same
+    IEEE square root, inline. Other compilers keep the OpenCL sqrt()."""
+    return _is_pocl(device) and _is_cpu(device)
+
+
+def tuned_defines(device, source: str, defines: Mapping[str, Define]) -> dict[str, Define]:
+    """``defines`` plus this device's choices for ``source``: the pair-force layout for
+    pairwise.cl (unless ``PAIR_VARIANT`` is given), the inline sqrt for every program."""
+    out = dict(defines)
+    if sqrt_builtin(device):
+        out.setdefault("PARTICLES_SQRT_BUILTIN", True)
+    if source == "pairwise.cl" and "PAIR_VARIANT" not in defines:
+        override = layout_from_env()
+        if override is not None:
+            return override | out
+        out = pair_layout(device, bool(defines.get("PRECISION_DOUBLE"))).defines() | out
+    return out
+
+
+def layout_from_env() -> dict[str, Define] | None:
+    """The defines in ``PARTICLES_PAIR_LAYOUT``, or None when it is unset or empty."""
+    text = os.environ.get("PARTICLES_PAIR_LAYOUT", "").strip()
+    if not text:
+        return None
+    out: dict[str, Define] = {}
+    for item in text.split(","):
+        name, _, value = item.strip().partition("=")
+        if name:
+            out[name] = int(value) if value.lstrip("-").isdigit() else (value or True)
+    return out

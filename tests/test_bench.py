@@ -1,0 +1,124 @@
+"""``particles-sim bench --quick``: the table has its rows and columns, ratios are finite.
+
+No timing is asserted anywhere (speed is measured, never tested); this checks that the
+tool runs end to end on the test device and that what it reports is well formed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from particles import bench
+from particles.cli import main as cli_main
+from particles.reference import physics as ref
+from particles.scene.model import GRAVITATIONAL_CONSTANT
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory, runtime):
+    out = tmp_path_factory.mktemp("bench")
+    argv = ["bench", "--quick", "--devices", _spec(runtime), "--csv", str(out / "bench.csv"),
+            "--out-md", str(out / "bench.md"), "--chart", str(out / "figure7.png")]
+    assert cli_main(argv) == 0
+    return out
+
+
+def _spec(runtime) -> str:
+    from particles.runtime.device import all_devices
+
+    for pi, di, _, device in all_devices():
+        if device == runtime.device:
+            return f"{pi}:{di}"
+    return runtime.device.name.strip()
+
+
+def test_table_has_every_scene_and_column(quick_run, capsys):
+    rows, machine = bench.read_csv(quick_run / "bench.csv")
+    lines = bench.table_rows(rows)
+    scenes = [line[0] for line in lines]
+    for scene in ("n-body", "simple-gravity", bench.GROWN, "two-forces", bench.RENDER):
+        assert scene in scenes, scene
+    assert all(len(line) == len(bench.TABLE_COLUMNS) for line in lines)
+    assert {"cpu", "os", "pyopencl", "devices"} <= set(machine)
+    kinds = {r.kind for r in rows}
+    assert {"opencl", "numpy", "copy", "render", "paper"} <= kinds
+    assert "c" in kinds  # a row even where no compiler exists (then with a message)
+
+
+def test_measurements_and_ratios_are_finite(quick_run):
+    rows, _ = bench.read_csv(quick_run / "bench.csv")
+    for r in rows:
+        if r.kind == "c" and r.fps is None:
+            assert "skipped" in r.note
+            continue
+        assert r.fps is not None and math.isfinite(r.fps) and r.fps > 0, r
+        if r.rate is not None:
+            assert math.isfinite(r.rate) and r.rate > 0, r
+    for line in bench.table_rows(rows):
+        for cell in (line[7], line[9]):  # vs NumPy, vs ceiling
+            if cell:
+                value = float(cell.rstrip("x").replace(",", ""))
+                assert math.isfinite(value) and value > 0, line
+    nbody = [line for line in bench.table_rows(rows) if line[0] == "n-body"]
+    assert nbody and nbody[0][7], "n-body has a NumPy ratio"
+    two = [line for line in bench.table_rows(rows) if line[0] == "two-forces"]
+    assert two and two[0][9], "two-forces has a copy-kernel ratio"
+
+
+def test_report_chart_and_redraw_from_csv(quick_run, tmp_path, capsys):
+    md = (quick_run / "bench.md").read_text()
+    assert "<!-- bench:results begin -->" in md and "| scene | device |" in md
+    chart = quick_run / "figure7.png"
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        assert not chart.exists()
+    else:
+        assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Redrawing from the CSV measures nothing and keeps the hand-written part of a report.
+    report = tmp_path / "report.md"
+    report.write_text("# Notes\n\nkept\n\n<!-- bench:results begin -->\nold\n"
+                      "<!-- bench:results end -->\n\ntail kept\n")
+    assert cli_main(["bench", "--from-csv", str(quick_run / "bench.csv"),
+                     "--out-md", str(report)]) == 0
+    text = report.read_text()
+    assert "kept" in text and "tail kept" in text and "old" not in text
+    assert re.search(r"\| n-body \| .* \| 1,024 \|", text)
+    assert "| n-body |" in capsys.readouterr().out
+
+
+def test_numpy_steps_match_the_reference():
+    rng = np.random.default_rng(3)
+    pos = rng.random((200, 3))
+    pos[1] = pos[0]  # a coincident pair contributes nothing
+    mass = rng.uniform(1e7, 5e7, 200)
+    want = ref.nbody_accel(pos, mass, 1.5)
+    got = bench.numpy_nbody_accel(pos, mass, 1.5 * GRAVITATIONAL_CONSTANT, 0, 200)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
+    part = bench.numpy_nbody_accel(pos, mass, 1.5 * GRAVITATIONAL_CONSTANT, 50, 90)
+    np.testing.assert_allclose(part, want[50:90], rtol=1e-10, atol=1e-12 * np.abs(want).max())
+
+
+def test_bad_arguments_are_one_line_errors(capsys):
+    assert cli_main(["bench", "--quick", "--frames", "0"]) == 2
+    assert "--frames" in capsys.readouterr().err
+
+
+def test_c_reference_obeys_the_papers_law(tmp_path):
+    """The C/OpenMP loop computes what physics.nbody_accel does (coincident pair: 0)."""
+    exe, why = bench.build_c()
+    if exe is None:
+        pytest.skip(why)
+    import subprocess
+
+    out = subprocess.run([str(exe), "300", "1", "7", "dump"], capture_output=True, text=True,
+                         check=True).stdout
+    data = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
+    pos, mass, got = data[:, :3], data[:, 3], data[:, 4:]
+    assert (pos[0] == pos[1]).all() and np.isfinite(got).all()
+    want = ref.nbody_accel(pos, mass)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-4 * np.abs(want).max())
