@@ -52,16 +52,16 @@
 #define VELOCITY(k, p) (particle_motion[k])
 #endif
 
+/* Every layout below takes the same arguments, in the order the host passes them. */
+#define PAIR_FORCES_ARGS                                                          \
+    __global const real4 *particle_pos, __global const real4 *particle_motion,   \
+    __global const real *particle_mass, __global const int *particle_death,      \
+    __global real4 *particle_pair_accel, const uint count, const int frame,      \
+    const real dt_prev
+
 #if PAIR_VARIANT == 0
 
-__kernel void pair_forces(__global const real4 *particle_pos,
-                          __global const real4 *particle_motion,
-                          __global const real *particle_mass,
-                          __global const int *particle_death,
-                          __global real4 *particle_pair_accel,
-                          const uint count,
-                          const int frame,
-                          const real dt_prev)
+__kernel void pair_forces(PAIR_FORCES_ARGS)
 {
     const uint gid = get_global_id(0);
     if (gid >= count)
@@ -235,14 +235,7 @@ typedef PAIR_CAT(float, PAIR_VW) realv;
 #define PAIR_VSQRT(x) sqrt(x)
 #endif
 
-__kernel void pair_forces(__global const real4 *particle_pos,
-                          __global const real4 *particle_motion,
-                          __global const real *particle_mass,
-                          __global const int *particle_death,
-                          __global real4 *particle_pair_accel,
-                          const uint count,
-                          const int frame,
-                          const real dt_prev)
+__kernel void pair_forces(PAIR_FORCES_ARGS)
 {
     const uint lid = get_local_id(0);
     const uint group_lo = get_global_id(0) - lid;
@@ -350,14 +343,7 @@ __kernel void pair_forces(__global const real4 *particle_pos,
 #define PAIR_STR(x) #x
 #define PAIR_UNROLL_BY(n) _Pragma(PAIR_STR(unroll n))
 
-__kernel void pair_forces(__global const real4 *particle_pos,
-                          __global const real4 *particle_motion,
-                          __global const real *particle_mass,
-                          __global const int *particle_death,
-                          __global real4 *particle_pair_accel,
-                          const uint count,
-                          const int frame,
-                          const real dt_prev)
+__kernel void pair_forces(PAIR_FORCES_ARGS)
 {
     /* x, y, z, mass; dead slots and the slots past count as (0, 0, 0, 0), which
      * adds exactly nothing to the n-body sum (d = 0 there, or m = 0). */

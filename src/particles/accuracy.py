@@ -601,14 +601,9 @@ def environment(device: str | Runtime | None = None) -> dict[str, str]:
     import pyopencl as cl
 
     runtime = _open_runtime(device)
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from particles.machine import cpu_model
+
+    cpu = cpu_model()
     dev = runtime.device
     return {
         "cpu": cpu,

@@ -217,16 +217,10 @@ def machine_info() -> dict[str, str]:
     import numpy as np
     import pyopencl as cl
 
+    from particles.machine import cpu_model
     from particles.runtime.device import describe_devices
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     platforms = sorted({f"{p.name.strip()} {p.version.strip()}" for p in cl.get_platforms()})
     return {
         "cpu": f"{cpu}, {os.cpu_count()} logical cores",
