@@ -82,6 +82,7 @@ def run_frames(sim, frames: int, out: Path | None, *, progress: bool = False,
     first, last = sim.frame + 1, sim.frame + frames
     if out is not None:
         prepare_output(out, first, last, overwrite)
+        sim.build_output_programs()  # compile before the clock: the summary times frames
     log = _EnergyLog(energy_log) if energy_log is not None else None
     bar = _progress_bar(frames) if progress else None
     pending: deque[Future] = deque()

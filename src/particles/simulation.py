@@ -503,6 +503,11 @@ class Simulation:
                                       self.plan.source_defines("render.cl"))
         return self._renderer
 
+    def build_output_programs(self) -> None:
+        """Build the check and render programs now rather than at the first written frame."""
+        self._kernel("check.cl", "check_state")
+        _ = self.renderer
+
     def render(self) -> np.ndarray:
         """The current frame as (h, w) float32 luminance, before clipping.
 
