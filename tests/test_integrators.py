@@ -404,3 +404,13 @@ def test_same_seed_same_frames(runtime, kernel):
         runs.append((sim.positions, sim.render()))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_float64_on_a_device_without_fp64_is_a_clear_error(runtime, monkeypatch):
+    from particles.errors import SceneError
+    from particles.runtime import Runtime
+
+    monkeypatch.setattr(Runtime, "has_fp64", property(lambda self: False))
+    system = kepler(0.0, "verlet", 100)  # float64
+    with pytest.raises(SceneError, match="integration.precision: float64 is not supported"):
+        Simulation(system, runtime=runtime)
