@@ -412,5 +412,5 @@ def test_float64_on_a_device_without_fp64_is_a_clear_error(runtime, monkeypatch)
 
     monkeypatch.setattr(Runtime, "has_fp64", property(lambda self: False))
     system = kepler(0.0, "verlet", 100)  # float64
-    with pytest.raises(SceneError, match="integration.precision: float64 is not supported"):
+    with pytest.raises(SceneError, match=r"integration\.precision: float64 is not supported"):
         Simulation(system, runtime=runtime)
