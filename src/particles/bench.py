@@ -370,6 +370,14 @@ def run_fps(sim, frames: int, repeats: int, out: Path | None, budget_s: float,
     return _median(fps)
 
 
+def png_fps(sim, frames: int, size: Sizes, no_png: bool) -> float | None:
+    """Frames/s of one timed run writing PNG frames into a throw-away folder (None: skipped)."""
+    if no_png:
+        return None
+    with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
+        return run_fps(sim, frames, 1, Path(tmp), size.budget_s)
+
+
 def bench_nbody(runtime, system, n: int, size: Sizes, no_png: bool, with_c: bool,
                 with_numpy: bool, quick: bool) -> list[Row]:
     from particles.simulation import Simulation
@@ -385,10 +393,7 @@ def bench_nbody(runtime, system, n: int, size: Sizes, no_png: bool, with_c: bool
             numpy_ref.time_frame()
 
     fps = run_fps(sim, size.frames["n-body"], size.repeats, None, size.budget_s, between)
-    fps_png = None
-    if not no_png:
-        with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
-            fps_png = run_fps(sim, size.png_frames["n-body"], 1, Path(tmp), size.budget_s)
+    fps_png = png_fps(sim, size.png_frames["n-body"], size, no_png)
     ips = fps * n * n * system.integration.substeps
     note = ""
     peak = fp32_peak(runtime.device)
@@ -425,12 +430,8 @@ def bench_simple_gravity(runtime, system, size: Sizes, no_png: bool) -> list[Row
         fps.append(frames / summary.seconds)
         n_end = sim.live_count
     up_start = (sim.bytes_up - up0) / frames
-    fps_png = None
-    if not no_png:
-        sim = Simulation(system, runtime=runtime)
-        with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
-            fps_png = run_fps(sim, size.png_frames["simple-gravity"], 1, Path(tmp),
-                              size.budget_s)
+    fps_png = None if no_png else png_fps(Simulation(system, runtime=runtime),
+                                          size.png_frames["simple-gravity"], size, no_png)
     start = Row("simple-gravity", "opencl", runtime.device_name, n_end, _median(fps), fps_png,
                 note=f"frames 1-{frames + 1} from an empty scene")
     # After growth: simulate growth_frames frames (output off), then time a window.
@@ -441,10 +442,7 @@ def bench_simple_gravity(runtime, system, size: Sizes, no_png: bool) -> list[Row
     up0, f0 = sim.bytes_up, sim.frame
     fps_grown = run_fps(sim, size.frames[GROWN], size.repeats, None, size.budget_s)
     up_per_frame = (sim.bytes_up - up0) / (sim.frame - f0)
-    fps_grown_png = None
-    if not no_png:
-        with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
-            fps_grown_png = run_fps(sim, size.png_frames[GROWN], 1, Path(tmp), size.budget_s)
+    fps_grown_png = png_fps(sim, size.png_frames[GROWN], size, no_png)
     grown = Row(GROWN, "opencl", runtime.device_name, sim.live_count, fps_grown, fps_grown_png,
                 note=f"after {size.growth_frames:,} frames ({growth_s:.1f} s, "
                      f"{size.growth_frames / growth_s:.0f} fps on average); "
@@ -471,10 +469,7 @@ def bench_two_forces(runtime, system, size: Sizes, no_png: bool,
             numpy_ref.time_frame()
 
     fps = run_fps(sim, size.frames["two-forces"], size.repeats, None, size.budget_s, between)
-    fps_png = None
-    if not no_png:
-        with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
-            fps_png = run_fps(sim, size.png_frames["two-forces"], 1, Path(tmp), size.budget_s)
+    fps_png = png_fps(sim, size.png_frames["two-forces"], size, no_png)
     name = runtime.device_name
     rows = [Row("two-forces", "opencl", name, n, fps, fps_png, fps * step_bytes,
                 f"{step_bytes / n:.0f} B a particle a step")]
