@@ -251,13 +251,13 @@ class Simulation:
             self.launch_counts[launch_name] += 1
 
     def _dispatch(self, launch: Launch) -> None:
+        """Run one start, frame or substep launch of the plan (written-frame launches,
+        check_state, run through :meth:`check` from :meth:`render`)."""
         if launch.kernel == "spawn":
             self._spawn()
         elif launch.kernel == "pair_forces":
             if not (launch.cached and self._pairs_current):
                 self._pair_forces(launch.pair_at or "pos")
-        elif launch.kernel == "check_state":
-            self.check()
         else:
             self._integrator_kernel(launch)
 
