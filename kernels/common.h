@@ -38,16 +38,6 @@ inline real4 unit_or_zero(real4 v, real d)
     return d > R(0) ? v * (R(1) / d) : (real4)(R(0));
 }
 
-/* x ** n for a small non-negative integer n known at compile time: the compiler
- * unrolls this into multiplications, far cheaper than pow() on CPU devices. */
-inline real ipow(real x, int n)
-{
-    real r = R(1);
-    for (int k = 0; k < n; ++k)
-        r *= x;
-    return r;
-}
-
 /* A counter-based hash (a 32-bit avalanche mix): the same (seed, particle, step, k)
  * always gives the same number, whatever the device's scheduling. */
 inline uint hash_u32(uint x)
@@ -56,13 +46,6 @@ inline uint hash_u32(uint x)
     x ^= x >> 15; x *= 0x846ca68bU;
     x ^= x >> 16;
     return x;
-}
-
-/* Uniform in [-1, 1). */
-inline real hash_signed_unit(uint seed, uint particle, uint step, uint k)
-{
-    uint h = hash_u32(seed ^ hash_u32(particle ^ hash_u32(step ^ hash_u32(k))));
-    return R(h >> 8) * R(1.0 / 8388608.0) - R(1);
 }
 
 #endif

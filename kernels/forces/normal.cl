@@ -11,44 +11,33 @@
  * outside the range: one square root and one division per force (the unit vector and
  * the falloff share the division; |r s| <= 1, so it overflows no sooner than the
  * original's), since this runs once per particle per force and is most of a
- * memory-bound step's arithmetic. With PARTICLES_SQRT_BUILTIN (set by
- * particles.tuning for clang-based CPU compilers) the square root is the compiler's
- * inline instruction instead of a library call; the result is the same IEEE sqrt.
+ * memory-bound step's arithmetic. Lanes outside the range divide 1 by 1, not by their
+ * d (which may be 0), and are then set to 0: selects, not branches, so that the loop
+ * over forces stays straight-line in every lane.
  */
 #define NORMAL_STRIDE 8
 
-#ifdef PARTICLES_SQRT_BUILTIN
-#ifdef PRECISION_DOUBLE
-#define NORMAL_SQRT(x) __builtin_sqrt(x)
-#else
-#define NORMAL_SQRT(x) __builtin_sqrtf(x)
-#endif
-#else
-#define NORMAL_SQRT(x) sqrt(x)
-#endif
-
 /* (d + 1)^n for the compile-time exponent, unrolled here (a loop the compiler keeps
  * would serialise the multiplications of every particle). */
-inline real normal_falloff(real x, __constant const real *f)
+inline lane normal_falloff(lane x, __constant const real *f)
 {
 #ifdef NORMAL_FALLOFF_POW
-    real r = R(1);
+    lane r = (lane)(R(1));
 #pragma unroll
     for (int k = 0; k < NORMAL_FALLOFF_POW; ++k)
         r *= x;
     return r;
 #else
-    return powr(x, f[4]);
+    return powr(x, (lane)(f[4]));
 #endif
 }
 
-inline real4 normal_accel(real4 p, __constant const real *f)
+inline pvec normal_accel(pvec p, __constant const real *f)
 {
-    const real rx = p.x - f[0], ry = p.y - f[1], rz = p.z - f[2];
-    const real d = NORMAL_SQRT(rx * rx + ry * ry + rz * rz);
-    const real den = d * normal_falloff(d + R(1), f);
-    /* Selects, not branches: no early exit keeps the loop over forces straight-line. */
-    const int inside = d >= f[5] && d <= f[6] && d > R(0);
-    const real s = inside ? R(1) / den : R(0);
-    return (real4)(rx * s, ry * s, rz * s, R(0)) * f[3];
+    const lane rx = p.x - f[0], ry = p.y - f[1], rz = p.z - f[2];
+    const lane d = LANE_SQRT(rx * rx + ry * ry + rz * rz);
+    const lane den = d * normal_falloff(d + R(1), f);
+    const lane_mask inside = LANE_MASK((d >= f[5]) & (d <= f[6]) & (d > R(0)));
+    const lane s = LANE_SELECT((lane)(R(0)), R(1) / LANE_SELECT((lane)(R(1)), den, inside), inside);
+    return pscale(pvec_of(rx * s, ry * s, rz * s, (lane)(R(0))), f[3]);
 }

@@ -8,16 +8,19 @@
  */
 #define WIND_STRIDE 8
 
-inline real4 wind_accel(real4 p, __constant const real *f)
+inline pvec wind_accel(pvec p, __constant const real *f)
 {
-    real4 v = (real4)(f[0], f[1], f[2], R(0));
-    real d = length(v - (real4)(p.x, p.y, p.z, R(0)));
-    if (d < f[5] || d > f[6])
-        return (real4)(R(0));
+    const lane dx = f[0] - p.x, dy = f[1] - p.y, dz = f[2] - p.z;
+    const lane d = LANE_SQRT(dx * dx + dy * dy + dz * dz);
 #ifdef WIND_FALLOFF_POW
-    real scale = R(1) / ipow(d + R(1), WIND_FALLOFF_POW);
+    lane fall = (lane)(R(1));
+#pragma unroll
+    for (int k = 0; k < WIND_FALLOFF_POW; ++k)
+        fall *= d + R(1);
 #else
-    real scale = R(1) / powr(d + R(1), f[4]);
+    const lane fall = powr(d + R(1), (lane)(f[4]));
 #endif
-    return v * (f[3] * scale);
+    /* d + 1 >= 1, so the division is safe; lanes outside the range get 0. */
+    const lane scale = LANE_SELECT((lane)(R(0)), f[3] / fall, LANE_MASK((d >= f[5]) & (d <= f[6])));
+    return pvec_of(scale * f[0], scale * f[1], scale * f[2], (lane)(R(0)));
 }

@@ -7,12 +7,11 @@
 
 __kernel void integrate(INTEGRATOR_ARGS)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_MOVING(gid)
+    LANE_GROUP(moving)
     __global real4 *particle_vel = particle_motion;
-    const real4 p = particle_pos[gid];
-    const real4 v = particle_vel[gid];
-    const real4 a = ACCEL_AT(p, gid);
-    particle_pos[gid] = moved(p, v * dt);
-    particle_vel[gid] = v + a * dt;
+    const pvec p = pload(particle_pos, base);
+    const pvec v = pload(particle_vel, base);
+    const pvec a = ACCEL_AT(p);
+    pstore_where(particle_pos, base, moving, pmoved(p, pscale(v, dt)), p);
+    pstore_where(particle_vel, base, moving, padd(v, pscale(a, dt)), v);
 }

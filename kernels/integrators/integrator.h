@@ -3,6 +3,13 @@
  *
  * particle_motion is the second half of the state: the previous position for position
  * Verlet, the velocity for every other integrator.
+ *
+ * Each work item integrates LANES consecutive particles (lanes.h; the host launches
+ * ceil(count / LANES) work items). LANE_GROUP opens a kernel: it leaves work items
+ * past the count, and defines base (the first slot), idx (each lane's slot), alive
+ * (lanes below the count whose particle lives) and moving (alive and not fixed).
+ * Stores then go through pstore_where(..., moving, ...), so masked lanes keep their
+ * slots' values bit for bit.
  */
 #ifndef PARTICLES_INTEGRATOR_H
 #define PARTICLES_INTEGRATOR_H
@@ -19,32 +26,40 @@
     const uint count, const int frame, const real dt, const uint step_index,        \
     const uint seed
 
-/* Leave the kernel for slots past the count and for dead particles. */
-#define RETURN_UNLESS_ALIVE(gid)                          \
-    if ((gid) >= count)                                   \
-        return;                                           \
-    if (!PARTICLE_ALIVE(particle_death, (gid), frame))    \
-        return;
-
-/* ... and for fixed particles, which never move. */
-#ifdef HAS_FIXED
-#define RETURN_UNLESS_MOVING(gid) \
-    RETURN_UNLESS_ALIVE(gid)      \
-    if (particle_fixed[gid])      \
-        return;
-#else
-#define RETURN_UNLESS_MOVING(gid) RETURN_UNLESS_ALIVE(gid)
-#endif
-
-/* The acceleration at position p of particle gid, from every force of the scene. */
-#define ACCEL_AT(p, gid) total_accel((p), force_params, particle_pair_accel, (gid), step_index, seed)
-
-/* The new position keeps w (unused, 0) as it was. */
-inline real4 moved(real4 p, real4 delta)
+/* Lanes below the count holding a live particle. */
+inline lane_mask lanes_alive(lane_uint idx, uint count, uint base,
+                             __global const int *particle_death, int frame)
 {
-    real4 q = p + delta;
-    q.w = p.w;
-    return q;
+#ifdef HAS_LIFETIME
+    const lane_int death = LANE_LOAD_INT(particle_death, base);
+    return LANE_MASK((idx < count) & ((death < 0) | (frame < death)));
+#else
+    return LANE_MASK(idx < count);
+#endif
 }
+
+/* ... of which those not fixed in place. */
+inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *particle_fixed)
+{
+#ifdef HAS_FIXED
+    return alive & LANE_MASK(LANE_LOAD_UCHAR(particle_fixed, base) == 0);
+#else
+    return alive;
+#endif
+}
+
+/* Opens a kernel (see the top); returns early when no lane has anything to do. */
+#define LANE_GROUP(which)                                                        \
+    const uint base = get_global_id(0) * LANES;                                  \
+    if (base >= count)                                                           \
+        return;                                                                  \
+    const lane_uint idx = base + LANE_IOTA;                                      \
+    const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame); \
+    const lane_mask moving = lanes_moving(alive, base, particle_fixed);          \
+    if (!LANE_ANY(which))                                                        \
+        return;
+
+/* The acceleration at positions p of this work item's particles, from every force. */
+#define ACCEL_AT(p) total_accel((p), force_params, particle_pair_accel, base, idx, step_index, seed)
 
 #endif

@@ -11,19 +11,20 @@
 
 __kernel void kick_drift(INTEGRATOR_ARGS)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_MOVING(gid)
+    LANE_GROUP(moving)
     __global real4 *particle_vel = particle_motion;
-    const real4 p = particle_pos[gid];
-    const real4 v_half = particle_vel[gid] + ACCEL_AT(p, gid) * (dt * R(0.5));
-    particle_pos[gid] = moved(p, v_half * dt);
-    particle_vel[gid] = v_half;
+    const pvec p = pload(particle_pos, base);
+    const pvec v = pload(particle_vel, base);
+    const pvec v_half = padd(v, pscale(ACCEL_AT(p), dt * R(0.5)));
+    pstore_where(particle_pos, base, moving, pmoved(p, pscale(v_half, dt)), p);
+    pstore_where(particle_vel, base, moving, v_half, v);
 }
 
 __kernel void kick(INTEGRATOR_ARGS)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_MOVING(gid)
+    LANE_GROUP(moving)
     __global real4 *particle_vel = particle_motion;
-    particle_vel[gid] = particle_vel[gid] + ACCEL_AT(particle_pos[gid], gid) * (dt * R(0.5));
+    const pvec v = pload(particle_vel, base);
+    const pvec a = ACCEL_AT(pload(particle_pos, base));
+    pstore_where(particle_vel, base, moving, padd(v, pscale(a, dt * R(0.5))), v);
 }

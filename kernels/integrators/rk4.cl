@@ -21,38 +21,35 @@ __kernel void rk4_stage(INTEGRATOR_ARGS,
                         __global real4 *particle_rk_dv,
                         const int stage)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_ALIVE(gid)
+    LANE_GROUP(alive)
     __global real4 *particle_vel = particle_motion;
-    const real4 x = particle_pos[gid];
-    const real4 v = particle_vel[gid];
-#ifdef HAS_FIXED
-    if (particle_fixed[gid]) {
-        /* Fixed particles still pull on the others at every stage. */
-        if (stage < 3) {
-            particle_stage_pos[gid] = x;
-            particle_stage_vel[gid] = v;
-        }
-        return;
-    }
-#endif
-    const real4 xs = stage == 0 ? x : particle_stage_pos[gid];
-    const real4 vs = stage == 0 ? v : particle_stage_vel[gid];
-    const real4 a = ACCEL_AT(xs, gid);
+    const pvec x = pload(particle_pos, base);
+    const pvec v = pload(particle_vel, base);
+    const pvec old_xs = pload(particle_stage_pos, base);
+    const pvec old_vs = pload(particle_stage_vel, base);
+    const pvec xs = stage == 0 ? x : old_xs;
+    const pvec vs = stage == 0 ? v : old_vs;
+    const pvec a = ACCEL_AT(xs);
+    const pvec dx = pload(particle_rk_dx, base);
+    const pvec dv = pload(particle_rk_dv, base);
     if (stage == 0) {
-        particle_rk_dx[gid] = vs;
-        particle_rk_dv[gid] = a;
+        pstore_where(particle_rk_dx, base, moving, vs, dx);
+        pstore_where(particle_rk_dv, base, moving, a, dv);
     } else if (stage < 3) {
-        particle_rk_dx[gid] += vs * R(2);
-        particle_rk_dv[gid] += a * R(2);
+        pstore_where(particle_rk_dx, base, moving, padd(dx, pscale(vs, R(2))), dx);
+        pstore_where(particle_rk_dv, base, moving, padd(dv, pscale(a, R(2))), dv);
     }
     if (stage < 3) {
         const real h = stage == 2 ? dt : dt * R(0.5);
-        particle_stage_pos[gid] = moved(x, vs * h);
-        particle_stage_vel[gid] = v + a * h;
+        /* Fixed particles still pull on the others at every stage: their stage point
+         * is the state itself. */
+        const pvec next_xs = pselect(x, pmoved(x, pscale(vs, h)), moving);
+        const pvec next_vs = pselect(v, padd(v, pscale(a, h)), moving);
+        pstore_where(particle_stage_pos, base, alive, next_xs, old_xs);
+        pstore_where(particle_stage_vel, base, alive, next_vs, old_vs);
     } else {
         const real sixth = dt / R(6);
-        particle_pos[gid] = moved(x, (particle_rk_dx[gid] + vs) * sixth);
-        particle_vel[gid] = v + (particle_rk_dv[gid] + a) * sixth;
+        pstore_where(particle_pos, base, moving, pmoved(x, pscale(padd(dx, vs), sixth)), x);
+        pstore_where(particle_vel, base, moving, padd(v, pscale(padd(dv, a), sixth)), v);
     }
 }

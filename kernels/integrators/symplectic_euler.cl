@@ -8,11 +8,11 @@
 
 __kernel void integrate(INTEGRATOR_ARGS)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_MOVING(gid)
+    LANE_GROUP(moving)
     __global real4 *particle_vel = particle_motion;
-    const real4 p = particle_pos[gid];
-    const real4 v_next = particle_vel[gid] + ACCEL_AT(p, gid) * dt;
-    particle_pos[gid] = moved(p, v_next * dt);
-    particle_vel[gid] = v_next;
+    const pvec p = pload(particle_pos, base);
+    const pvec v = pload(particle_vel, base);
+    const pvec v_next = padd(v, pscale(ACCEL_AT(p), dt));
+    pstore_where(particle_pos, base, moving, pmoved(p, pscale(v_next, dt)), p);
+    pstore_where(particle_vel, base, moving, v_next, v);
 }

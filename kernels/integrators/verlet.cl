@@ -11,19 +11,18 @@
 
 __kernel void integrate(INTEGRATOR_ARGS, const real dt_prev)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_MOVING(gid)
+    LANE_GROUP(moving)
     __global real4 *particle_prev_pos = particle_motion;
-    const real4 p = particle_pos[gid];
-    const real4 q = particle_prev_pos[gid];
-    const real4 a = ACCEL_AT(p, gid);
+    const pvec p = pload(particle_pos, base);
+    const pvec q = pload(particle_prev_pos, base);
+    const pvec a = ACCEL_AT(p);
     const real ratio = dt / dt_prev;
     const real h2 = dt * (dt + dt_prev) * R(0.5);
     /* Summed left to right, as the paper's formula reads: (p + (p - q)) + a dt^2. */
-    real4 next = p + (p - q) * ratio + a * h2;
+    pvec next = padd(padd(p, pscale(psub(p, q), ratio)), pscale(a, h2));
     next.w = p.w;
-    particle_prev_pos[gid] = p;
-    particle_pos[gid] = next;
+    pstore_where(particle_prev_pos, base, moving, p, q);
+    pstore_where(particle_pos, base, moving, next, p);
 }
 
 /* The start of a run from known velocities, second-order correct: the host uploads
@@ -32,22 +31,21 @@ __kernel void integrate(INTEGRATOR_ARGS, const real dt_prev)
  * first order globally). */
 __kernel void verlet_start(INTEGRATOR_ARGS)
 {
-    const uint gid = get_global_id(0);
-    RETURN_UNLESS_MOVING(gid)
+    LANE_GROUP(moving)
     __global real4 *particle_prev_pos = particle_motion;
-    particle_prev_pos[gid] = moved(particle_prev_pos[gid],
-                                   ACCEL_AT(particle_pos[gid], gid) * (dt * dt * R(0.5)));
+    const pvec q = pload(particle_prev_pos, base);
+    const pvec a = ACCEL_AT(pload(particle_pos, base));
+    pstore_where(particle_prev_pos, base, moving, pmoved(q, pscale(a, dt * dt * R(0.5))), q);
 }
 
-/* a(p) of every live particle into particle_accel, for the velocity estimate
- * v = (p - p_prev) / dt_prev + a * dt_prev / 2 (second order: what velocity Verlet
- * carries); never launched by the frame loop, only when velocities are asked for. */
+/* a(p) of every live particle into particle_accel, 0 for the others below the count,
+ * for the velocity estimate v = (p - p_prev) / dt_prev + a * dt_prev / 2 (second order:
+ * what velocity Verlet carries); never launched by the frame loop, only when
+ * velocities are asked for. */
 __kernel void acceleration(INTEGRATOR_ARGS, __global real4 *particle_accel)
 {
-    const uint gid = get_global_id(0);
-    if (gid >= count)
-        return;
-    particle_accel[gid] = PARTICLE_ALIVE(particle_death, gid, frame)
-        ? ACCEL_AT(particle_pos[gid], gid)
-        : (real4)(R(0));
+    LANE_GROUP(LANE_MASK(idx < count))
+    const pvec a = pselect(pzero(), ACCEL_AT(pload(particle_pos, base)), alive);
+    pstore_where(particle_accel, base, LANE_MASK(idx < count), a,
+                 pload(particle_accel, base));
 }

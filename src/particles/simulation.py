@@ -91,6 +91,7 @@ class Simulation:
                                        cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                                        hostbuf=params)
         self._renderer = None
+        self._lanes: int | None = None
         self._staging_capacity = 0
         self._staging_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
         self._scratch: cl.Buffer | None = None
@@ -118,6 +119,15 @@ class Simulation:
             self._programs[source] = self.runtime.program(source,
                                                           self.plan.source_defines(source))
         return self._programs[source]
+
+    def _integrator_items(self) -> int:
+        """Work items of an integrator launch: one per LANES slots in use (kernels/lanes.h;
+        the device's choice, see particles.tuning)."""
+        if self._lanes is None:
+            source = self.integrator.source
+            tuned = self.runtime.tuned(source, self.plan.source_defines(source))
+            self._lanes = int(tuned["LANES"])
+        return -(-self.count // self._lanes)
 
     def _kernel(self, source: str, name: str) -> cl.Kernel:
         key = (source, name)
@@ -326,8 +336,8 @@ class Simulation:
         if launch.rk_stage is not None:
             args += [s.particle_stage_pos, s.particle_stage_vel, s.particle_rk_dx,
                      s.particle_rk_dv, np.int32(launch.rk_stage)]
-        self._enqueue(launch.kernel, self._kernel(launch.source, launch.kernel), self.count,
-                      *args)
+        self._enqueue(launch.kernel, self._kernel(launch.source, launch.kernel),
+                      self._integrator_items(), *args)
         if launch.kernel != "kick":  # only leapfrog's closing kick leaves positions alone
             self._pairs_current = False
 
@@ -455,8 +465,9 @@ class Simulation:
         size = self.state.capacity * 4 * self.plan.real_bytes
         if self._scratch is None or self._scratch.size < size:
             self._scratch = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, size)
-        self._enqueue("acceleration", self._kernel(self.integrator.source, "acceleration"), n,
-                      *self._integrator_args(self._shown_frame), self._scratch)
+        self._enqueue("acceleration", self._kernel(self.integrator.source, "acceleration"),
+                      self._integrator_items(), *self._integrator_args(self._shown_frame),
+                      self._scratch)
         a = np.empty((n, 4), dtype=self.real)
         cl.enqueue_copy(self.runtime.queue, a, self._scratch)
         self.bytes_down += a.nbytes

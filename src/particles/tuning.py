@@ -1,14 +1,19 @@
 """Per-device choices for kernels whose fastest layout differs between devices.
 
-Only ``kernels/pairwise.cl`` has such choices today (see the comment at its top): the
-same sum laid out for a CPU's vector units (``PAIR_VARIANT=1``: particles i in vector
-lanes) or for a GPU's local memory (``PAIR_VARIANT=2``: j tiles shared by a
-work-group). Every variant keeps the kernel's signature and the launch every other
-kernel uses (one work item per slot, the runtime's fixed work-group size), so the
-choice is a set of ``-D`` defines added when the program is built and nothing else;
-on PoCL every program also gets ``PARTICLES_SQRT_BUILTIN`` (see :func:`sqrt_builtin`);
-:meth:`particles.runtime.Runtime.program` asks :func:`tuned_defines` for them. The
-scene's plan (``particles-sim plan``) is device-independent and does not list them.
+Two kinds of kernel have such choices. The integrators (``kernels/integrators/``)
+take ``LANES`` particles per work item (:func:`integrator_lanes`, kernels/lanes.h): a
+vector of them on CPUs, one on GPUs; the environment variable ``PARTICLES_LANES``
+overrides it, and the host launches ``ceil(count / LANES)`` work items; the results
+are the same bits whatever the width (tests/test_integrator_lanes.py).
+``kernels/pairwise.cl`` (see the comment at its top) has the same sum laid out for a
+CPU's vector units (``PAIR_VARIANT=1``: particles i in vector lanes) or for a GPU's
+local memory (``PAIR_VARIANT=2``: j tiles shared by a work-group); every variant keeps
+the kernel's signature and its launch (one work item per slot, the runtime's fixed
+work-group size). Either choice is a set of ``-D`` defines added when the program is
+built and nothing else; on PoCL every program also gets ``PARTICLES_SQRT_BUILTIN``
+(see :func:`sqrt_builtin`). :meth:`particles.runtime.Runtime.program` asks
+:func:`tuned_defines` for them. The scene's plan (``particles-sim plan``) is
+device-independent and does not list them.
 
 A caller that passes ``PAIR_VARIANT`` itself (tests, ``particles-sim bench --sweep``)
 gets exactly what it asked for; the environment variable ``PARTICLES_PAIR_LAYOUT``
@@ -84,6 +89,17 @@ def pair_layout(device, double: bool) -> PairLayout:
     return PairLayout(variant=2, tile=128, unroll=8)
 
 
+def integrator_lanes(device, double: bool) -> int:
+    """Particles per work item of the integrator kernels (``LANES``, kernels/lanes.h).
+
+    CPUs: one vector of particles per work item, each lane one particle, which is what
+    lets PoCL use the vector unit on the real4-per-particle state (docs/benchmarks.md
+    has the measurements). GPUs vectorise across work items themselves: one each."""
+    if _is_cpu(device):
+        return 8 if double else 16
+    return 1
+
+
 def sqrt_builtin(device) -> bool:
     """Whether kernels should take sqrt as the compiler's builtin (PARTICLES_SQRT_BUILTIN).
 
@@ -99,6 +115,10 @@ def tuned_defines(device, source: str, defines: Mapping[str, Define]) -> dict[st
     out = dict(defines)
     if sqrt_builtin(device):
         out.setdefault("PARTICLES_SQRT_BUILTIN", True)
+    if source.startswith("integrators/") and "LANES" not in defines:
+        lanes = os.environ.get("PARTICLES_LANES", "").strip()
+        out["LANES"] = (int(lanes) if lanes else
+                        integrator_lanes(device, bool(defines.get("PRECISION_DOUBLE"))))
     if source == "pairwise.cl" and "PAIR_VARIANT" not in defines:
         override = layout_from_env()
         if override is not None:

@@ -85,11 +85,16 @@ class Runtime:
         opts += [format_define(k, v) for k, v in sorted(defines.items()) if v is not False]
         return tuple(opts)
 
+    def tuned(self, source: str, defines: Mapping[str, Define] | None = None) -> dict[str, Define]:
+        """``defines`` plus this device's layout choices for ``source``: what
+        :meth:`program` builds it with."""
+        return tuned_defines(self.device, source, defines or {})
+
     def program(self, source: str, defines: Mapping[str, Define] | None = None) -> cl.Program:
         """The built program for ``kernels/<source>`` with ``defines``; built at most once.
 
         The device's layout choices (:mod:`particles.tuning`) are added to ``defines``."""
-        options = self.options(tuned_defines(self.device, source, defines or {}))
+        options = self.options(self.tuned(source, defines))
         key = (source, options)
         if key not in self._programs:
             path = kernel_dir() / source
