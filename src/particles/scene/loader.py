@@ -718,6 +718,8 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
     kwargs: dict[str, Any] = _kwargs(block, {"epsilon": "epsilon", "exposure": "exposure"})
     if "mode" in block:
         kwargs["mode"] = block["mode"]
+    if "method" in block:
+        kwargs["method"] = block["method"]
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))
     render = Render(**kwargs)

@@ -25,6 +25,10 @@ INTEGRATORS = ("verlet", "euler", "symplectic-euler", "leapfrog", "rk4")
 PRECISIONS = ("float32", "float64")
 #: Render modes of the paper's section 3.5.
 RENDER_MODES = ("smooth", "cloudy")
+#: Render methods: ``exact`` (tile-binned, every pixel-particle pair), ``splat`` (grid
+#: deposit and FFT convolution, approximate), ``auto`` (splat where its error is
+#: negligible for 8-bit output, else exact; see :mod:`particles.render_splat`).
+RENDER_METHODS = ("auto", "exact", "splat")
 
 Vec3 = tuple[float, float, float]
 
@@ -172,6 +176,7 @@ class Render:
     resolution: tuple[int, int] = (512, 512)  # (width, height) in pixels
     center: tuple[float, float] = (0.0, 0.25)
     width: float = 3.5  # scene units across the image
+    method: str = "auto"
 
     @property
     def pixel_size(self) -> float:
