@@ -47,9 +47,11 @@ def seed() -> int:
 
 
 def settings(mode: str = "smooth", **kw) -> Render:
+    # The exact renderer, explicitly: these tests compare it with the reference to
+    # rounding (auto would choose it for these small discs anyway).
     base = dict(
         mode=mode, epsilon=0.13, exposure=0.7, resolution=(37, 23), center=(0.11, -0.07),
-        width=1.9,
+        width=1.9, method="exact",
     )
     base.update(kw)
     return Render(**base)

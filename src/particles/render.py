@@ -20,6 +20,11 @@ The lists are bounded (64 MiB by default). When a frame's particles touch more t
 slots than that, they are rendered in chunks of consecutive particles, each chunk
 adding into the same device accumulator; fixed-point addition being associative, a
 chunked frame is bit for bit the unchunked one.
+
+That is ``render.method`` ``exact``. With ``splat`` (or ``auto`` choosing it for wide
+smooth discs) :class:`Renderer` hands the frame to
+:class:`particles.render_splat.SplatRenderer` instead: an approximate, deterministic
+grid deposit and FFT convolution whose cost does not grow with the disc's area.
 """
 
 from __future__ import annotations
@@ -32,8 +37,9 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import DeviceError, SceneError
+from particles.render_splat import SplatRenderer, choose_method
 from particles.runtime.programs import Define, Runtime
-from particles.scene.model import RENDER_MODES, Render
+from particles.scene.model import RENDER_METHODS, RENDER_MODES, Render
 
 #: Default bound on the per-tile lists: 64 MiB (8M float32 (x, y) entries).
 DEFAULT_LIST_BUDGET_BYTES = 64 * 2**20
@@ -83,6 +89,13 @@ def _check_settings(settings: Render) -> None:
             value=settings.mode,
             expected=" or ".join(RENDER_MODES),
         )
+    if settings.method not in RENDER_METHODS:
+        raise SceneError(
+            f"unknown render method {settings.method!r}",
+            json_path="render.method",
+            value=settings.method,
+            expected=" or ".join(RENDER_METHODS),
+        )
     if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
         raise SceneError(
             f"render resolution must be two positive integers, got {settings.resolution!r}",
@@ -118,6 +131,9 @@ class Renderer:
     slower); ``tile_size`` forces a tile edge (else the largest the device runs) and
     ``pixel_vector`` the pixels per gather work item (else 16 on CPUs, 1 elsewhere);
     neither changes the image, bit for bit.
+    ``method`` is ``exact`` or ``splat`` (``settings.method``, or what ``auto`` chose:
+    :func:`particles.render_splat.choose_method`), ``method_reason`` says why; a splat
+    renderer has none of the exact renderer's tile attributes.
     """
 
     def __init__(
@@ -155,6 +171,15 @@ class Renderer:
                     expected=f"a value representable in {self.real.name}",
                 )
         self.pixels = self.width * self.height
+        self._upload: cl.Buffer | None = None
+        self._upload_bytes = 0
+        self.chunks_last_frame = 0
+        # exact or splat, and why (settings.method, or auto's choice: see render_splat).
+        self.method, self.method_reason = choose_method(settings)
+        self._splat: SplatRenderer | None = None
+        if self.method == "splat":
+            self._splat = SplatRenderer(runtime, settings, self.defines, self.real)
+            return
         self._kernel_cache: dict[bool, dict[str, cl.Kernel]] = {}
         self.tile_size, self.pixel_vector = self._choose_layout(tile_size, pixel_vector)
         self.tiles_x = -(-self.width // self.tile_size)
@@ -180,8 +205,6 @@ class Renderer:
         self._offsets = cl.Buffer(ctx, mf.READ_ONLY, self.tiles * _INDEX.itemsize)
         self._list: cl.Buffer | None = None
         self._list_entries = 0
-        self._upload: cl.Buffer | None = None
-        self._upload_bytes = 0
         # Particles per chunk that last fitted the budget; carried between frames so a
         # steady scene does not re-count an oversized first chunk every frame.
         self._chunk_hint: int | None = None
@@ -325,6 +348,9 @@ class Renderer:
             return RenderResult(np.zeros((self.height, self.width), np.float32), 0)
         if count >= 2**32:
             raise ValueError(f"at most 2**32 - 1 particle slots can be rendered, got {count}")
+        if self._splat is not None:
+            image, nonfinite = self._splat.render(pos, count, death, frame, lifetime)
+            return RenderResult(image, nonfinite)
         queue = self.runtime.queue
         kernels = self._kernels(lifetime)
         st = self.settings

@@ -1,0 +1,247 @@
+"""The approximate "splat" renderer: grid deposit on the device, FFT convolution on the host.
+
+The exact renderer (``kernels/render.cl``) costs particles x disc area; this one costs
+particles (a bilinear deposit each, ``kernels/render_splat.cl``) plus two FFTs of a grid
+about the image's size, whatever the disc's radius. Its method and error bound are in
+the comment at the top of ``kernels/render_splat.cl``; in short, on a grid of spacing
+``h = k`` pixels a smooth particle's contribution is off by at most ``0.25 h``
+(``k == 1``) or ``0.75 h`` (``k > 1``) times ``exposure`` (measured worst cases over
+random sub-cell positions; the proven bound is ``h / sqrt(2)`` per interpolation),
+i.e. ``0.25 / R`` of one particle's peak ``exposure * epsilon`` for a disc of ``R``
+pixels' radius. Cloudy discs have hard edges, which no grid resolves: a pixel near an
+edge can be off by a whole ``exposure`` per particle.
+
+``auto`` therefore takes the splat only for smooth discs of at least
+:data:`AUTO_MIN_RADIUS_PX` pixels, where its worst case is below 1/256 of a particle's
+peak (one grey level when a lone particle's peak is exposed to white; overlapping
+particles' errors largely cancel, see docs/benchmarks.md), and picks ``k`` so that the
+bound stays there (:func:`grid_step`).
+
+Deterministic: the deposit sums integers (bit for bit the same in any order), and the
+rest is the same host arithmetic on the same grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pyopencl as cl
+
+from particles.runtime.programs import Define, Runtime
+from particles.scene.model import Render
+
+#: ``auto`` renders smooth discs of at least this radius in pixels by splat: with a grid
+#: step of one pixel the measured worst error is 0.25 pixel * exposure, 1/256 of a lone
+#: particle's peak at 64 pixels.
+AUTO_MIN_RADIUS_PX = 64.0
+#: Grid steps coarser than a pixel need the bilinear interpolation to pixels, which
+#: triples the worst error (0.75 h): a step of k pixels keeps the same 1/256 bound
+#: from a radius of 192 k pixels on.
+PIXELS_PER_COARSE_STEP = 192.0
+
+#: A particle's four deposit weights sum to exactly 2^30 (SUB^2 in render_splat.cl).
+DEPOSIT_ONE = 2.0**30
+
+#: Values below this fraction of (total deposited weight x the kernel's peak) are FFT
+#: roundoff (~1e-16 of that times a few log2 N), not light: they are set to zero so
+#: that pixels out of every particle's reach stay exactly 0, as in the exact renderer.
+_ROUNDOFF = 1e-13
+
+_LAUNCH_MULTIPLE = 64
+
+
+def radius_pixels(settings: Render) -> float:
+    return settings.epsilon / settings.pixel_size
+
+
+def choose_method(settings: Render) -> tuple[str, str]:
+    """The method a renderer with ``settings`` uses (``exact`` or ``splat``), and why."""
+    if settings.method == "exact":
+        return "exact", "render.method is exact"
+    if settings.method == "splat":
+        return "splat", "render.method is splat"
+    radius = radius_pixels(settings)
+    if settings.mode == "cloudy":
+        return "exact", (
+            "auto: cloudy discs have hard edges, where the splat can be off by a whole "
+            "exposure per particle"
+        )
+    if radius < AUTO_MIN_RADIUS_PX:
+        return "exact", (
+            f"auto: the disc radius {radius:.3g} px is under {AUTO_MIN_RADIUS_PX:g} px, where "
+            "the splat's error could exceed 1/256 of a particle's peak"
+        )
+    return "splat", f"auto: the disc radius {radius:.3g} px is at least {AUTO_MIN_RADIUS_PX:g} px"
+
+
+def grid_step(radius_px: float) -> int:
+    """The grid step in pixels: 1, or coarser where the worst error stays <= 1/256."""
+    return max(1, int(radius_px // PIXELS_PER_COARSE_STEP))
+
+
+def _fft_size(n: int) -> int:
+    """The smallest even 2^a 3^b 5^c 7^d >= n (pocketfft's fast sizes)."""
+    m = max(2, n + (n & 1))
+    while True:
+        r = m
+        for p in (2, 3, 5, 7):
+            while r % p == 0:
+                r //= p
+        if r == 1:
+            return m
+        m += 2
+
+
+class SplatRenderer:
+    """The splat half of :class:`particles.render.Renderer` (which checks the arguments)."""
+
+    def __init__(
+        self, runtime: Runtime, settings: Render, defines: dict[str, Define], real: np.dtype
+    ) -> None:
+        self.runtime = runtime
+        self.settings = settings
+        self.defines = defines
+        self.real = real
+        st = settings
+        self.width, self.height = st.resolution
+        s = st.pixel_size
+        self.radius_px = st.epsilon / s
+        self.k = k = grid_step(self.radius_px)
+        # Margin nodes: the kernel's reach (radius / k nodes) plus the deposit's cell and
+        # the interpolation's, so that every particle that can reach a pixel is deposited
+        # and the convolution never wraps (see _kernel_transform).
+        self.margin = p = math.ceil(self.radius_px / k) + 2
+        self.gw = (self.width - 1) // k + 1 + 2 * p
+        self.gh = (self.height - 1) // k + 1 + 2 * p
+        self.cells = self.gw * self.gh
+        self.fft_shape = (_fft_size(self.gh), _fft_size(self.gw))
+        device = runtime.device
+        self.atomic = not (device.type & cl.device_type.CPU) and (
+            "cl_khr_int64_base_atomics" in device.extensions
+        )
+        # One grid copy per core on CPUs, bounded by the largest buffer the device takes.
+        max_copies = max(1, device.max_mem_alloc_size // (self.cells * 8))
+        self.max_copies = 1 if self.atomic else max(1, min(device.max_compute_units, max_copies))
+        self._grids: cl.Buffer | None = None
+        self._grid_copies = 0
+        self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
+                                    4 * self.max_copies)
+        self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
+        self._transform: np.ndarray | None = None
+
+    # -- device ---------------------------------------------------------------------
+
+    def _kernel(self, lifetime: bool, name: str) -> cl.Kernel:
+        if lifetime not in self._kernels:
+            defines = dict(self.defines)
+            if not lifetime:
+                defines.pop("HAS_LIFETIME", None)
+            for key in ("RENDER_SMOOTH", "RENDER_CLOUDY", "TILE_SIZE", "PIXEL_VEC"):
+                defines.pop(key, None)
+            if self.atomic:
+                defines["DEPOSIT_ATOMIC"] = True
+            program = self.runtime.program("render_splat.cl", defines)
+            self._kernels[lifetime] = {
+                n: cl.Kernel(program, n) for n in ("deposit", "sum_copies")
+            }
+        return self._kernels[lifetime][name]
+
+    def deposit(
+        self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
+    ) -> tuple[np.ndarray, int]:
+        """The int64 ``(gh, gw)`` grid in units of 2^-30 particles, and the non-finite count."""
+        queue = self.runtime.queue
+        st = self.settings
+        real = self.real.type
+        copies = 1 if self.atomic else max(1, min(self.max_copies, -(-count // 4096)))
+        if self._grids is None or copies > self._grid_copies:
+            self._grid_copies = copies
+            self._grids = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                    copies * self.cells * 8)
+        cl.enqueue_fill_buffer(queue, self._grids, np.int64(0), 0, copies * self.cells * 8)
+        cl.enqueue_fill_buffer(queue, self._nonfinite, np.uint32(0), 0, 4 * self.max_copies)
+        h = self.k * st.pixel_size
+        u_off = (self.width * 0.5 - 0.5) / self.k + self.margin
+        v_off = (self.height * 0.5 - 0.5) / self.k + self.margin
+        if self.atomic:
+            per_item, global_size, local_size = 1, -(-count // _LAUNCH_MULTIPLE), None
+            global_size *= _LAUNCH_MULTIPLE
+        else:
+            per_item = -(-count // copies)
+            global_size, local_size = copies, (1,)  # one work-group (a core) per copy
+        self._kernel(lifetime, "deposit")(
+            queue, (global_size,), local_size,
+            pos, death, np.int32(frame), np.uint32(count), np.uint32(per_item),
+            real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
+            np.int32(self.gw), np.int32(self.gh), self._grids, self._nonfinite,
+        )
+        if copies > 1:
+            self._kernel(lifetime, "sum_copies")(
+                queue, (-(-self.cells // _LAUNCH_MULTIPLE) * _LAUNCH_MULTIPLE,), None,
+                self._grids, np.uint32(copies), np.uint32(self.cells),
+            )
+        grid = np.empty((self.gh, self.gw), np.int64)
+        cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
+        bad = np.empty(self.max_copies, np.uint32)
+        cl.enqueue_copy(queue, bad, self._nonfinite, is_blocking=True)
+        return grid, int(bad.sum(dtype=np.int64))
+
+    # -- host -----------------------------------------------------------------------
+
+    def kernel_samples(self) -> np.ndarray:
+        """The mode's kernel times exposure at node offsets ``(-r..r)^2``, float64."""
+        st = self.settings
+        r = int(self.radius_px // self.k)
+        o = np.arange(-r, r + 1, dtype=np.float64)
+        d = np.hypot(o[None, :], o[:, None]) * (self.k * st.pixel_size)
+        if st.mode == "smooth":
+            return np.where(d < st.epsilon, st.exposure * (st.epsilon - d), 0.0)
+        return np.where(d < st.epsilon, st.exposure, 0.0)
+
+    def _kernel_transform(self) -> np.ndarray:
+        """rfft2 of the kernel samples wrapped onto the FFT grid, scaled from deposit units.
+
+        No zero padding beyond the grid is needed: the outputs kept are the nodes at
+        least ``margin > r`` nodes inside the grid, and the sources within ``r`` of
+        those lie inside it, so no kept output wraps around."""
+        if self._transform is None:
+            samples = self.kernel_samples()
+            r = samples.shape[0] // 2
+            ny, nx = self.fft_shape
+            wrapped = np.zeros((ny, nx))
+            idx_y = np.arange(-r, r + 1) % ny
+            idx_x = np.arange(-r, r + 1) % nx
+            wrapped[np.ix_(idx_y, idx_x)] = samples
+            self._transform = np.fft.rfft2(wrapped) / DEPOSIT_ONE
+            self._peak = float(samples.max(initial=0.0))
+        return self._transform
+
+    def convolve(self, grid: np.ndarray) -> np.ndarray:
+        """The float64 image from a deposited grid (steps 2 and 3 of the method)."""
+        transform = self._kernel_transform()
+        ny, nx = self.fft_shape
+        rho = grid.astype(np.float64)
+        conv = np.fft.irfft2(np.fft.rfft2(rho, s=(ny, nx)) * transform, s=(ny, nx))
+        p, k = self.margin, self.k
+        w, h = self.width, self.height
+        if k == 1:
+            image = conv[p : p + h, p : p + w]
+        else:
+            # Pixel c lies at node p + c / k: between nodes p + c // k and the next, at
+            # the fraction (c % k) / k. Columns first, over the rows the image needs.
+            cols, rows = np.arange(w), np.arange(h)
+            c0, fc = p + cols // k, (cols % k) / k
+            r0, fr = rows // k, (rows % k) / k
+            band = conv[p : p + (h - 1) // k + 2]
+            t = band[:, c0] * (1 - fc) + band[:, c0 + 1] * fc
+            image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
+        floor = _ROUNDOFF * float(rho.sum()) / DEPOSIT_ONE * self._peak
+        return np.where(image > floor, image, 0.0)
+
+    def render(
+        self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
+    ) -> tuple[np.ndarray, int]:
+        """The float32 image and the count of live particles with a non-finite x or y."""
+        grid, nonfinite = self.deposit(pos, count, death, frame, lifetime)
+        return self.convolve(grid).astype(np.float32), nonfinite
