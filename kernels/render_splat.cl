@@ -97,14 +97,14 @@ __kernel void deposit(__global const real4 *particle_pos,
         /* Negated so that an overflow to infinity (1e30 * inv_h) is rejected too. */
         if (!(gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)))
             continue;
-        const real fu0 = floor(gu);
-        const real fv0 = floor(gv);
-        const int i0 = min((int)fu0, gw - 2);
-        const int j0 = min((int)fv0, gh - 2);
-        /* gu - floor(gu) is exact in binary floating point; rounding to the nearest
-         * 1/SUB gives an integer in [0, SUB]. */
-        const long qu = (long)convert_int_rte((gu - fu0) * R(SUB));
-        const long qv = (long)convert_int_rte((gv - fv0) * R(SUB));
+        /* gu, gv >= 0, so truncation is floor (and much cheaper than floor() and
+         * convert_int_rte() on PoCL, which halved the deposit's time); gu - i0 is exact
+         * in binary floating point, and rounding it half up to 1/SUB gives an integer
+         * in [0, SUB]. */
+        const int i0 = min((int)gu, gw - 2);
+        const int j0 = min((int)gv, gh - 2);
+        const long qu = (long)(int)((gu - (real)i0) * R(SUB) + R(0.5));
+        const long qv = (long)(int)((gv - (real)j0) * R(SUB) + R(0.5));
         __global long *cell = grid + (size_t)j0 * (size_t)gw + (size_t)i0;
         ADD(cell, (SUB - qu) * (SUB - qv));
         ADD(cell + 1, qu * (SUB - qv));

@@ -23,7 +23,10 @@ rest is the same host arithmetic on the same grid.
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pyopencl as cl
@@ -91,6 +94,41 @@ def _fft_size(n: int) -> int:
         if r == 1:
             return m
         m += 2
+
+
+#: Threads for the host FFTs (numpy's release the GIL). Each 1-D transform is computed
+#: whole by one thread, so the split does not change a bit of the result.
+_FFT_THREADS = max(1, min(4, os.cpu_count() or 1))
+_pool: ThreadPoolExecutor | None = None
+
+
+def _along(func, array: np.ndarray, axis: int, **kw) -> np.ndarray:
+    """``func(array, axis=axis, **kw)``, the other axis split over the FFT threads."""
+    global _pool
+    other = 1 - axis
+    rows = array.shape[other]
+    if _FFT_THREADS == 1 or rows < 2 * _FFT_THREADS:
+        return func(array, axis=axis, **kw)
+    if _pool is None:
+        _pool = ThreadPoolExecutor(_FFT_THREADS, thread_name_prefix="splat-fft")
+    bounds = np.linspace(0, rows, _FFT_THREADS + 1).astype(int)
+    parts = [array[b0:b1] if other == 0 else array[:, b0:b1]
+             for b0, b1 in itertools.pairwise(bounds)]
+    return np.concatenate(list(_pool.map(lambda a: func(a, axis=axis, **kw), parts)),
+                          axis=other)
+
+
+def _rfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``np.fft.rfft2(a, s=shape)``, threaded: rows (zero-padded), then columns."""
+    rows = _along(np.fft.rfft, a, 1, n=shape[1])
+    padded = np.zeros((shape[0], rows.shape[1]), rows.dtype)
+    padded[: rows.shape[0]] = rows
+    return _along(np.fft.fft, padded, 0)
+
+
+def _irfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``np.fft.irfft2(a, s=shape)``, threaded: columns, then rows."""
+    return _along(np.fft.irfft, _along(np.fft.ifft, a, 0), 1, n=shape[1])
 
 
 class SplatRenderer:
@@ -222,7 +260,7 @@ class SplatRenderer:
         transform = self._kernel_transform()
         ny, nx = self.fft_shape
         rho = grid.astype(np.float64)
-        conv = np.fft.irfft2(np.fft.rfft2(rho, s=(ny, nx)) * transform, s=(ny, nx))
+        conv = _irfft2(_rfft2(rho, (ny, nx)) * transform, (ny, nx))
         p, k = self.margin, self.k
         w, h = self.width, self.height
         if k == 1:
