@@ -24,10 +24,10 @@
  * bit for bit the same whatever the order of the particles or of the additions.
  * A cell overflows only past 2^33 particles.
  *
- * Two ways to add, chosen by the host:
+ * locate finds each particle's cell and weights; scatter adds them, one of two ways:
  *   DEPOSIT_ATOMIC: one particle per work item, 64-bit atomic adds into one grid
  *                   (needs cl_khr_int64_base_atomics; for GPUs);
- *   otherwise:      work item t deposits particles [t * per_item, (t + 1) * per_item)
+ *   otherwise:      work item t adds particles [t * per_item, (t + 1) * per_item)
  *                   into its own copy of the grid, without atomics (CPUs: a handful of
  *                   work items, one per core, each streaming its range); sum_copies
  *                   then adds the copies.
@@ -51,25 +51,70 @@
  * integers in [0, SUB], so they are exact and sum to SUB * SUB = 2^30. */
 #define SUB 32768
 
-/* Particles [gid * per_item, min((gid + 1) * per_item, count)). A particle's grid
- * coordinates are gu = (x - cx) * inv_h + u_off (columns) and gv = -(y - cy) * inv_h +
- * v_off (rows), the host's offsets putting node (P, P) on pixel (0, 0). It is deposited
- * iff its cell lies inside the grid (0 <= gu < gw - 1, 0 <= gv < gh - 1; the margin
- * makes every particle that can reach a pixel centre pass); live particles with a
- * non-finite x or y are counted in nonfinite[] (one counter per work item, or
- * nonfinite[0] atomically), never deposited. */
-__kernel void deposit(__global const real4 *particle_pos,
-                      __global const int *particle_death,
-                      const int frame,
+/* locate's codes for a particle that is not deposited. A real cell index is below
+ * gw * gh, which the host keeps under SKIPPED. */
+#define SKIPPED 0xffffffffu
+#define NONFINITE 0xfffffffeu
+
+/* One work item per particle: where it is deposited, as (index of the top-left node of
+ * its cell, qu << 16 | qv), qu and qv its position within the cell in units of 1/SUB;
+ * or (NONFINITE, 0) for a live particle with a non-finite x or y, (SKIPPED, 0) for a
+ * dead one or one whose cell is not inside the grid.
+ *
+ * The grid coordinates are gu = (x - cx) * inv_h + u_off (columns) and
+ * gv = -(y - cy) * inv_h + v_off (rows), the host's offsets putting node (P, P) on
+ * pixel (0, 0); the cell must satisfy 0 <= gu < gw - 1, 0 <= gv < gh - 1 (the margin
+ * makes every particle that can reach a pixel centre pass).
+ *
+ * Split from the adding (scatter) because PoCL runs this data-parallel loop far
+ * faster than the same arithmetic inside scatter's serial one (measured: locate plus
+ * scatter take a third of the time of one fused serial kernel on random positions). */
+__kernel void locate(__global const real4 *particle_pos,
+                     __global const int *particle_death,
+                     const int frame,
+                     const uint count,
+                     const real cx,
+                     const real cy,
+                     const real inv_h,
+                     const real u_off,
+                     const real v_off,
+                     const int gw,
+                     const int gh,
+                     __global uint2 *cells)
+{
+    const uint i = get_global_id(0);
+    if (i >= count)
+        return;
+    uint2 out = (uint2)(SKIPPED, 0u);
+    if (PARTICLE_ALIVE(particle_death, i, frame)) {
+        const real4 p = particle_pos[i];
+        const real gu = (p.x - cx) * inv_h + u_off;
+        const real gv = -(p.y - cy) * inv_h + v_off;
+        if (!isfinite(p.x) || !isfinite(p.y)) {
+            out.x = NONFINITE;
+        } else if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
+            /* (An overflow to infinity, 1e30 * inv_h, fails the test above.) gu, gv >= 0,
+             * so truncation is floor (much cheaper than floor() and convert_int_rte()
+             * on PoCL); gu - i0 is exact in binary floating point, and rounding it half
+             * up to 1/SUB gives an integer in [0, SUB]. */
+            const int i0 = min((int)gu, gw - 2);
+            const int j0 = min((int)gv, gh - 2);
+            const uint qu = (uint)(int)((gu - (real)i0) * R(SUB) + R(0.5));
+            const uint qv = (uint)(int)((gv - (real)j0) * R(SUB) + R(0.5));
+            out = (uint2)((uint)j0 * (uint)gw + (uint)i0, (qu << 16) | qv);
+        }
+    }
+    cells[i] = out;
+}
+
+/* Adds the located particles [gid * per_item, min((gid + 1) * per_item, count)) into the
+ * grid (DEPOSIT_ATOMIC: the one grid, per_item 1; else work item gid's own copy) and
+ * counts the non-finite ones (nonfinite[0] atomically, or nonfinite[gid]). */
+__kernel void scatter(__global const uint2 *cells,
                       const uint count,
                       const uint per_item,
-                      const real cx,
-                      const real cy,
-                      const real inv_h,
-                      const real u_off,
-                      const real v_off,
                       const int gw,
-                      const int gh,
+                      const uint grid_cells,
                       __global long *grids,
                       __global uint *nonfinite)
 {
@@ -81,31 +126,18 @@ __kernel void deposit(__global const real4 *particle_pos,
 #ifdef DEPOSIT_ATOMIC
     __global long *grid = grids;
 #else
-    __global long *grid = grids + (size_t)gid * (size_t)gw * (size_t)gh;
+    __global long *grid = grids + (size_t)gid * (size_t)grid_cells;
 #endif
     uint bad = 0;
     for (uint i = (uint)first; i < end; ++i) {
-        if (!PARTICLE_ALIVE(particle_death, i, frame))
-            continue;
-        const real4 p = particle_pos[i];
-        if (!isfinite(p.x) || !isfinite(p.y)) {
-            ++bad;
+        const uint2 c = cells[i];
+        if (c.x >= NONFINITE) {
+            bad += c.x == NONFINITE;
             continue;
         }
-        const real gu = (p.x - cx) * inv_h + u_off;
-        const real gv = -(p.y - cy) * inv_h + v_off;
-        /* Negated so that an overflow to infinity (1e30 * inv_h) is rejected too. */
-        if (!(gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)))
-            continue;
-        /* gu, gv >= 0, so truncation is floor (and much cheaper than floor() and
-         * convert_int_rte() on PoCL, which halved the deposit's time); gu - i0 is exact
-         * in binary floating point, and rounding it half up to 1/SUB gives an integer
-         * in [0, SUB]. */
-        const int i0 = min((int)gu, gw - 2);
-        const int j0 = min((int)gv, gh - 2);
-        const long qu = (long)(int)((gu - (real)i0) * R(SUB) + R(0.5));
-        const long qv = (long)(int)((gv - (real)j0) * R(SUB) + R(0.5));
-        __global long *cell = grid + (size_t)j0 * (size_t)gw + (size_t)i0;
+        const long qu = (long)(c.y >> 16);
+        const long qv = (long)(c.y & 0xffffu);
+        __global long *cell = grid + c.x;
         ADD(cell, (SUB - qu) * (SUB - qv));
         ADD(cell + 1, qu * (SUB - qv));
         ADD(cell + gw, (SUB - qu) * qv);
@@ -121,7 +153,7 @@ __kernel void deposit(__global const real4 *particle_pos,
 }
 
 /* grids[cell] += grids[c * cells + cell] for c in [1, copies): the per-work-item
- * copies of deposit summed into the first (integer adds: exact in any order). */
+ * copies of scatter summed into the first (integer adds: exact in any order). */
 __kernel void sum_copies(__global long *grids, const uint copies, const uint cells)
 {
     const uint gid = get_global_id(0);

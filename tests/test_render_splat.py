@@ -271,3 +271,33 @@ def test_auto_splat_at_its_threshold_is_within_a_grey_level(runtime, seed):
 def test_unknown_method_is_refused(runtime):
     with pytest.raises(ValueError, match="method"):
         Renderer(runtime, settings(method="fast"))
+
+
+def test_atomic_deposit_gives_the_same_bits(runtime, seed):
+    """GPUs add with 64-bit atomics into one grid, CPUs into a grid per core: the same
+    integers, so the same image bit for bit (run here whatever the device)."""
+    if "cl_khr_int64_base_atomics" not in runtime.device.extensions:
+        pytest.skip("the device has no 64-bit atomics")
+    rng = np.random.default_rng(seed)
+    st = settings("smooth", 10.0)
+    pos = rng.normal(st.center[0], 0.4, (30000, 3)).astype(np.float32)
+    pos[:, 1] = rng.normal(st.center[1], 0.4, len(pos))
+    pos[::997, 0] = np.nan
+    images = []
+    for atomic in (False, True):
+        r = Renderer(runtime, st)
+        r._splat.atomic = atomic  # before the first render builds the program
+        if atomic:
+            r._splat.max_copies = 1
+        images.append(r.render_positions_result(pos))
+    assert images[0].nonfinite == images[1].nonfinite == len(pos[::997])
+    assert images[0].image.tobytes() == images[1].image.tobytes(), f"seed={seed}"
+
+
+def test_a_grid_too_big_for_the_device_falls_back_to_exact(runtime, monkeypatch):
+    # Without coarse steps a 1e6-pixel radius needs a 2e6 x 2e6 grid.
+    monkeypatch.setattr(render_splat, "PIXELS_PER_COARSE_STEP", 1e12)
+    st = settings("smooth", 1e6, w=64)
+    r = Renderer(runtime, st)
+    assert r.method == "exact"
+    assert "does not fit" in r.method_reason, r.method_reason

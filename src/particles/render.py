@@ -37,7 +37,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import DeviceError, SceneError
-from particles.render_splat import SplatRenderer, choose_method
+from particles.render_splat import SplatRenderer, choose_method, unfit_reason
 from particles.runtime.programs import Define, Runtime
 from particles.scene.model import RENDER_METHODS, RENDER_MODES, Render
 
@@ -177,6 +177,8 @@ class Renderer:
         # exact or splat, and why (settings.method, or auto's choice: see render_splat).
         self.method, self.method_reason = choose_method(settings)
         self._splat: SplatRenderer | None = None
+        if self.method == "splat" and (why := unfit_reason(settings, runtime.device)):
+            self.method, self.method_reason = "exact", f"{self.method_reason}, but {why}"
         if self.method == "splat":
             self._splat = SplatRenderer(runtime, settings, self.defines, self.real)
             return

@@ -54,6 +54,10 @@ _ROUNDOFF = 1e-13
 _LAUNCH_MULTIPLE = 64
 
 
+def _round_up(n: int) -> int:
+    return -(-n // _LAUNCH_MULTIPLE) * _LAUNCH_MULTIPLE
+
+
 def radius_pixels(settings: Render) -> float:
     return settings.epsilon / settings.pixel_size
 
@@ -131,6 +135,27 @@ def _irfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return _along(np.fft.irfft, _along(np.fft.ifft, a, 0), 1, n=shape[1])
 
 
+def grid_layout(settings: Render) -> tuple[int, int, int, int]:
+    """The grid step ``k`` in pixels, the margin in nodes, and the grid's width and height."""
+    w, h = settings.resolution
+    radius_px = radius_pixels(settings)
+    k = grid_step(radius_px)
+    # The kernel's reach (radius / k nodes) plus the deposit's cell and the
+    # interpolation's, so that every particle that can reach a pixel is deposited and
+    # the convolution never wraps (see SplatRenderer._kernel_transform).
+    margin = math.ceil(radius_px / k) + 2
+    return k, margin, (w - 1) // k + 1 + 2 * margin, (h - 1) // k + 1 + 2 * margin
+
+
+def unfit_reason(settings: Render, device: cl.Device) -> str | None:
+    """Why the splat cannot render ``settings`` on ``device`` (its grid too big), or None."""
+    _, _, gw, gh = grid_layout(settings)
+    if gw * gh >= 2**31 or gw * gh * 8 > device.max_mem_alloc_size:
+        return (f"a {gw} x {gh} splat grid does not fit {device.name.strip()}'s "
+                f"largest buffer ({device.max_mem_alloc_size} bytes)")
+    return None
+
+
 class SplatRenderer:
     """The splat half of :class:`particles.render.Renderer` (which checks the arguments)."""
 
@@ -145,13 +170,7 @@ class SplatRenderer:
         self.width, self.height = st.resolution
         s = st.pixel_size
         self.radius_px = st.epsilon / s
-        self.k = k = grid_step(self.radius_px)
-        # Margin nodes: the kernel's reach (radius / k nodes) plus the deposit's cell and
-        # the interpolation's, so that every particle that can reach a pixel is deposited
-        # and the convolution never wraps (see _kernel_transform).
-        self.margin = p = math.ceil(self.radius_px / k) + 2
-        self.gw = (self.width - 1) // k + 1 + 2 * p
-        self.gh = (self.height - 1) // k + 1 + 2 * p
+        self.k, self.margin, self.gw, self.gh = grid_layout(st)
         self.cells = self.gw * self.gh
         self.fft_shape = (_fft_size(self.gh), _fft_size(self.gw))
         device = runtime.device
@@ -163,6 +182,9 @@ class SplatRenderer:
         self.max_copies = 1 if self.atomic else max(1, min(device.max_compute_units, max_copies))
         self._grids: cl.Buffer | None = None
         self._grid_copies = 0
+        # Per particle, its cell and weights (locate's output, scatter's input).
+        self._located: cl.Buffer | None = None
+        self._located_slots = 0
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
         self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
@@ -181,7 +203,7 @@ class SplatRenderer:
                 defines["DEPOSIT_ATOMIC"] = True
             program = self.runtime.program("render_splat.cl", defines)
             self._kernels[lifetime] = {
-                n: cl.Kernel(program, n) for n in ("deposit", "sum_copies")
+                n: cl.Kernel(program, n) for n in ("locate", "scatter", "sum_copies")
             }
         return self._kernels[lifetime][name]
 
@@ -197,26 +219,34 @@ class SplatRenderer:
             self._grid_copies = copies
             self._grids = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
                                     copies * self.cells * 8)
+        if self._located is None or count > self._located_slots:
+            self._located_slots = max(count, 2 * self._located_slots)
+            self._located = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                      8 * self._located_slots)
         cl.enqueue_fill_buffer(queue, self._grids, np.int64(0), 0, copies * self.cells * 8)
         cl.enqueue_fill_buffer(queue, self._nonfinite, np.uint32(0), 0, 4 * self.max_copies)
         h = self.k * st.pixel_size
         u_off = (self.width * 0.5 - 0.5) / self.k + self.margin
         v_off = (self.height * 0.5 - 0.5) / self.k + self.margin
+        self._kernel(lifetime, "locate")(
+            queue, (_round_up(count),), None,
+            pos, death, np.int32(frame), np.uint32(count),
+            real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
+            np.int32(self.gw), np.int32(self.gh), self._located,
+        )
         if self.atomic:
-            per_item, global_size, local_size = 1, -(-count // _LAUNCH_MULTIPLE), None
-            global_size *= _LAUNCH_MULTIPLE
+            per_item, global_size, local_size = 1, _round_up(count), None
         else:
             per_item = -(-count // copies)
             global_size, local_size = copies, (1,)  # one work-group (a core) per copy
-        self._kernel(lifetime, "deposit")(
+        self._kernel(lifetime, "scatter")(
             queue, (global_size,), local_size,
-            pos, death, np.int32(frame), np.uint32(count), np.uint32(per_item),
-            real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
-            np.int32(self.gw), np.int32(self.gh), self._grids, self._nonfinite,
+            self._located, np.uint32(count), np.uint32(per_item), np.int32(self.gw),
+            np.uint32(self.cells), self._grids, self._nonfinite,
         )
         if copies > 1:
             self._kernel(lifetime, "sum_copies")(
-                queue, (-(-self.cells // _LAUNCH_MULTIPLE) * _LAUNCH_MULTIPLE,), None,
+                queue, (_round_up(self.cells),), None,
                 self._grids, np.uint32(copies), np.uint32(self.cells),
             )
         grid = np.empty((self.gh, self.gw), np.int64)
