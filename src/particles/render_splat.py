@@ -88,11 +88,13 @@ def grid_step(radius_px: float) -> int:
 
 
 def _fft_size(n: int) -> int:
-    """The smallest even 2^a 3^b 5^c 7^d >= n (pocketfft's fast sizes)."""
+    """The smallest even 2^a 3^b 5^c >= n (pocketfft's fastest sizes: for the 1176-node
+    grid of a 1024-pixel image with a 73-pixel disc, 1200 transforms in 27 ms where
+    1176 = 2^3 3 7^2 takes 31)."""
     m = max(2, n + (n & 1))
     while True:
         r = m
-        for p in (2, 3, 5, 7):
+        for p in (2, 3, 5):
             while r % p == 0:
                 r //= p
         if r == 1:
@@ -130,9 +132,9 @@ def _rfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return _along(np.fft.fft, padded, 0)
 
 
-def _irfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``np.fft.irfft2(a, s=shape)``, threaded: columns, then rows."""
-    return _along(np.fft.irfft, _along(np.fft.ifft, a, 0), 1, n=shape[1])
+def _irfft2(a: np.ndarray, shape: tuple[int, int], rows: slice) -> np.ndarray:
+    """``np.fft.irfft2(a, s=shape)[rows]``, threaded: columns, then only those rows."""
+    return _along(np.fft.irfft, _along(np.fft.ifft, a, 0)[rows], 1, n=shape[1])
 
 
 def grid_layout(settings: Render) -> tuple[int, int, int, int]:
@@ -281,35 +283,39 @@ class SplatRenderer:
             idx_y = np.arange(-r, r + 1) % ny
             idx_x = np.arange(-r, r + 1) % nx
             wrapped[np.ix_(idx_y, idx_x)] = samples
-            self._transform = np.fft.rfft2(wrapped) / DEPOSIT_ONE
+            # The kernel is even in both axes, so its transform is real (to roundoff):
+            # multiplying by a real array is cheaper.
+            self._transform = np.fft.rfft2(wrapped).real / DEPOSIT_ONE
             self._peak = float(samples.max(initial=0.0))
         return self._transform
 
     def convolve(self, grid: np.ndarray) -> np.ndarray:
-        """The float64 image from a deposited grid (steps 2 and 3 of the method)."""
+        """The float32 image from a deposited grid (steps 2 and 3 of the method)."""
         transform = self._kernel_transform()
         ny, nx = self.fft_shape
         rho = grid.astype(np.float64)
-        conv = _irfft2(_rfft2(rho, (ny, nx)) * transform, (ny, nx))
         p, k = self.margin, self.k
         w, h = self.width, self.height
+        # Only the rows of nodes the pixels are read from come back from the FFT.
+        rows = slice(p, p + (h - 1) // k + 2)
+        conv = _irfft2(_rfft2(rho, (ny, nx)) * transform, (ny, nx), rows)
         if k == 1:
-            image = conv[p : p + h, p : p + w]
+            image = conv[:h, p : p + w]
         else:
             # Pixel c lies at node p + c / k: between nodes p + c // k and the next, at
-            # the fraction (c % k) / k. Columns first, over the rows the image needs.
-            cols, rows = np.arange(w), np.arange(h)
+            # the fraction (c % k) / k. Columns first, then rows.
+            cols, pixel_rows = np.arange(w), np.arange(h)
             c0, fc = p + cols // k, (cols % k) / k
-            r0, fr = rows // k, (rows % k) / k
-            band = conv[p : p + (h - 1) // k + 2]
-            t = band[:, c0] * (1 - fc) + band[:, c0 + 1] * fc
+            r0, fr = pixel_rows // k, (pixel_rows % k) / k
+            t = conv[:, c0] * (1 - fc) + conv[:, c0 + 1] * fc
             image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
-        floor = _ROUNDOFF * float(rho.sum()) / DEPOSIT_ONE * self._peak
-        return np.where(image > floor, image, 0.0)
+        out = image.astype(np.float32)
+        out[out <= _ROUNDOFF * float(rho.sum()) / DEPOSIT_ONE * self._peak] = 0.0
+        return out
 
     def render(
         self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
     ) -> tuple[np.ndarray, int]:
         """The float32 image and the count of live particles with a non-finite x or y."""
         grid, nonfinite = self.deposit(pos, count, death, frame, lifetime)
-        return self.convolve(grid).astype(np.float32), nonfinite
+        return self.convolve(grid), nonfinite
