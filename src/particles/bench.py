@@ -485,7 +485,7 @@ def bench_two_forces(runtime, system, size: Sizes, no_png: bool,
     big = replace(system, render=replace(system.render, resolution=(w, h)))
     rsim = Simulation(big, runtime=runtime)
     rsim.step(2)
-    rsim.render()  # builds render.cl
+    rsim.render()  # builds the render programs
     runtime.queue.finish()
     times: list[float] = []
     while len(times) < max(3, size.repeats) and (not times or sum(times) < size.budget_s):
@@ -494,7 +494,8 @@ def bench_two_forces(runtime, system, size: Sizes, no_png: bool,
         times.append(time.perf_counter() - t0)
     render_s = _median(times)
     rows.append(Row(RENDER, "render", name, n, 1.0 / render_s, None, None,
-                    f"Simulation.render() at {w}x{h}: {render_s * 1e3:.1f} ms = "
+                    f"Simulation.render() at {w}x{h} ({rsim.renderer.method}): "
+                    f"{render_s * 1e3:.1f} ms = "
                     f"{render_s * fps:.1f} steps"))
     return rows
 
