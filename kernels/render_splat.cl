@@ -1,0 +1,166 @@
+/* The approximate "splat" renderer's device half: particles deposited on a grid.
+ *
+ * Method (the host half is particles/render_splat.py). The image of render.cl is
+ *     I(p) = exposure * sum_i K(p - x_i),  K(r) = (epsilon - |r|)+ (smooth) or [|r| < epsilon]
+ * (cloudy), sampled at the pixel centres p. The splat renderer instead
+ *   1. deposits every live particle with finite x, y onto a regular grid of spacing
+ *      h = k pixels (k >= 1 an integer) whose nodes sit on pixel centres (node
+ *      (P, P) on pixel (0, 0); the P-node margin reaches past the image by more than
+ *      epsilon + h), by bilinear (cloud-in-cell) weights: this kernel;
+ *   2. convolves the grid with K sampled at the node offsets (numpy FFT on the host);
+ *   3. reads the pixels off the nodes (k == 1) or interpolates them bilinearly (k > 1).
+ * For k == 1 each particle's contribution to pixel p is the bilinear interpolation at
+ * x_i of the sampled K(p - .), so K being 1-Lipschitz (smooth) bounds its error by
+ * exposure * h / sqrt(2) (measured worst case 0.25 h); with k > 1 the interpolation of
+ * step 3 adds as much again (measured worst 0.75 h). Relative to one particle's peak
+ * exposure * epsilon that is 0.25 / (epsilon in pixels) for k == 1. Cloudy's indicator
+ * is not continuous: a pixel near a disc edge can be off by a whole exposure per
+ * particle, which only averages out where many particles overlap.
+ *
+ * Determinism: a particle's grid position is quantised to 1/2^15 of a cell (at most
+ * 1.5e-5 h from where it is) and its four weights are integers in units of 2^-30
+ * particles that sum to exactly 2^30; the grid sums them in 64-bit integers, which is
+ * associative, so the grid (and the image, computed from it by the same host code) is
+ * bit for bit the same whatever the order of the particles or of the additions.
+ * A cell overflows only past 2^33 particles.
+ *
+ * locate finds each particle's cell and weights; scatter adds them, one of two ways:
+ *   DEPOSIT_ATOMIC: one particle per work item, 64-bit atomic adds into one grid
+ *                   (needs cl_khr_int64_base_atomics; for GPUs);
+ *   otherwise:      work item t adds particles [t * per_item, (t + 1) * per_item)
+ *                   into its own copy of the grid, without atomics (CPUs: a handful of
+ *                   work items, one per core, each streaming its range); sum_copies
+ *                   then adds the copies.
+ *
+ * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC and
+ * the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
+ */
+#include "common.h"
+
+/* The grid coordinates below must round the same way on every run and build. */
+#pragma OPENCL FP_CONTRACT OFF
+
+#ifdef DEPOSIT_ATOMIC
+#pragma OPENCL EXTENSION cl_khr_int64_base_atomics : enable
+#define ADD(cell, value) atom_add((volatile __global long *)(cell), (value))
+#else
+#define ADD(cell, value) (*(cell) += (value))
+#endif
+
+/* Sub-cell quantisation of a particle's position: its weights are products of two
+ * integers in [0, SUB], so they are exact and sum to SUB * SUB = 2^30. */
+#define SUB 32768
+
+/* locate's codes for a particle that is not deposited. A real cell index is below
+ * gw * gh, which the host keeps under SKIPPED. */
+#define SKIPPED 0xffffffffu
+#define NONFINITE 0xfffffffeu
+
+/* One work item per particle: where it is deposited, as (index of the top-left node of
+ * its cell, qu << 16 | qv), qu and qv its position within the cell in units of 1/SUB;
+ * or (NONFINITE, 0) for a live particle with a non-finite x or y, (SKIPPED, 0) for a
+ * dead one or one whose cell is not inside the grid.
+ *
+ * The grid coordinates are gu = (x - cx) * inv_h + u_off (columns) and
+ * gv = -(y - cy) * inv_h + v_off (rows), the host's offsets putting node (P, P) on
+ * pixel (0, 0); the cell must satisfy 0 <= gu < gw - 1, 0 <= gv < gh - 1 (the margin
+ * makes every particle that can reach a pixel centre pass).
+ *
+ * Split from the adding (scatter) because PoCL runs this data-parallel loop far
+ * faster than the same arithmetic inside scatter's serial one (measured: locate plus
+ * scatter take a third of the time of one fused serial kernel on random positions). */
+__kernel void locate(__global const real4 *particle_pos,
+                     __global const int *particle_death,
+                     const int frame,
+                     const uint count,
+                     const real cx,
+                     const real cy,
+                     const real inv_h,
+                     const real u_off,
+                     const real v_off,
+                     const int gw,
+                     const int gh,
+                     __global uint2 *cells)
+{
+    const uint i = get_global_id(0);
+    if (i >= count)
+        return;
+    uint2 out = (uint2)(SKIPPED, 0u);
+    if (PARTICLE_ALIVE(particle_death, i, frame)) {
+        const real4 p = particle_pos[i];
+        const real gu = (p.x - cx) * inv_h + u_off;
+        const real gv = -(p.y - cy) * inv_h + v_off;
+        if (!isfinite(p.x) || !isfinite(p.y)) {
+            out.x = NONFINITE;
+        } else if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
+            /* (An overflow to infinity, 1e30 * inv_h, fails the test above.) gu, gv >= 0,
+             * so truncation is floor (much cheaper than floor() and convert_int_rte()
+             * on PoCL); gu - i0 is exact in binary floating point, and rounding it half
+             * up to 1/SUB gives an integer in [0, SUB]. */
+            const int i0 = min((int)gu, gw - 2);
+            const int j0 = min((int)gv, gh - 2);
+            const uint qu = (uint)(int)((gu - (real)i0) * R(SUB) + R(0.5));
+            const uint qv = (uint)(int)((gv - (real)j0) * R(SUB) + R(0.5));
+            out = (uint2)((uint)j0 * (uint)gw + (uint)i0, (qu << 16) | qv);
+        }
+    }
+    cells[i] = out;
+}
+
+/* Adds the located particles [gid * per_item, min((gid + 1) * per_item, count)) into the
+ * grid (DEPOSIT_ATOMIC: the one grid, per_item 1; else work item gid's own copy) and
+ * counts the non-finite ones (nonfinite[0] atomically, or nonfinite[gid]). */
+__kernel void scatter(__global const uint2 *cells,
+                      const uint count,
+                      const uint per_item,
+                      const int gw,
+                      const uint grid_cells,
+                      __global long *grids,
+                      __global uint *nonfinite)
+{
+    const uint gid = get_global_id(0);
+    const ulong first = (ulong)gid * per_item;
+    if (first >= count)
+        return;
+    const uint end = (uint)min((ulong)count, first + per_item);
+#ifdef DEPOSIT_ATOMIC
+    __global long *grid = grids;
+#else
+    __global long *grid = grids + (size_t)gid * (size_t)grid_cells;
+#endif
+    uint bad = 0;
+    for (uint i = (uint)first; i < end; ++i) {
+        const uint2 c = cells[i];
+        if (c.x >= NONFINITE) {
+            bad += c.x == NONFINITE;
+            continue;
+        }
+        const long qu = (long)(c.y >> 16);
+        const long qv = (long)(c.y & 0xffffu);
+        __global long *cell = grid + c.x;
+        ADD(cell, (SUB - qu) * (SUB - qv));
+        ADD(cell + 1, qu * (SUB - qv));
+        ADD(cell + gw, (SUB - qu) * qv);
+        ADD(cell + gw + 1, qu * qv);
+    }
+    if (bad) {
+#ifdef DEPOSIT_ATOMIC
+        atomic_add(&nonfinite[0], bad);
+#else
+        nonfinite[gid] = bad;
+#endif
+    }
+}
+
+/* grids[cell] += grids[c * cells + cell] for c in [1, copies): the per-work-item
+ * copies of scatter summed into the first (integer adds: exact in any order). */
+__kernel void sum_copies(__global long *grids, const uint copies, const uint cells)
+{
+    const uint gid = get_global_id(0);
+    if (gid >= cells)
+        return;
+    long total = grids[gid];
+    for (uint c = 1; c < copies; ++c)
+        total += grids[(size_t)c * cells + gid];
+    grids[gid] = total;
+}

@@ -1,0 +1,321 @@
+"""The approximate "splat" renderer: grid deposit on the device, FFT convolution on the host.
+
+The exact renderer (``kernels/render.cl``) costs particles x disc area; this one costs
+particles (a bilinear deposit each, ``kernels/render_splat.cl``) plus two FFTs of a grid
+about the image's size, whatever the disc's radius. Its method and error bound are in
+the comment at the top of ``kernels/render_splat.cl``; in short, on a grid of spacing
+``h = k`` pixels a smooth particle's contribution is off by at most ``0.25 h``
+(``k == 1``) or ``0.75 h`` (``k > 1``) times ``exposure`` (measured worst cases over
+random sub-cell positions; the proven bound is ``h / sqrt(2)`` per interpolation),
+i.e. ``0.25 / R`` of one particle's peak ``exposure * epsilon`` for a disc of ``R``
+pixels' radius. Cloudy discs have hard edges, which no grid resolves: a pixel near an
+edge can be off by a whole ``exposure`` per particle.
+
+``auto`` therefore takes the splat only for smooth discs of at least
+:data:`AUTO_MIN_RADIUS_PX` pixels, where its worst case is below 1/256 of a particle's
+peak (one grey level when a lone particle's peak is exposed to white; overlapping
+particles' errors largely cancel, see docs/benchmarks.md), and picks ``k`` so that the
+bound stays there (:func:`grid_step`).
+
+Deterministic: the deposit sums integers (bit for bit the same in any order), and the
+rest is the same host arithmetic on the same grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pyopencl as cl
+
+from particles.runtime.programs import Define, Runtime
+from particles.scene.model import Render
+
+#: ``auto`` renders smooth discs of at least this radius in pixels by splat: with a grid
+#: step of one pixel the measured worst error is 0.25 pixel * exposure, 1/256 of a lone
+#: particle's peak at 64 pixels.
+AUTO_MIN_RADIUS_PX = 64.0
+#: Grid steps coarser than a pixel need the bilinear interpolation to pixels, which
+#: triples the worst error (0.75 h): a step of k pixels keeps the same 1/256 bound
+#: from a radius of 192 k pixels on.
+PIXELS_PER_COARSE_STEP = 192.0
+
+#: A particle's four deposit weights sum to exactly 2^30 (SUB^2 in render_splat.cl).
+DEPOSIT_ONE = 2.0**30
+
+#: Values below this fraction of (total deposited weight x the kernel's peak) are FFT
+#: roundoff (~1e-16 of that times a few log2 N), not light: they are set to zero so
+#: that pixels out of every particle's reach stay exactly 0, as in the exact renderer.
+_ROUNDOFF = 1e-13
+
+_LAUNCH_MULTIPLE = 64
+
+
+def _round_up(n: int) -> int:
+    return -(-n // _LAUNCH_MULTIPLE) * _LAUNCH_MULTIPLE
+
+
+def radius_pixels(settings: Render) -> float:
+    return settings.epsilon / settings.pixel_size
+
+
+def choose_method(settings: Render) -> tuple[str, str]:
+    """The method a renderer with ``settings`` uses (``exact`` or ``splat``), and why."""
+    if settings.method == "exact":
+        return "exact", "render.method is exact"
+    if settings.method == "splat":
+        return "splat", "render.method is splat"
+    radius = radius_pixels(settings)
+    if settings.mode == "cloudy":
+        return "exact", (
+            "auto: cloudy discs have hard edges, where the splat can be off by a whole "
+            "exposure per particle"
+        )
+    if radius < AUTO_MIN_RADIUS_PX:
+        return "exact", (
+            f"auto: the disc radius {radius:.3g} px is under {AUTO_MIN_RADIUS_PX:g} px, where "
+            "the splat's error could exceed 1/256 of a particle's peak"
+        )
+    return "splat", f"auto: the disc radius {radius:.3g} px is at least {AUTO_MIN_RADIUS_PX:g} px"
+
+
+def grid_step(radius_px: float) -> int:
+    """The grid step in pixels: 1, or coarser where the worst error stays <= 1/256."""
+    return max(1, int(radius_px // PIXELS_PER_COARSE_STEP))
+
+
+def _fft_size(n: int) -> int:
+    """The smallest even 2^a 3^b 5^c >= n (pocketfft's fastest sizes: for the 1176-node
+    grid of a 1024-pixel image with a 73-pixel disc, 1200 transforms in 27 ms where
+    1176 = 2^3 3 7^2 takes 31)."""
+    m = max(2, n + (n & 1))
+    while True:
+        r = m
+        for p in (2, 3, 5):
+            while r % p == 0:
+                r //= p
+        if r == 1:
+            return m
+        m += 2
+
+
+#: Threads for the host FFTs (numpy's release the GIL). Each 1-D transform is computed
+#: whole by one thread, so the split does not change a bit of the result.
+_FFT_THREADS = max(1, min(4, os.cpu_count() or 1))
+_pool: ThreadPoolExecutor | None = None
+
+
+def _along(func, array: np.ndarray, axis: int, **kw) -> np.ndarray:
+    """``func(array, axis=axis, **kw)``, the other axis split over the FFT threads."""
+    global _pool
+    other = 1 - axis
+    rows = array.shape[other]
+    if _FFT_THREADS == 1 or rows < 2 * _FFT_THREADS:
+        return func(array, axis=axis, **kw)
+    if _pool is None:
+        _pool = ThreadPoolExecutor(_FFT_THREADS, thread_name_prefix="splat-fft")
+    bounds = np.linspace(0, rows, _FFT_THREADS + 1).astype(int)
+    parts = [array[b0:b1] if other == 0 else array[:, b0:b1]
+             for b0, b1 in itertools.pairwise(bounds)]
+    return np.concatenate(list(_pool.map(lambda a: func(a, axis=axis, **kw), parts)),
+                          axis=other)
+
+
+def _rfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``np.fft.rfft2(a, s=shape)``, threaded: rows (zero-padded), then columns."""
+    rows = _along(np.fft.rfft, a, 1, n=shape[1])
+    padded = np.zeros((shape[0], rows.shape[1]), rows.dtype)
+    padded[: rows.shape[0]] = rows
+    return _along(np.fft.fft, padded, 0)
+
+
+def _irfft2(a: np.ndarray, shape: tuple[int, int], rows: slice) -> np.ndarray:
+    """``np.fft.irfft2(a, s=shape)[rows]``, threaded: columns, then only those rows."""
+    return _along(np.fft.irfft, _along(np.fft.ifft, a, 0)[rows], 1, n=shape[1])
+
+
+def grid_layout(settings: Render) -> tuple[int, int, int, int]:
+    """The grid step ``k`` in pixels, the margin in nodes, and the grid's width and height."""
+    w, h = settings.resolution
+    radius_px = radius_pixels(settings)
+    k = grid_step(radius_px)
+    # The kernel's reach (radius / k nodes) plus the deposit's cell and the
+    # interpolation's, so that every particle that can reach a pixel is deposited and
+    # the convolution never wraps (see SplatRenderer._kernel_transform).
+    margin = math.ceil(radius_px / k) + 2
+    return k, margin, (w - 1) // k + 1 + 2 * margin, (h - 1) // k + 1 + 2 * margin
+
+
+def unfit_reason(settings: Render, device: cl.Device) -> str | None:
+    """Why the splat cannot render ``settings`` on ``device`` (its grid too big), or None."""
+    _, _, gw, gh = grid_layout(settings)
+    if gw * gh >= 2**31 or gw * gh * 8 > device.max_mem_alloc_size:
+        return (f"a {gw} x {gh} splat grid does not fit {device.name.strip()}'s "
+                f"largest buffer ({device.max_mem_alloc_size} bytes)")
+    return None
+
+
+class SplatRenderer:
+    """The splat half of :class:`particles.render.Renderer` (which checks the arguments)."""
+
+    def __init__(
+        self, runtime: Runtime, settings: Render, defines: dict[str, Define], real: np.dtype
+    ) -> None:
+        self.runtime = runtime
+        self.settings = settings
+        self.defines = defines
+        self.real = real
+        st = settings
+        self.width, self.height = st.resolution
+        s = st.pixel_size
+        self.radius_px = st.epsilon / s
+        self.k, self.margin, self.gw, self.gh = grid_layout(st)
+        self.cells = self.gw * self.gh
+        self.fft_shape = (_fft_size(self.gh), _fft_size(self.gw))
+        device = runtime.device
+        self.atomic = not (device.type & cl.device_type.CPU) and (
+            "cl_khr_int64_base_atomics" in device.extensions
+        )
+        # One grid copy per core on CPUs, bounded by the largest buffer the device takes.
+        max_copies = max(1, device.max_mem_alloc_size // (self.cells * 8))
+        self.max_copies = 1 if self.atomic else max(1, min(device.max_compute_units, max_copies))
+        self._grids: cl.Buffer | None = None
+        self._grid_copies = 0
+        # Per particle, its cell and weights (locate's output, scatter's input).
+        self._located: cl.Buffer | None = None
+        self._located_slots = 0
+        self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
+                                    4 * self.max_copies)
+        self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
+        self._transform: np.ndarray | None = None
+
+    # -- device ---------------------------------------------------------------------
+
+    def _kernel(self, lifetime: bool, name: str) -> cl.Kernel:
+        if lifetime not in self._kernels:
+            defines = dict(self.defines)
+            if not lifetime:
+                defines.pop("HAS_LIFETIME", None)
+            for key in ("RENDER_SMOOTH", "RENDER_CLOUDY", "TILE_SIZE", "PIXEL_VEC"):
+                defines.pop(key, None)
+            if self.atomic:
+                defines["DEPOSIT_ATOMIC"] = True
+            program = self.runtime.program("render_splat.cl", defines)
+            self._kernels[lifetime] = {
+                n: cl.Kernel(program, n) for n in ("locate", "scatter", "sum_copies")
+            }
+        return self._kernels[lifetime][name]
+
+    def deposit(
+        self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
+    ) -> tuple[np.ndarray, int]:
+        """The int64 ``(gh, gw)`` grid in units of 2^-30 particles, and the non-finite count."""
+        queue = self.runtime.queue
+        st = self.settings
+        real = self.real.type
+        copies = 1 if self.atomic else max(1, min(self.max_copies, -(-count // 4096)))
+        if self._grids is None or copies > self._grid_copies:
+            self._grid_copies = copies
+            self._grids = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                    copies * self.cells * 8)
+        if self._located is None or count > self._located_slots:
+            self._located_slots = max(count, 2 * self._located_slots)
+            self._located = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                      8 * self._located_slots)
+        cl.enqueue_fill_buffer(queue, self._grids, np.int64(0), 0, copies * self.cells * 8)
+        cl.enqueue_fill_buffer(queue, self._nonfinite, np.uint32(0), 0, 4 * self.max_copies)
+        h = self.k * st.pixel_size
+        u_off = (self.width * 0.5 - 0.5) / self.k + self.margin
+        v_off = (self.height * 0.5 - 0.5) / self.k + self.margin
+        self._kernel(lifetime, "locate")(
+            queue, (_round_up(count),), None,
+            pos, death, np.int32(frame), np.uint32(count),
+            real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
+            np.int32(self.gw), np.int32(self.gh), self._located,
+        )
+        if self.atomic:
+            per_item, global_size, local_size = 1, _round_up(count), None
+        else:
+            per_item = -(-count // copies)
+            global_size, local_size = copies, (1,)  # one work-group (a core) per copy
+        self._kernel(lifetime, "scatter")(
+            queue, (global_size,), local_size,
+            self._located, np.uint32(count), np.uint32(per_item), np.int32(self.gw),
+            np.uint32(self.cells), self._grids, self._nonfinite,
+        )
+        if copies > 1:
+            self._kernel(lifetime, "sum_copies")(
+                queue, (_round_up(self.cells),), None,
+                self._grids, np.uint32(copies), np.uint32(self.cells),
+            )
+        grid = np.empty((self.gh, self.gw), np.int64)
+        cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
+        bad = np.empty(self.max_copies, np.uint32)
+        cl.enqueue_copy(queue, bad, self._nonfinite, is_blocking=True)
+        return grid, int(bad.sum(dtype=np.int64))
+
+    # -- host -----------------------------------------------------------------------
+
+    def kernel_samples(self) -> np.ndarray:
+        """The mode's kernel times exposure at node offsets ``(-r..r)^2``, float64."""
+        st = self.settings
+        r = int(self.radius_px // self.k)
+        o = np.arange(-r, r + 1, dtype=np.float64)
+        d = np.hypot(o[None, :], o[:, None]) * (self.k * st.pixel_size)
+        if st.mode == "smooth":
+            return np.where(d < st.epsilon, st.exposure * (st.epsilon - d), 0.0)
+        return np.where(d < st.epsilon, st.exposure, 0.0)
+
+    def _kernel_transform(self) -> np.ndarray:
+        """rfft2 of the kernel samples wrapped onto the FFT grid, scaled from deposit units.
+
+        No zero padding beyond the grid is needed: the outputs kept are the nodes at
+        least ``margin > r`` nodes inside the grid, and the sources within ``r`` of
+        those lie inside it, so no kept output wraps around."""
+        if self._transform is None:
+            samples = self.kernel_samples()
+            r = samples.shape[0] // 2
+            ny, nx = self.fft_shape
+            wrapped = np.zeros((ny, nx))
+            idx_y = np.arange(-r, r + 1) % ny
+            idx_x = np.arange(-r, r + 1) % nx
+            wrapped[np.ix_(idx_y, idx_x)] = samples
+            # The kernel is even in both axes, so its transform is real (to roundoff):
+            # multiplying by a real array is cheaper.
+            self._transform = np.fft.rfft2(wrapped).real / DEPOSIT_ONE
+            self._peak = float(samples.max(initial=0.0))
+        return self._transform
+
+    def convolve(self, grid: np.ndarray) -> np.ndarray:
+        """The float32 image from a deposited grid (steps 2 and 3 of the method)."""
+        transform = self._kernel_transform()
+        ny, nx = self.fft_shape
+        rho = grid.astype(np.float64)
+        p, k = self.margin, self.k
+        w, h = self.width, self.height
+        # Only the rows of nodes the pixels are read from come back from the FFT.
+        rows = slice(p, p + (h - 1) // k + 2)
+        conv = _irfft2(_rfft2(rho, (ny, nx)) * transform, (ny, nx), rows)
+        if k == 1:
+            image = conv[:h, p : p + w]
+        else:
+            # Pixel c lies at node p + c / k: between nodes p + c // k and the next, at
+            # the fraction (c % k) / k. Columns first, then rows.
+            cols, pixel_rows = np.arange(w), np.arange(h)
+            c0, fc = p + cols // k, (cols % k) / k
+            r0, fr = pixel_rows // k, (pixel_rows % k) / k
+            t = conv[:, c0] * (1 - fc) + conv[:, c0 + 1] * fc
+            image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
+        out = image.astype(np.float32)
+        out[out <= _ROUNDOFF * float(rho.sum()) / DEPOSIT_ONE * self._peak] = 0.0
+        return out
+
+    def render(
+        self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
+    ) -> tuple[np.ndarray, int]:
+        """The float32 image and the count of live particles with a non-finite x or y."""
+        grid, nonfinite = self.deposit(pos, count, death, frame, lifetime)
+        return self.convolve(grid), nonfinite
