@@ -56,7 +56,6 @@ typedef int lane_mask;
 /* Scalar comparisons give 1 or 0; select() on scalars tests != 0. */
 #define LANE_MASK(c) ((lane_mask)(c))
 #define LANE_REAL(u) ((real)(u))
-#define LANE_ANY(m) (m)
 #else
 #if LANES == 4
 #define LANE_IOTA ((lane_uint)(0u, 1u, 2u, 3u))
@@ -86,9 +85,7 @@ typedef LANE_CAT(int, LANES) lane_mask;
 #endif
 typedef LANE_CAT(int, LANES) lane_int;
 typedef LANE_CAT(uint, LANES) lane_uint;
-/* Vector comparisons give -1 (all bits) or 0 per lane, and ?: tests the top bit. A
- * group with nothing to do is not skipped (any() is a call, dearer than the group). */
-#define LANE_ANY(m) 1
+/* Vector comparisons give -1 (all bits) or 0 per lane, and ?: tests the top bit. */
 typedef struct {
     lane x, y, z, w;
 } pvec;
@@ -231,6 +228,46 @@ inline void pstore_where(__global real4 *a, uint base, lane_mask m, pvec p, pvec
 #define LANE_LOAD_UCHAR(ptr, base) \
     LANE_CAT(convert_int, LANES)(*(__global const LANE_CAT(uchar, LANES) *)((ptr) + (base)))
 #endif
+
+/* Whether any lane of m is set: an OR tree of swizzles (any() is an out-of-line call
+ * on PoCL 3.0, dearer than a whole group of a memory-bound kernel). */
+inline int lanes_any(lane_mask m)
+{
+#if LANES == 1
+    return m != 0;
+#else
+#ifdef PRECISION_DOUBLE
+#define LANE_MASK_T(n) LANE_CAT(long, n)
+#else
+#define LANE_MASK_T(n) LANE_CAT(int, n)
+#endif
+#if LANES == 16
+    const LANE_MASK_T(8) m8 = m.lo | m.hi;
+#elif LANES == 8
+    const LANE_MASK_T(8) m8 = m;
+#endif
+#if LANES >= 8
+    const LANE_MASK_T(4) m4 = m8.lo | m8.hi;
+#else
+    const LANE_MASK_T(4) m4 = m;
+#endif
+    const LANE_MASK_T(2) m2 = m4.lo | m4.hi;
+#undef LANE_MASK_T
+    return (m2.lo | m2.hi) != 0;
+#endif
+}
+
+/* Lanes below the count holding a live particle. */
+inline lane_mask lanes_alive(lane_uint idx, uint count, uint base,
+                             __global const int *particle_death, int frame)
+{
+#ifdef HAS_LIFETIME
+    const lane_int death = LANE_LOAD_INT(particle_death, base);
+    return LANE_MASK((idx < count) & ((death < 0) | (frame < death)));
+#else
+    return LANE_MASK(idx < count);
+#endif
+}
 
 /* The counter-based hash of common.h, lane by lane: the same bits as hash_u32. */
 inline lane_uint lane_hash_u32(lane_uint x)

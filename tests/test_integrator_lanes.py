@@ -67,7 +67,7 @@ def scene(seed: int, kernel: str, precision: str, n: int, pairs: bool) -> System
 def frames(runtime, monkeypatch, system: System, lanes: int) -> list[np.ndarray]:
     monkeypatch.setenv("PARTICLES_LANES", str(lanes))
     sim = Simulation(system, runtime=runtime)
-    assert sim._integrator_items() == -(-sim.count // lanes)
+    assert sim._lane_items() == -(-sim.count // lanes)
     out = []
     for _ in range(5):
         sim.step()
@@ -91,3 +91,36 @@ def test_every_width_gives_the_bits_of_one_lane(runtime, monkeypatch, seed, kern
             np.testing.assert_array_equal(
                 a, b, err_msg=f"seed {seed}, LANES={lanes}, frame {k // 2}, "
                               f"{'velocities' if k % 2 else 'positions'}")
+
+
+@pytest.mark.parametrize("lanes", (1, *WIDTHS))
+@pytest.mark.parametrize("n", [1, 63, 200])
+def test_check_counts_every_broken_particle_at_every_width(runtime, monkeypatch, seed, lanes,
+                                                           n):
+    """kernels/check.cl takes LANES particles per work item too: each non-finite or
+    exploded live particle is counted once, wherever it sits in its group."""
+    import pyopencl as cl
+
+    from particles.errors import SimulationError
+
+    monkeypatch.setenv("PARTICLES_LANES", str(lanes))
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-1, 1, (n, 3))
+    sim = Simulation(System(initial_particles=InitialParticles(particles=tuple(
+        ExplicitParticle(tuple(map(float, p))) for p in pos))), runtime=runtime)
+    sim.check()  # healthy: no error
+    state = np.zeros((sim.state.capacity, 4), np.float32)
+    cl.enqueue_copy(sim.runtime.queue, state, sim.state.particle_pos)
+    broken = rng.choice(n, size=min(n, 7), replace=False)
+    kinds = rng.integers(0, 4, len(broken))  # NaN, +inf, -inf in one axis; far in one axis
+    values = (np.nan, np.inf, -np.inf, 1e30)
+    for i, k in zip(broken, kinds, strict=True):
+        state[i, rng.integers(0, 3)] = values[k]
+    state[n:, :3] = np.nan  # slots past the count are never counted
+    cl.enqueue_copy(sim.runtime.queue, sim.state.particle_pos, state)
+    nonfinite, exploded = int((kinds < 3).sum()), int((kinds == 3).sum())
+    with pytest.raises(SimulationError) as err:
+        sim.check()
+    text = str(err.value)
+    assert (f"{nonfinite:,} particle(s) with non-finite" in text) == bool(nonfinite), text
+    assert (f"{exploded:,} particle(s) beyond" in text) == bool(exploded), text

@@ -26,19 +26,7 @@
     const uint count, const int frame, const real dt, const uint step_index,        \
     const uint seed
 
-/* Lanes below the count holding a live particle. */
-inline lane_mask lanes_alive(lane_uint idx, uint count, uint base,
-                             __global const int *particle_death, int frame)
-{
-#ifdef HAS_LIFETIME
-    const lane_int death = LANE_LOAD_INT(particle_death, base);
-    return LANE_MASK((idx < count) & ((death < 0) | (frame < death)));
-#else
-    return LANE_MASK(idx < count);
-#endif
-}
-
-/* ... of which those not fixed in place. */
+/* Live lanes (lanes_alive, lanes.h) not fixed in place. */
 inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *particle_fixed)
 {
 #ifdef HAS_FIXED
@@ -56,7 +44,7 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
     const lane_uint idx = base + LANE_IOTA;                                      \
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame); \
     const lane_mask moving = lanes_moving(alive, base, particle_fixed);          \
-    if (!LANE_ANY(which))                                                        \
+    if (!lanes_any(which))                                                       \
         return;
 
 /* The acceleration at positions p of this work item's particles, from every force. */

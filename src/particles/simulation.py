@@ -91,7 +91,7 @@ class Simulation:
                                        cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                                        hostbuf=params)
         self._renderer = None
-        self._lanes: int | None = None
+        self._lanes: dict[str, int] = {}
         self._staging_capacity = 0
         self._staging_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
         self._scratch: cl.Buffer | None = None
@@ -120,14 +120,14 @@ class Simulation:
                                                           self.plan.source_defines(source))
         return self._programs[source]
 
-    def _integrator_items(self) -> int:
-        """Work items of an integrator launch: one per LANES slots in use (kernels/lanes.h;
-        the device's choice, see particles.tuning)."""
-        if self._lanes is None:
-            source = self.integrator.source
+    def _lane_items(self, source: str | None = None) -> int:
+        """Work items of a launch of the integrator's kernels (or ``source``'s): one per
+        LANES slots in use (kernels/lanes.h; the device's choice, see particles.tuning)."""
+        source = source or self.integrator.source
+        if source not in self._lanes:
             tuned = self.runtime.tuned(source, self.plan.source_defines(source))
-            self._lanes = int(tuned["LANES"])
-        return -(-self.count // self._lanes)
+            self._lanes[source] = int(tuned["LANES"])
+        return -(-self.count // self._lanes[source])
 
     def _kernel(self, source: str, name: str) -> cl.Kernel:
         key = (source, name)
@@ -337,7 +337,7 @@ class Simulation:
             args += [s.particle_stage_pos, s.particle_stage_vel, s.particle_rk_dx,
                      s.particle_rk_dv, np.int32(launch.rk_stage)]
         self._enqueue(launch.kernel, self._kernel(launch.source, launch.kernel),
-                      self._integrator_items(), *args)
+                      self._lane_items(), *args)
         if launch.kernel != "kick":  # only leapfrog's closing kick leaves positions alone
             self._pairs_current = False
 
@@ -394,8 +394,9 @@ class Simulation:
         flags = np.zeros(2, np.int32)
         cl.enqueue_copy(self.runtime.queue, self._flags, flags)
         limit = self.real(EXPLOSION_LIMIT[self.plan.real_bytes])
-        self._enqueue("check_state", self._kernel("check.cl", "check_state"), self.count,
-                      self.state.particle_pos, self.state.particle_death, np.uint32(self.count),
+        self._enqueue("check_state", self._kernel("check.cl", "check_state"),
+                      self._lane_items("check.cl"), self.state.particle_pos,
+                      self.state.particle_death, np.uint32(self.count),
                       np.int32(self._shown_frame), limit, self._flags)
         cl.enqueue_copy(self.runtime.queue, flags, self._flags)
         self.bytes_down += flags.nbytes
@@ -466,7 +467,7 @@ class Simulation:
         if self._scratch is None or self._scratch.size < size:
             self._scratch = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, size)
         self._enqueue("acceleration", self._kernel(self.integrator.source, "acceleration"),
-                      self._integrator_items(), *self._integrator_args(self._shown_frame),
+                      self._lane_items(), *self._integrator_args(self._shown_frame),
                       self._scratch)
         a = np.empty((n, 4), dtype=self.real)
         cl.enqueue_copy(self.runtime.queue, a, self._scratch)
