@@ -23,7 +23,6 @@ rest is the same host arithmetic on the same grid.
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -102,39 +101,69 @@ def _fft_size(n: int) -> int:
         m += 2
 
 
-#: Threads for the host FFTs (numpy's release the GIL). Each 1-D transform is computed
-#: whole by one thread, so the split does not change a bit of the result.
+#: Threads for the host FFTs (numpy's release the GIL).
 _FFT_THREADS = max(1, min(4, os.cpu_count() or 1))
 _pool: ThreadPoolExecutor | None = None
 
 
-def _along(func, array: np.ndarray, axis: int, **kw) -> np.ndarray:
-    """``func(array, axis=axis, **kw)``, the other axis split over the FFT threads."""
+#: Rows per task of the threaded FFT passes: small enough that a task's rows (64 x 1200
+#: complex128, 1.2 MB) stay in a core's L2 through its transform, multiply and inverse.
+_CHUNK_ROWS = 64
+
+
+def _parallel(func, rows: int) -> None:
+    """``func(r0, r1)`` over ``[0, rows)`` in chunks of :data:`_CHUNK_ROWS`, threaded.
+
+    Every 1-D transform is computed whole by one call, so the split does not change a
+    bit of the result."""
     global _pool
-    other = 1 - axis
-    rows = array.shape[other]
-    if _FFT_THREADS == 1 or rows < 2 * _FFT_THREADS:
-        return func(array, axis=axis, **kw)
+    bounds = [(r0, min(rows, r0 + _CHUNK_ROWS)) for r0 in range(0, rows, _CHUNK_ROWS)]
+    if _FFT_THREADS == 1 or len(bounds) < 2:
+        for r0, r1 in bounds:
+            func(r0, r1)
+        return
     if _pool is None:
         _pool = ThreadPoolExecutor(_FFT_THREADS, thread_name_prefix="splat-fft")
-    bounds = np.linspace(0, rows, _FFT_THREADS + 1).astype(int)
-    parts = [array[b0:b1] if other == 0 else array[:, b0:b1]
-             for b0, b1 in itertools.pairwise(bounds)]
-    return np.concatenate(list(_pool.map(lambda a: func(a, axis=axis, **kw), parts)),
-                          axis=other)
+    for _ in _pool.map(lambda b: func(*b), bounds):
+        pass
 
 
-def _rfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``np.fft.rfft2(a, s=shape)``, threaded: rows (zero-padded), then columns."""
-    rows = _along(np.fft.rfft, a, 1, n=shape[1])
-    padded = np.zeros((shape[0], rows.shape[1]), rows.dtype)
-    padded[: rows.shape[0]] = rows
-    return _along(np.fft.fft, padded, 0)
+def _convolve_rows(
+    grid: np.ndarray, transform_t: np.ndarray, shape: tuple[int, int], rows: slice
+) -> np.ndarray:
+    """``irfft2(rfft2(grid, s=shape) * transform_t.T, s=shape)[rows]``, float64.
 
+    Every pass runs along contiguous rows (pocketfft's strided column transforms cost
+    half as much again as a transpose and a row transform): rfft of the grid's rows,
+    transposed; fft, multiply and ifft of each frequency column in one go, while it is
+    in cache; then only the output ``rows``, transposed back, irfft'd."""
+    ny, nx = shape
+    gh, gw = grid.shape
+    half = nx // 2 + 1
+    padded = np.zeros((gh, nx))
+    padded[:, :gw] = grid  # the int64 -> float64 conversion too
+    spectrum = np.empty((gh, half), np.complex128)
+    _parallel(lambda r0, r1: np.fft.rfft(padded[r0:r1], axis=1, out=spectrum[r0:r1]), gh)
+    columns = np.zeros((half, ny), np.complex128)
 
-def _irfft2(a: np.ndarray, shape: tuple[int, int], rows: slice) -> np.ndarray:
-    """``np.fft.irfft2(a, s=shape)[rows]``, threaded: columns, then only those rows."""
-    return _along(np.fft.irfft, _along(np.fft.ifft, a, 0)[rows], 1, n=shape[1])
+    def filter_columns(c0: int, c1: int) -> None:
+        block = columns[c0:c1]
+        block[:, :gh] = spectrum[:, c0:c1].T
+        np.fft.fft(block, axis=1, out=block)
+        block *= transform_t[c0:c1]
+        np.fft.ifft(block, axis=1, out=block)
+
+    _parallel(filter_columns, half)
+    first, count = rows.start, rows.stop - rows.start
+    back = np.empty((count, half), np.complex128)
+    out = np.empty((count, nx))
+
+    def inverse_rows(r0: int, r1: int) -> None:
+        back[r0:r1] = columns[:, first + r0 : first + r1].T
+        np.fft.irfft(back[r0:r1], n=nx, axis=1, out=out[r0:r1])
+
+    _parallel(inverse_rows, count)
+    return out
 
 
 def grid_layout(settings: Render) -> tuple[int, int, int, int]:
@@ -270,7 +299,8 @@ class SplatRenderer:
         return np.where(d < st.epsilon, st.exposure, 0.0)
 
     def _kernel_transform(self) -> np.ndarray:
-        """rfft2 of the kernel samples wrapped onto the FFT grid, scaled from deposit units.
+        """rfft2 of the kernel samples wrapped onto the FFT grid, scaled from deposit units,
+        transposed (frequency columns as rows, as :func:`_convolve_rows` takes it).
 
         No zero padding beyond the grid is needed: the outputs kept are the nodes at
         least ``margin > r`` nodes inside the grid, and the sources within ``r`` of
@@ -285,7 +315,7 @@ class SplatRenderer:
             wrapped[np.ix_(idx_y, idx_x)] = samples
             # The kernel is even in both axes, so its transform is real (to roundoff):
             # multiplying by a real array is cheaper.
-            self._transform = np.fft.rfft2(wrapped).real / DEPOSIT_ONE
+            self._transform = np.ascontiguousarray((np.fft.rfft2(wrapped).real / DEPOSIT_ONE).T)
             self._peak = float(samples.max(initial=0.0))
         return self._transform
 
@@ -293,12 +323,11 @@ class SplatRenderer:
         """The float32 image from a deposited grid (steps 2 and 3 of the method)."""
         transform = self._kernel_transform()
         ny, nx = self.fft_shape
-        rho = grid.astype(np.float64)
         p, k = self.margin, self.k
         w, h = self.width, self.height
         # Only the rows of nodes the pixels are read from come back from the FFT.
         rows = slice(p, p + (h - 1) // k + 2)
-        conv = _irfft2(_rfft2(rho, (ny, nx)) * transform, (ny, nx), rows)
+        conv = _convolve_rows(grid, transform, (ny, nx), rows)
         if k == 1:
             image = conv[:h, p : p + w]
         else:
@@ -310,7 +339,7 @@ class SplatRenderer:
             t = conv[:, c0] * (1 - fc) + conv[:, c0 + 1] * fc
             image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
         out = image.astype(np.float32)
-        out[out <= _ROUNDOFF * float(rho.sum()) / DEPOSIT_ONE * self._peak] = 0.0
+        out[out <= _ROUNDOFF * float(grid.sum()) / DEPOSIT_ONE * self._peak] = 0.0
         return out
 
     def render(
