@@ -90,9 +90,7 @@ __kernel void locate(__global const real4 *particle_pos,
         const real4 p = particle_pos[i];
         const real gu = (p.x - cx) * inv_h + u_off;
         const real gv = -(p.y - cy) * inv_h + v_off;
-        if (!isfinite(p.x) || !isfinite(p.y)) {
-            out.x = NONFINITE;
-        } else if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
+        if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
             /* (An overflow to infinity, 1e30 * inv_h, fails the test above.) gu, gv >= 0,
              * so truncation is floor (much cheaper than floor() and convert_int_rte()
              * on PoCL); gu - i0 is exact in binary floating point, and rounding it half
@@ -102,6 +100,8 @@ __kernel void locate(__global const real4 *particle_pos,
             const uint qu = (uint)(int)((gu - (real)i0) * R(SUB) + R(0.5));
             const uint qv = (uint)(int)((gv - (real)j0) * R(SUB) + R(0.5));
             out = (uint2)((uint)j0 * (uint)gw + (uint)i0, (qu << 16) | qv);
+        } else if (!isfinite(p.x) || !isfinite(p.y)) {
+            out.x = NONFINITE;
         }
     }
     cells[i] = out;
