@@ -32,8 +32,8 @@
  *                   work items, one per core, each streaming its range); sum_copies
  *                   then adds the copies.
  *
- * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC and
- * the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
+ * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC,
+ * SPLAT_FLOAT_GRID and the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
  */
 #include "common.h"
 
@@ -153,7 +153,26 @@ __kernel void scatter(__global const uint2 *cells,
 }
 
 /* grids[cell] += grids[c * cells + cell] for c in [1, copies): the per-work-item
- * copies of scatter summed into the first (integer adds: exact in any order). */
+ * copies of scatter summed into the first (integer adds: exact in any order).
+ * SPLAT_FLOAT_GRID (devices with fp64): the sums go, converted to double (round to
+ * nearest, as the host's conversion), to row * pitch + col of float_grid instead, the
+ * zero-padded rows the host's FFT reads as they come (one pass fewer on the host). A 2-D
+ * range (col, row): no division per cell. */
+#ifdef SPLAT_FLOAT_GRID
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+__kernel void sum_copies(__global const long *grids, const uint copies, const uint cells,
+                         const uint gw, const uint pitch, __global double *float_grid)
+{
+    const uint col = get_global_id(0), row = get_global_id(1);
+    if (col >= gw)
+        return;
+    const uint gid = row * gw + col;
+    long total = grids[gid];
+    for (uint c = 1; c < copies; ++c)
+        total += grids[(size_t)c * cells + gid];
+    float_grid[(size_t)row * pitch + col] = (double)total;
+}
+#else
 __kernel void sum_copies(__global long *grids, const uint copies, const uint cells)
 {
     const uint gid = get_global_id(0);
@@ -164,3 +183,4 @@ __kernel void sum_copies(__global long *grids, const uint copies, const uint cel
         total += grids[(size_t)c * cells + gid];
     grids[gid] = total;
 }
+#endif

@@ -130,8 +130,12 @@ def _parallel(func, rows: int) -> None:
 
 def _convolve_rows(
     grid: np.ndarray, transform_t: np.ndarray, shape: tuple[int, int], rows: slice
-) -> np.ndarray:
-    """``irfft2(rfft2(grid, s=shape) * transform_t.T, s=shape)[rows]``, float64.
+) -> tuple[np.ndarray, float]:
+    """``irfft2(rfft2(grid, s=shape) * transform_t.T, s=shape)[rows]``, float64, and the
+    grid's sum (from the transform's zero frequency: no pass of its own).
+
+    ``grid`` is int64 ``(gh, gw)``, or float64 rows already zero-padded to ``shape[1]``
+    (the device's SPLAT_FLOAT_GRID output), used as it is.
 
     Every pass runs along contiguous rows (pocketfft's strided column transforms cost
     half as much again as a transpose and a row transform): rfft of the grid's rows,
@@ -140,10 +144,14 @@ def _convolve_rows(
     ny, nx = shape
     gh, gw = grid.shape
     half = nx // 2 + 1
-    padded = np.zeros((gh, nx))
-    padded[:, :gw] = grid  # the int64 -> float64 conversion too
+    if grid.dtype == np.float64 and gw == nx:
+        padded = grid
+    else:
+        padded = np.zeros((gh, nx))
+        padded[:, :gw] = grid  # the int64 -> float64 conversion too
     spectrum = np.empty((gh, half), np.complex128)
     _parallel(lambda r0, r1: np.fft.rfft(padded[r0:r1], axis=1, out=spectrum[r0:r1]), gh)
+    total = float(spectrum[:, 0].real.sum())
     columns = np.zeros((half, ny), np.complex128)
 
     def filter_columns(c0: int, c1: int) -> None:
@@ -163,7 +171,7 @@ def _convolve_rows(
         np.fft.irfft(back[r0:r1], n=nx, axis=1, out=out[r0:r1])
 
     _parallel(inverse_rows, count)
-    return out
+    return out, total
 
 
 def grid_layout(settings: Render) -> tuple[int, int, int, int]:
@@ -219,6 +227,11 @@ class SplatRenderer:
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
         self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
+        # With fp64 the device sums the copies straight into the FFT's zero-padded
+        # float64 rows (kernels/render_splat.cl, SPLAT_FLOAT_GRID); else the int64 grid
+        # comes back and the host converts it (the same doubles either way).
+        self.float_grid = runtime.has_fp64
+        self._float: cl.Buffer | None = None
         self._transform: np.ndarray | None = None
 
     # -- device ---------------------------------------------------------------------
@@ -232,6 +245,8 @@ class SplatRenderer:
                 defines.pop(key, None)
             if self.atomic:
                 defines["DEPOSIT_ATOMIC"] = True
+            if self.float_grid:
+                defines["SPLAT_FLOAT_GRID"] = True
             program = self.runtime.program("render_splat.cl", defines)
             self._kernels[lifetime] = {
                 n: cl.Kernel(program, n) for n in ("locate", "scatter", "sum_copies")
@@ -241,7 +256,9 @@ class SplatRenderer:
     def deposit(
         self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
     ) -> tuple[np.ndarray, int]:
-        """The int64 ``(gh, gw)`` grid in units of 2^-30 particles, and the non-finite count."""
+        """The grid in units of 2^-30 particles, and the non-finite count: float64 rows
+        zero-padded to the FFT's width ``(gh, fft_shape[1])`` where the device has fp64
+        (:attr:`float_grid`), else int64 ``(gh, gw)``."""
         queue = self.runtime.queue
         st = self.settings
         real = self.real.type
@@ -275,13 +292,29 @@ class SplatRenderer:
             self._located, np.uint32(count), np.uint32(per_item), np.int32(self.gw),
             np.uint32(self.cells), self._grids, self._nonfinite,
         )
-        if copies > 1:
+        if self.float_grid:
+            pitch = self.fft_shape[1]
+            if self._float is None:
+                self._float = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                        self.gh * pitch * 8)
+                # Columns gw..pitch stay zero: sum_copies writes only columns < gw.
+                cl.enqueue_fill_buffer(queue, self._float, np.float64(0), 0,
+                                       self.gh * pitch * 8)
             self._kernel(lifetime, "sum_copies")(
-                queue, (_round_up(self.cells),), None,
-                self._grids, np.uint32(copies), np.uint32(self.cells),
+                queue, (_round_up(self.gw), self.gh), None,
+                self._grids, np.uint32(copies), np.uint32(self.cells), np.uint32(self.gw),
+                np.uint32(pitch), self._float,
             )
-        grid = np.empty((self.gh, self.gw), np.int64)
-        cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
+            grid = np.empty((self.gh, pitch), np.float64)
+            cl.enqueue_copy(queue, grid, self._float, is_blocking=False)
+        else:
+            if copies > 1:
+                self._kernel(lifetime, "sum_copies")(
+                    queue, (_round_up(self.cells),), None,
+                    self._grids, np.uint32(copies), np.uint32(self.cells),
+                )
+            grid = np.empty((self.gh, self.gw), np.int64)
+            cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
         bad = np.empty(self.max_copies, np.uint32)
         cl.enqueue_copy(queue, bad, self._nonfinite, is_blocking=True)
         return grid, int(bad.sum(dtype=np.int64))
@@ -327,7 +360,7 @@ class SplatRenderer:
         w, h = self.width, self.height
         # Only the rows of nodes the pixels are read from come back from the FFT.
         rows = slice(p, p + (h - 1) // k + 2)
-        conv = _convolve_rows(grid, transform, (ny, nx), rows)
+        conv, total = _convolve_rows(grid, transform, (ny, nx), rows)
         if k == 1:
             image = conv[:h, p : p + w]
         else:
@@ -339,7 +372,7 @@ class SplatRenderer:
             t = conv[:, c0] * (1 - fc) + conv[:, c0 + 1] * fc
             image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
         out = image.astype(np.float32)
-        out[out <= _ROUNDOFF * float(grid.sum()) / DEPOSIT_ONE * self._peak] = 0.0
+        out[out <= _ROUNDOFF * total / DEPOSIT_ONE * self._peak] = 0.0
         return out
 
     def render(
