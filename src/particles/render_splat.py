@@ -19,6 +19,10 @@ bound stays there (:func:`grid_step`).
 
 Deterministic: the deposit sums integers (bit for bit the same in any order), and the
 rest is the same host arithmetic on the same grid.
+
+Cost, measured on the 2-core PoCL box for two-forces (1,048,576 particles) at 1024 x 1024
+(73-pixel discs, a 1176^2 grid transformed at 1200^2): deposit 12 - 14 ms, host FFTs
+~17 ms (docs/benchmarks.md).
 """
 
 from __future__ import annotations
