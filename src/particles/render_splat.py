@@ -92,8 +92,8 @@ def grid_step(radius_px: float) -> int:
 
 def _fft_size(n: int) -> int:
     """The smallest even 2^a 3^b 5^c >= n (pocketfft's fastest sizes: for the 1176-node
-    grid of a 1024-pixel image with a 73-pixel disc, 1200 transforms in 27 ms where
-    1176 = 2^3 3 7^2 takes 31)."""
+    grid of a 1024-pixel image with a 73-pixel disc, the whole convolution from an int64
+    grid at 1200 took 28 ms where 1176 = 2^3 3 7^2 took 30 - 33, medians of 11)."""
     m = max(2, n + (n & 1))
     while True:
         r = m
