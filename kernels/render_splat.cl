@@ -32,8 +32,8 @@
  *                   work items, one per core, each streaming its range); sum_copies
  *                   then adds the copies.
  *
- * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC and
- * the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
+ * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC,
+ * SPLAT_FLOAT_GRID and the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
  */
 #include "common.h"
 
@@ -90,9 +90,7 @@ __kernel void locate(__global const real4 *particle_pos,
         const real4 p = particle_pos[i];
         const real gu = (p.x - cx) * inv_h + u_off;
         const real gv = -(p.y - cy) * inv_h + v_off;
-        if (!isfinite(p.x) || !isfinite(p.y)) {
-            out.x = NONFINITE;
-        } else if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
+        if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
             /* (An overflow to infinity, 1e30 * inv_h, fails the test above.) gu, gv >= 0,
              * so truncation is floor (much cheaper than floor() and convert_int_rte()
              * on PoCL); gu - i0 is exact in binary floating point, and rounding it half
@@ -102,6 +100,8 @@ __kernel void locate(__global const real4 *particle_pos,
             const uint qu = (uint)(int)((gu - (real)i0) * R(SUB) + R(0.5));
             const uint qv = (uint)(int)((gv - (real)j0) * R(SUB) + R(0.5));
             out = (uint2)((uint)j0 * (uint)gw + (uint)i0, (qu << 16) | qv);
+        } else if (!isfinite(p.x) || !isfinite(p.y)) {
+            out.x = NONFINITE;
         }
     }
     cells[i] = out;
@@ -153,7 +153,26 @@ __kernel void scatter(__global const uint2 *cells,
 }
 
 /* grids[cell] += grids[c * cells + cell] for c in [1, copies): the per-work-item
- * copies of scatter summed into the first (integer adds: exact in any order). */
+ * copies of scatter summed into the first (integer adds: exact in any order).
+ * SPLAT_FLOAT_GRID (devices with fp64): the sums go, converted to double (round to
+ * nearest, as the host's conversion), to row * pitch + col of float_grid instead, the
+ * zero-padded rows the host's FFT reads as they come (one pass fewer on the host). A 2-D
+ * range (col, row): no division per cell. */
+#ifdef SPLAT_FLOAT_GRID
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+__kernel void sum_copies(__global const long *grids, const uint copies, const uint cells,
+                         const uint gw, const uint pitch, __global double *float_grid)
+{
+    const uint col = get_global_id(0), row = get_global_id(1);
+    if (col >= gw)
+        return;
+    const uint gid = row * gw + col;
+    long total = grids[gid];
+    for (uint c = 1; c < copies; ++c)
+        total += grids[(size_t)c * cells + gid];
+    float_grid[(size_t)row * pitch + col] = (double)total;
+}
+#else
 __kernel void sum_copies(__global long *grids, const uint copies, const uint cells)
 {
     const uint gid = get_global_id(0);
@@ -164,3 +183,4 @@ __kernel void sum_copies(__global long *grids, const uint copies, const uint cel
         total += grids[(size_t)c * cells + gid];
     grids[gid] = total;
 }
+#endif

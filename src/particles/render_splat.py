@@ -19,11 +19,14 @@ bound stays there (:func:`grid_step`).
 
 Deterministic: the deposit sums integers (bit for bit the same in any order), and the
 rest is the same host arithmetic on the same grid.
+
+Cost, measured on the 2-core PoCL box for two-forces (1,048,576 particles) at 1024 x 1024
+(73-pixel discs, a 1176^2 grid transformed at 1200^2): deposit 12 - 14 ms, host FFTs
+~17 ms (docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -89,8 +92,8 @@ def grid_step(radius_px: float) -> int:
 
 def _fft_size(n: int) -> int:
     """The smallest even 2^a 3^b 5^c >= n (pocketfft's fastest sizes: for the 1176-node
-    grid of a 1024-pixel image with a 73-pixel disc, 1200 transforms in 27 ms where
-    1176 = 2^3 3 7^2 takes 31)."""
+    grid of a 1024-pixel image with a 73-pixel disc, the whole convolution from an int64
+    grid at 1200 took 28 ms where 1176 = 2^3 3 7^2 took 30 - 33, medians of 11)."""
     m = max(2, n + (n & 1))
     while True:
         r = m
@@ -102,39 +105,77 @@ def _fft_size(n: int) -> int:
         m += 2
 
 
-#: Threads for the host FFTs (numpy's release the GIL). Each 1-D transform is computed
-#: whole by one thread, so the split does not change a bit of the result.
+#: Threads for the host FFTs (numpy's release the GIL).
 _FFT_THREADS = max(1, min(4, os.cpu_count() or 1))
 _pool: ThreadPoolExecutor | None = None
 
 
-def _along(func, array: np.ndarray, axis: int, **kw) -> np.ndarray:
-    """``func(array, axis=axis, **kw)``, the other axis split over the FFT threads."""
+#: Rows per task of the threaded FFT passes: small enough that a task's rows (64 x 1200
+#: complex128, 1.2 MB) stay in a core's L2 through its transform, multiply and inverse.
+_CHUNK_ROWS = 64
+
+
+def _parallel(func, rows: int) -> None:
+    """``func(r0, r1)`` over ``[0, rows)`` in chunks of :data:`_CHUNK_ROWS`, threaded.
+
+    Every 1-D transform is computed whole by one call, so the split does not change a
+    bit of the result."""
     global _pool
-    other = 1 - axis
-    rows = array.shape[other]
-    if _FFT_THREADS == 1 or rows < 2 * _FFT_THREADS:
-        return func(array, axis=axis, **kw)
+    bounds = [(r0, min(rows, r0 + _CHUNK_ROWS)) for r0 in range(0, rows, _CHUNK_ROWS)]
+    if _FFT_THREADS == 1 or len(bounds) < 2:
+        for r0, r1 in bounds:
+            func(r0, r1)
+        return
     if _pool is None:
         _pool = ThreadPoolExecutor(_FFT_THREADS, thread_name_prefix="splat-fft")
-    bounds = np.linspace(0, rows, _FFT_THREADS + 1).astype(int)
-    parts = [array[b0:b1] if other == 0 else array[:, b0:b1]
-             for b0, b1 in itertools.pairwise(bounds)]
-    return np.concatenate(list(_pool.map(lambda a: func(a, axis=axis, **kw), parts)),
-                          axis=other)
+    for _ in _pool.map(lambda b: func(*b), bounds):
+        pass
 
 
-def _rfft2(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``np.fft.rfft2(a, s=shape)``, threaded: rows (zero-padded), then columns."""
-    rows = _along(np.fft.rfft, a, 1, n=shape[1])
-    padded = np.zeros((shape[0], rows.shape[1]), rows.dtype)
-    padded[: rows.shape[0]] = rows
-    return _along(np.fft.fft, padded, 0)
+def _convolve_rows(
+    grid: np.ndarray, transform_t: np.ndarray, shape: tuple[int, int], rows: slice
+) -> tuple[np.ndarray, float]:
+    """``irfft2(rfft2(grid, s=shape) * transform_t.T, s=shape)[rows]``, float64, and the
+    grid's sum (from the transform's zero frequency: no pass of its own).
 
+    ``grid`` is int64 ``(gh, gw)``, or float64 rows already zero-padded to ``shape[1]``
+    (the device's SPLAT_FLOAT_GRID output), used as it is.
 
-def _irfft2(a: np.ndarray, shape: tuple[int, int], rows: slice) -> np.ndarray:
-    """``np.fft.irfft2(a, s=shape)[rows]``, threaded: columns, then only those rows."""
-    return _along(np.fft.irfft, _along(np.fft.ifft, a, 0)[rows], 1, n=shape[1])
+    Every pass runs along contiguous rows (pocketfft's strided column transforms cost
+    half as much again as a transpose and a row transform): rfft of the grid's rows,
+    transposed; fft, multiply and ifft of each frequency column in one go, while it is
+    in cache; then only the output ``rows``, transposed back, irfft'd."""
+    ny, nx = shape
+    gh, gw = grid.shape
+    half = nx // 2 + 1
+    if grid.dtype == np.float64 and gw == nx:
+        padded = grid
+    else:
+        padded = np.zeros((gh, nx))
+        padded[:, :gw] = grid  # the int64 -> float64 conversion too
+    spectrum = np.empty((gh, half), np.complex128)
+    _parallel(lambda r0, r1: np.fft.rfft(padded[r0:r1], axis=1, out=spectrum[r0:r1]), gh)
+    total = float(spectrum[:, 0].real.sum())
+    columns = np.zeros((half, ny), np.complex128)
+
+    def filter_columns(c0: int, c1: int) -> None:
+        block = columns[c0:c1]
+        block[:, :gh] = spectrum[:, c0:c1].T
+        np.fft.fft(block, axis=1, out=block)
+        block *= transform_t[c0:c1]
+        np.fft.ifft(block, axis=1, out=block)
+
+    _parallel(filter_columns, half)
+    first, count = rows.start, rows.stop - rows.start
+    back = np.empty((count, half), np.complex128)
+    out = np.empty((count, nx))
+
+    def inverse_rows(r0: int, r1: int) -> None:
+        back[r0:r1] = columns[:, first + r0 : first + r1].T
+        np.fft.irfft(back[r0:r1], n=nx, axis=1, out=out[r0:r1])
+
+    _parallel(inverse_rows, count)
+    return out, total
 
 
 def grid_layout(settings: Render) -> tuple[int, int, int, int]:
@@ -190,6 +231,11 @@ class SplatRenderer:
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
         self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
+        # With fp64 the device sums the copies straight into the FFT's zero-padded
+        # float64 rows (kernels/render_splat.cl, SPLAT_FLOAT_GRID); else the int64 grid
+        # comes back and the host converts it (the same doubles either way).
+        self.float_grid = runtime.has_fp64
+        self._float: cl.Buffer | None = None
         self._transform: np.ndarray | None = None
 
     # -- device ---------------------------------------------------------------------
@@ -203,6 +249,8 @@ class SplatRenderer:
                 defines.pop(key, None)
             if self.atomic:
                 defines["DEPOSIT_ATOMIC"] = True
+            if self.float_grid:
+                defines["SPLAT_FLOAT_GRID"] = True
             program = self.runtime.program("render_splat.cl", defines)
             self._kernels[lifetime] = {
                 n: cl.Kernel(program, n) for n in ("locate", "scatter", "sum_copies")
@@ -212,7 +260,9 @@ class SplatRenderer:
     def deposit(
         self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
     ) -> tuple[np.ndarray, int]:
-        """The int64 ``(gh, gw)`` grid in units of 2^-30 particles, and the non-finite count."""
+        """The grid in units of 2^-30 particles, and the non-finite count: float64 rows
+        zero-padded to the FFT's width ``(gh, fft_shape[1])`` where the device has fp64
+        (:attr:`float_grid`), else int64 ``(gh, gw)``."""
         queue = self.runtime.queue
         st = self.settings
         real = self.real.type
@@ -246,13 +296,29 @@ class SplatRenderer:
             self._located, np.uint32(count), np.uint32(per_item), np.int32(self.gw),
             np.uint32(self.cells), self._grids, self._nonfinite,
         )
-        if copies > 1:
+        if self.float_grid:
+            pitch = self.fft_shape[1]
+            if self._float is None:
+                self._float = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                        self.gh * pitch * 8)
+                # Columns gw..pitch stay zero: sum_copies writes only columns < gw.
+                cl.enqueue_fill_buffer(queue, self._float, np.float64(0), 0,
+                                       self.gh * pitch * 8)
             self._kernel(lifetime, "sum_copies")(
-                queue, (_round_up(self.cells),), None,
-                self._grids, np.uint32(copies), np.uint32(self.cells),
+                queue, (_round_up(self.gw), self.gh), None,
+                self._grids, np.uint32(copies), np.uint32(self.cells), np.uint32(self.gw),
+                np.uint32(pitch), self._float,
             )
-        grid = np.empty((self.gh, self.gw), np.int64)
-        cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
+            grid = np.empty((self.gh, pitch), np.float64)
+            cl.enqueue_copy(queue, grid, self._float, is_blocking=False)
+        else:
+            if copies > 1:
+                self._kernel(lifetime, "sum_copies")(
+                    queue, (_round_up(self.cells),), None,
+                    self._grids, np.uint32(copies), np.uint32(self.cells),
+                )
+            grid = np.empty((self.gh, self.gw), np.int64)
+            cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
         bad = np.empty(self.max_copies, np.uint32)
         cl.enqueue_copy(queue, bad, self._nonfinite, is_blocking=True)
         return grid, int(bad.sum(dtype=np.int64))
@@ -270,7 +336,8 @@ class SplatRenderer:
         return np.where(d < st.epsilon, st.exposure, 0.0)
 
     def _kernel_transform(self) -> np.ndarray:
-        """rfft2 of the kernel samples wrapped onto the FFT grid, scaled from deposit units.
+        """rfft2 of the kernel samples wrapped onto the FFT grid, scaled from deposit units,
+        transposed (frequency columns as rows, as :func:`_convolve_rows` takes it).
 
         No zero padding beyond the grid is needed: the outputs kept are the nodes at
         least ``margin > r`` nodes inside the grid, and the sources within ``r`` of
@@ -285,7 +352,7 @@ class SplatRenderer:
             wrapped[np.ix_(idx_y, idx_x)] = samples
             # The kernel is even in both axes, so its transform is real (to roundoff):
             # multiplying by a real array is cheaper.
-            self._transform = np.fft.rfft2(wrapped).real / DEPOSIT_ONE
+            self._transform = np.ascontiguousarray((np.fft.rfft2(wrapped).real / DEPOSIT_ONE).T)
             self._peak = float(samples.max(initial=0.0))
         return self._transform
 
@@ -293,12 +360,11 @@ class SplatRenderer:
         """The float32 image from a deposited grid (steps 2 and 3 of the method)."""
         transform = self._kernel_transform()
         ny, nx = self.fft_shape
-        rho = grid.astype(np.float64)
         p, k = self.margin, self.k
         w, h = self.width, self.height
         # Only the rows of nodes the pixels are read from come back from the FFT.
         rows = slice(p, p + (h - 1) // k + 2)
-        conv = _irfft2(_rfft2(rho, (ny, nx)) * transform, (ny, nx), rows)
+        conv, total = _convolve_rows(grid, transform, (ny, nx), rows)
         if k == 1:
             image = conv[:h, p : p + w]
         else:
@@ -310,7 +376,7 @@ class SplatRenderer:
             t = conv[:, c0] * (1 - fc) + conv[:, c0 + 1] * fc
             image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
         out = image.astype(np.float32)
-        out[out <= _ROUNDOFF * float(rho.sum()) / DEPOSIT_ONE * self._peak] = 0.0
+        out[out <= _ROUNDOFF * total / DEPOSIT_ONE * self._peak] = 0.0
         return out
 
     def render(
