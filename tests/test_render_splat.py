@@ -236,12 +236,17 @@ def test_double_precision_splat(runtime, seed):
 
 def test_auto_picks_exact_for_small_discs_and_splat_for_large_smooth_ones(runtime):
     threshold = render_splat.AUTO_MIN_RADIUS_PX
-    for radius, mode, method in [
-        (2.0, "smooth", "exact"), (threshold * 0.99, "smooth", "exact"),
-        (threshold, "smooth", "splat"), (150.0, "smooth", "splat"),
-        (150.0, "cloudy", "exact"),
+    # settings(w=512): pixel 2/512, exposure 0.7: a particle's bound is 1.9e-3 of white,
+    # over a quarter grey level; exposure 0.1 brings it to 2.8e-4, under.
+    dim = render_splat.AUTO_ABS_MIN_RADIUS_PX
+    for radius, mode, method, exposure in [
+        (2.0, "smooth", "exact", 0.7), (threshold * 0.99, "smooth", "exact", 0.7),
+        (threshold, "smooth", "splat", 0.7), (150.0, "smooth", "splat", 0.7),
+        (150.0, "cloudy", "exact", 0.7), (150.0, "cloudy", "exact", 0.1),
+        (dim, "smooth", "splat", 0.1), (dim * 0.99, "smooth", "exact", 0.1),
+        (2.0, "smooth", "exact", 1e-6),
     ]:
-        st = settings(mode, radius, method="auto", w=512)
+        st = settings(mode, radius, method="auto", w=512, exposure=exposure)
         r = Renderer(runtime, st)
         assert r.method == method, (radius, mode, r.method_reason)
         assert r.method_reason.startswith("auto")
@@ -266,6 +271,26 @@ def test_auto_splat_at_its_threshold_is_within_a_grey_level(runtime, seed):
         err = np.abs(r.render_positions(one).astype(np.float64) - render_reference(one, st))
         worst = max(worst, float(err.max()))
     assert worst <= peak / 256, f"seed={seed}: {worst / peak:.5f} of the peak"
+
+
+def test_auto_splat_of_dim_discs_is_within_a_quarter_grey_level(runtime, seed):
+    """What auto promises below 64 px: a lone particle's image is off by at most a
+    quarter of an 8-bit grey level (1 is white) wherever auto takes the splat for it."""
+    rng = np.random.default_rng(seed)
+    st = settings("smooth", render_splat.AUTO_ABS_MIN_RADIUS_PX, method="auto",
+                  resolution=(160, 160), width=4.0)
+    st = replace(st, exposure=render_splat.AUTO_MAX_ABS_ERROR * math.sqrt(2) / st.pixel_size)
+    r = Renderer(runtime, st)
+    assert r.method == "splat", r.method_reason
+    worst = 0.0
+    for _ in range(8):
+        one = rng.uniform(-0.3, 0.3, (1, 3)).astype(np.float32)
+        one[0, :2] += st.center
+        err = np.abs(r.render_positions(one).astype(np.float64) - render_reference(one, st))
+        worst = max(worst, float(err.max()))
+    assert worst <= 0.25 / 255 * (1 + 1e-5), f"seed={seed}: {worst * 255:.4f} grey levels"
+    # and not trivially: the particle's peak is 16 sqrt(2) quarter levels, 5.7 levels.
+    assert st.exposure * st.epsilon > 5 / 255
 
 
 def test_unknown_method_is_refused(runtime):

@@ -11,11 +11,16 @@ i.e. ``0.25 / R`` of one particle's peak ``exposure * epsilon`` for a disc of ``
 pixels' radius. Cloudy discs have hard edges, which no grid resolves: a pixel near an
 edge can be off by a whole ``exposure`` per particle.
 
-``auto`` therefore takes the splat only for smooth discs of at least
-:data:`AUTO_MIN_RADIUS_PX` pixels, where its worst case is below 1/256 of a particle's
-peak (one grey level when a lone particle's peak is exposed to white; overlapping
-particles' errors largely cancel, see docs/benchmarks.md), and picks ``k`` so that the
-bound stays there (:func:`grid_step`).
+``auto`` therefore takes the splat only for smooth discs, and only where one of two
+bounds holds: the disc is at least :data:`AUTO_MIN_RADIUS_PX` pixels in radius, where
+the worst case is below 1/256 of a particle's peak (one grey level when a lone
+particle's peak is exposed to white), or it is at least :data:`AUTO_ABS_MIN_RADIUS_PX`
+pixels and the proven bound ``pixel_size * exposure / sqrt(2)`` is at most
+:data:`AUTO_MAX_ABS_ERROR` (a quarter of an 8-bit grey level: the dim, dense scenes
+of the paper, whose particles each add a small fraction of a level). Overlapping
+particles' errors add up to at most their number times that, and largely cancel in
+practice (docs/benchmarks.md). ``k`` is chosen so that the relative bound stays put
+(:func:`grid_step`).
 
 Deterministic: the deposit sums integers (bit for bit the same in any order), and the
 rest is the same host arithmetic on the same grid.
@@ -41,6 +46,11 @@ from particles.scene.model import Render
 #: step of one pixel the measured worst error is 0.25 pixel * exposure, 1/256 of a lone
 #: particle's peak at 64 pixels.
 AUTO_MIN_RADIUS_PX = 64.0
+#: ... and, from this radius on (below it the exact renderer is cheap anyway), discs
+#: whose proven per-particle bound, pixel_size * exposure / sqrt(2) in output units
+#: (1.0 is white), is at most a quarter of one 8-bit grey level.
+AUTO_ABS_MIN_RADIUS_PX = 16.0
+AUTO_MAX_ABS_ERROR = 0.25 / 255.0
 #: Grid steps coarser than a pixel need the bilinear interpolation to pixels, which
 #: triples the worst error (0.75 h): a step of k pixels keeps the same 1/256 bound
 #: from a radius of 192 k pixels on.
@@ -77,12 +87,25 @@ def choose_method(settings: Render) -> tuple[str, str]:
             "auto: cloudy discs have hard edges, where the splat can be off by a whole "
             "exposure per particle"
         )
-    if radius < AUTO_MIN_RADIUS_PX:
-        return "exact", (
-            f"auto: the disc radius {radius:.3g} px is under {AUTO_MIN_RADIUS_PX:g} px, where "
-            "the splat's error could exceed 1/256 of a particle's peak"
-        )
-    return "splat", f"auto: the disc radius {radius:.3g} px is at least {AUTO_MIN_RADIUS_PX:g} px"
+    if radius >= AUTO_MIN_RADIUS_PX:
+        return "splat", (f"auto: the disc radius {radius:.3g} px is at least "
+                         f"{AUTO_MIN_RADIUS_PX:g} px")
+    bound = absolute_bound(settings)
+    if radius >= AUTO_ABS_MIN_RADIUS_PX and bound <= AUTO_MAX_ABS_ERROR:
+        return "splat", (f"auto: a particle's error is at most {bound:.2g} (1 is white), "
+                         f"under a quarter of an 8-bit grey level")
+    return "exact", (
+        f"auto: the disc radius {radius:.3g} px is under {AUTO_MIN_RADIUS_PX:g} px and a "
+        f"particle's error could reach {bound:.2g} (1 is white), over a quarter of an 8-bit "
+        f"grey level"
+    )
+
+
+def absolute_bound(settings: Render) -> float:
+    """The proven bound on one smooth particle's error on a one-pixel grid, in output
+    units: it moves by at most 1 * exposure per scene unit, and the deposit moves it by
+    at most pixel_size / sqrt(2)."""
+    return settings.pixel_size * settings.exposure / math.sqrt(2)
 
 
 def grid_step(radius_px: float) -> int:
