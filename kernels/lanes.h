@@ -1,4 +1,4 @@
-/* LANES particles per work item, one per vector lane, for the integrator kernels.
+/* LANES particles per work item, one per vector lane, for the integrator and check kernels.
  *
  * The particle state is an array of real4 (x, y, z, w) per particle. A kernel that
  * works on one real4 per work item leaves a CPU's vector unit mostly idle: PoCL runs
@@ -218,7 +218,7 @@ inline void pstore_where(__global real4 *a, uint base, lane_mask m, pvec p, pvec
 #endif
 }
 
-/* -- per-lane particle data (uchar flags widened to int lanes) --------------------------------------------------------- */
+/* -- per-lane particle data (uchar flags widened to int lanes) ------------------------ */
 
 #if LANES == 1
 #define LANE_LOAD_INT(ptr, base) ((ptr)[base])
@@ -281,7 +281,8 @@ inline lane_uint lane_hash_u32(lane_uint x)
 /* hash_signed_unit(seed, particle, step, k) of common.h for each lane's particle. */
 inline lane lane_signed_unit(uint seed, lane_uint particle, uint step, uint k)
 {
-    const lane_uint h = lane_hash_u32(seed ^ lane_hash_u32(particle ^ hash_u32(step ^ hash_u32(k))));
+    const uint per_step = hash_u32(step ^ hash_u32(k));
+    const lane_uint h = lane_hash_u32(seed ^ lane_hash_u32(particle ^ per_step));
     return LANE_REAL(h >> 8) * R(1.0 / 8388608.0) - R(1);
 }
 

@@ -28,7 +28,8 @@ inline pvec gravity_accel(pvec p, __constant const real *f)
         const lane d = LANE_SQRT(d2);
         const lane d1 = d + R(1);
         const lane_mask ok = LANE_MASK(d > R(0));
-        s = LANE_SELECT((lane)(R(0)), (R(1) / LANE_SELECT((lane)(R(1)), d, ok)) * (gm / (d1 * d1)), ok);
+        const lane inv_d = R(1) / LANE_SELECT((lane)(R(1)), d, ok);
+        s = LANE_SELECT((lane)(R(0)), inv_d * (gm / (d1 * d1)), ok);
     }
     return pvec_of(rx * s, ry * s, rz * s, (lane)(R(0)));
 }

@@ -430,8 +430,13 @@ def bench_simple_gravity(runtime, system, size: Sizes, no_png: bool) -> list[Row
         fps.append(frames / summary.seconds)
         n_end = sim.live_count
     up_start = (sim.bytes_up - up0) / frames
-    fps_png = None if no_png else png_fps(Simulation(system, runtime=runtime),
-                                          size.png_frames["simple-gravity"], size, no_png)
+    # Two fresh runs with output, the second timed: PoCL compiles a kernel again for new
+    # launch sizes, and a scene growing from empty meets new sizes for frames on end, so
+    # the first run of new kernels times the compiler (13 fps here, 148 fps warm).
+    fps_png = None
+    for _ in range(1 if no_png else 2):
+        fps_png = png_fps(Simulation(system, runtime=runtime),
+                          size.png_frames["simple-gravity"], size, no_png)
     start = Row("simple-gravity", "opencl", runtime.device_name, n_end, _median(fps), fps_png,
                 note=f"frames 1-{frames + 1} from an empty scene")
     # After growth: simulate growth_frames frames (output off), then time a window.
