@@ -46,11 +46,11 @@ PY
 python3 -c "import pyopencl as cl, sys; sys.exit(0 if any('$MATCH'.upper() in (p.name + ' ' + ' '.join(d.name for d in p.get_devices())).upper() for p in cl.get_platforms()) else 1)" 2>/dev/null || { echo "no $MATCH OpenCL device: stopping"; exit 3; }
 if [ "$MODE" = full ] || [ "$MODE" = tests ]; then
   echo "== tests on the GPU"; date
-  PARTICLES_TEST_DEVICES=$MATCH timeout 150 "$PY" -m pytest -q -x -p no:cacheprovider tests/test_pairwise_variants.py tests/test_kernels.py 2>&1 | tail -15
+  PARTICLES_TEST_DEVICES=$MATCH timeout ${TEST_TIMEOUT:-150} "$PY" -m pytest -q -x -p no:cacheprovider ${TESTS:-tests/test_pairwise_variants.py tests/test_kernels.py} 2>&1 | tail -15
 fi
 if [ "$MODE" = full ] || [ "$MODE" = sweep ]; then
   echo "== sweep"; date
-  timeout 180 "$PY" -m particles bench --sweep --devices $MATCH --nbody-count $COUNTS --repeats 5 | tee "$OUT/sweep.txt"
+  timeout ${SWEEP_TIMEOUT:-180} "$PY" -m particles bench --sweep --devices $MATCH --nbody-count $COUNTS --repeats ${SWEEP_REPEATS:-5} | tee "$OUT/sweep.txt"
   BEST=$(COUNTS=$COUNTS python3 - <<'PY'
 import ast, re, os
 best = None
@@ -69,7 +69,7 @@ PY
 fi
 if [ "$MODE" = full ] || [ "$MODE" = bench ]; then
   echo "== bench (PARTICLES_PAIR_LAYOUT=${PARTICLES_PAIR_LAYOUT:-tuned})"; date
-  timeout 240 "$PY" -m particles bench $QUICK --devices $MATCH --csv "$OUT/gpu.csv" --out-md "$OUT/gpu.md" --md-section gpu --chart "$OUT/gpu.png"
+  timeout ${BENCH_TIMEOUT:-240} "$PY" -m particles bench $QUICK ${BENCH_ARGS:-} --devices $MATCH --csv "$OUT/gpu.csv" --out-md "$OUT/gpu.md" --md-section gpu --chart "$OUT/gpu.png"
 fi
 nvidia-smi --query-gpu=clocks.sm,clocks.max.sm,temperature.gpu,power.draw --format=csv
 date
