@@ -35,7 +35,7 @@
  * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC,
  * SPLAT_FLOAT_GRID and the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
  */
-#include "common.h"
+#include "lanes.h"
 
 /* The grid coordinates below must round the same way on every run and build. */
 #pragma OPENCL FP_CONTRACT OFF
@@ -69,22 +69,12 @@
  * Split from the adding (scatter) because PoCL runs this data-parallel loop far
  * faster than the same arithmetic inside scatter's serial one (measured: locate plus
  * scatter take a third of the time of one fused serial kernel on random positions). */
-__kernel void locate(__global const real4 *particle_pos,
-                     __global const int *particle_death,
-                     const int frame,
-                     const uint count,
-                     const real cx,
-                     const real cy,
-                     const real inv_h,
-                     const real u_off,
-                     const real v_off,
-                     const int gw,
-                     const int gh,
-                     __global uint2 *cells)
+/* One particle's locate (the whole kernel for LANES == 1, the tail group otherwise). */
+inline uint2 locate_one(__global const real4 *particle_pos, __global const int *particle_death,
+                        const int frame, const uint i, const real cx, const real cy,
+                        const real inv_h, const real u_off, const real v_off, const int gw,
+                        const int gh)
 {
-    const uint i = get_global_id(0);
-    if (i >= count)
-        return;
     uint2 out = (uint2)(SKIPPED, 0u);
     if (PARTICLE_ALIVE(particle_death, i, frame)) {
         const real4 p = particle_pos[i];
@@ -104,7 +94,95 @@ __kernel void locate(__global const real4 *particle_pos,
             out.x = NONFINITE;
         }
     }
-    cells[i] = out;
+    return out;
+}
+
+/* LANES > 1 (CPUs, lanes.h): a work item locates LANES consecutive particles, one per
+ * vector lane, with the same IEEE operations in the same order as locate_one (so the
+ * same bits). Conversions are __builtin_convertvector, clang's lane-wise fptosi /
+ * sitofp: the truncation and exact widening that the scalar casts are, inline where
+ * convert_intN is an out-of-line call on PoCL 3.0; lanes outside the grid convert 0
+ * instead of their coordinate (no out-of-range conversion). A group that straddles
+ * count goes lane by lane: the position buffer need not hold a whole group (a
+ * Renderer.render_points upload holds exactly count). */
+#if LANES > 1
+#ifdef PRECISION_DOUBLE
+typedef LANE_CAT(long, LANES) lane_cmp;
+#else
+typedef lane_int lane_cmp;
+#endif
+#define TO_INT(v) __builtin_convertvector((v), lane_int)
+#define TO_REAL(v) __builtin_convertvector((v), lane)
+#define TO_CMP(v) __builtin_convertvector((v), lane_cmp)
+#define FROM_CMP(v) __builtin_convertvector((v), lane_int)
+#define AS_UINT(v) LANE_CAT(as_uint, LANES)(v)
+#define LANE_MIN(a, b) ((a) < (b) ? (a) : (b))
+/* where and weights interleaved (w0 q0 w1 q1 ...): LANES uint2 as uint16 chunks. */
+#if LANES == 4
+#define STORE_CELLS(dst, a, b) \
+    (*(__global uint8 *)(dst) = ((uint8)((a), (b))).s04152637)
+#elif LANES == 8
+#define STORE_CELLS(dst, a, b) \
+    (*(__global uint16 *)(dst) = ((uint16)((a), (b))).s08192a3b4c5d6e7f)
+#else
+#define STORE_CELLS(dst, a, b)                                                      \
+    do {                                                                            \
+        ((__global uint16 *)(dst))[0] = ((uint16)((a).lo, (b).lo)).s08192a3b4c5d6e7f; \
+        ((__global uint16 *)(dst))[1] = ((uint16)((a).hi, (b).hi)).s08192a3b4c5d6e7f; \
+    } while (0)
+#endif
+#endif
+
+__kernel void locate(__global const real4 *particle_pos,
+                     __global const int *particle_death,
+                     const int frame,
+                     const uint count,
+                     const real cx,
+                     const real cy,
+                     const real inv_h,
+                     const real u_off,
+                     const real v_off,
+                     const int gw,
+                     const int gh,
+                     __global uint2 *cells)
+{
+#if LANES == 1
+    const uint i = get_global_id(0);
+    if (i >= count)
+        return;
+    cells[i] = locate_one(particle_pos, particle_death, frame, i, cx, cy, inv_h, u_off,
+                          v_off, gw, gh);
+#else
+    const uint base = get_global_id(0) * LANES;
+    if (base >= count)
+        return;
+    if (count - base < LANES) {
+        for (uint i = base; i < count; ++i)
+            cells[i] = locate_one(particle_pos, particle_death, frame, i, cx, cy, inv_h,
+                                  u_off, v_off, gw, gh);
+        return;
+    }
+    const lane_uint idx = base + LANE_IOTA;
+    const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
+    const pvec p = pload(particle_pos, base);
+    const lane gu = (p.x - cx) * inv_h + u_off;
+    const lane gv = -(p.y - cy) * inv_h + v_off;
+    const lane_mask inside = alive & (gu >= R(0)) & (gu < (real)(gw - 1)) & (gv >= R(0)) &
+                             (gv < (real)(gh - 1));
+    const lane_mask finite = (p.x - p.x == R(0)) & (p.y - p.y == R(0));
+    /* Outside lanes convert 0 (their results are replaced below). */
+    const lane gu_in = inside ? gu : R(0);
+    const lane gv_in = inside ? gv : R(0);
+    const lane_int i0 = LANE_MIN(TO_INT(gu_in), gw - 2);
+    const lane_int j0 = LANE_MIN(TO_INT(gv_in), gh - 2);
+    const lane_uint qu = AS_UINT(TO_INT((gu_in - TO_REAL(i0)) * R(SUB) + R(0.5)));
+    const lane_uint qv = AS_UINT(TO_INT((gv_in - TO_REAL(j0)) * R(SUB) + R(0.5)));
+    const lane_int in = FROM_CMP(inside), bad = FROM_CMP(alive & ~finite);
+    const lane_uint where = in ? AS_UINT(j0) * (uint)gw + AS_UINT(i0)
+                               : (bad ? (lane_uint)NONFINITE : (lane_uint)SKIPPED);
+    const lane_uint weights = in ? (qu << 16) | qv : (lane_uint)0u;
+    STORE_CELLS(cells + base, where, weights);
+#endif
 }
 
 /* Adds the located particles [gid * per_item, min((gid + 1) * per_item, count)) into the

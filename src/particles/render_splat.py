@@ -254,6 +254,7 @@ class SplatRenderer:
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
         self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
+        self._locate_lanes: int | None = None
         # With fp64 the device sums the copies straight into the FFT's zero-padded
         # float64 rows (kernels/render_splat.cl, SPLAT_FLOAT_GRID); else the int64 grid
         # comes back and the host converts it (the same doubles either way).
@@ -280,6 +281,13 @@ class SplatRenderer:
             }
         return self._kernels[lifetime][name]
 
+    def _lanes(self) -> int:
+        """Particles per work item of ``locate`` (kernels/lanes.h; particles.tuning)."""
+        if self._locate_lanes is None:
+            tuned = self.runtime.tuned("render_splat.cl", self.defines)
+            self._locate_lanes = int(tuned.get("LANES", 1))
+        return self._locate_lanes
+
     def deposit(
         self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
     ) -> tuple[np.ndarray, int]:
@@ -304,7 +312,7 @@ class SplatRenderer:
         u_off = (self.width * 0.5 - 0.5) / self.k + self.margin
         v_off = (self.height * 0.5 - 0.5) / self.k + self.margin
         self._kernel(lifetime, "locate")(
-            queue, (_round_up(count),), None,
+            queue, (_round_up(-(-count // self._lanes())),), None,
             pos, death, np.int32(frame), np.uint32(count),
             real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
             np.int32(self.gw), np.int32(self.gh), self._located,

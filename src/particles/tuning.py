@@ -115,7 +115,9 @@ def tuned_defines(device, source: str, defines: Mapping[str, Define]) -> dict[st
     out = dict(defines)
     if sqrt_builtin(device):
         out.setdefault("PARTICLES_SQRT_BUILTIN", True)
-    if (source.startswith("integrators/") or source == "check.cl") and "LANES" not in defines:
+    if (source.startswith("integrators/") or source in ("check.cl", "render_splat.cl")) and (
+        "LANES" not in defines
+    ):
         lanes = os.environ.get("PARTICLES_LANES", "").strip()
         out["LANES"] = (int(lanes) if lanes else
                         integrator_lanes(device, bool(defines.get("PRECISION_DOUBLE"))))
