@@ -185,6 +185,16 @@ __kernel void locate(__global const real4 *particle_pos,
 #endif
 }
 
+/* scatter's serial loop (CPUs) waits on cache misses into the grid, which a copy
+ * of the image's size does not fit: the cell SPLAT_PREFETCH particles ahead is
+ * prefetched, its two rows (measured on two-forces 1024^2, 2-core PoCL: scatter
+ * 6.6 - 8.2 ms without, 5.5 - 5.9 with 32; 16 and 64 about the same). __builtin_prefetch
+ * takes a generic pointer: the address goes through an integer (one address space on a
+ * CPU). A hint only: the sums are unchanged. */
+#if !defined(DEPOSIT_ATOMIC) && !defined(SPLAT_PREFETCH)
+#define SPLAT_PREFETCH 32
+#endif
+
 /* Adds the located particles [gid * per_item, min((gid + 1) * per_item, count)) into the
  * grid (DEPOSIT_ATOMIC: the one grid, per_item 1; else work item gid's own copy) and
  * counts the non-finite ones (nonfinite[0] atomically, or nonfinite[gid]). */
@@ -208,6 +218,15 @@ __kernel void scatter(__global const uint2 *cells,
 #endif
     uint bad = 0;
     for (uint i = (uint)first; i < end; ++i) {
+#ifdef SPLAT_PREFETCH
+        if (i + SPLAT_PREFETCH < end) {
+            const uint ahead = cells[i + SPLAT_PREFETCH].x;
+            if (ahead < NONFINITE) {
+                __builtin_prefetch((const void *)(size_t)(grid + ahead), 1);
+                __builtin_prefetch((const void *)(size_t)(grid + ahead + gw), 1);
+            }
+        }
+#endif
         const uint2 c = cells[i];
         if (c.x >= NONFINITE) {
             bad += c.x == NONFINITE;
