@@ -326,3 +326,32 @@ def test_a_grid_too_big_for_the_device_falls_back_to_exact(runtime, monkeypatch)
     r = Renderer(runtime, st)
     assert r.method == "exact"
     assert "does not fit" in r.method_reason, r.method_reason
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_every_locate_width_gives_the_bits_of_one_lane(runtime, monkeypatch, seed, precision):
+    """locate takes LANES particles per work item on CPUs (kernels/lanes.h): every width
+    gives LANES = 1's image and non-finite count bit for bit, with dead, non-finite,
+    far-away and on-the-edge particles and a count that leaves a partial group."""
+    if precision == "float64" and not runtime.has_fp64:
+        pytest.skip(f"{runtime.device_name} has no fp64")
+    dtype = np.float64 if precision == "float64" else np.float32
+    defines = {"HAS_LIFETIME": True, "PRECISION_DOUBLE": precision == "float64"}
+    rng = np.random.default_rng(seed)
+    st = settings("smooth", 10.0)
+    pos = draw_positions(rng, 4099, st).astype(np.float64)
+    pos[::37, 0] = np.nan
+    pos[::41, 1] = np.inf
+    pos[::43, 0] = 1e30
+    pos[::47, :2] = st.center  # exactly on a node
+    death = rng.choice([-1, 0, 5, 100], len(pos)).astype(np.int32)
+    results = {}
+    for lanes in (1, 4, 8, 16):
+        monkeypatch.setenv("PARTICLES_LANES", str(lanes))
+        r = Renderer(runtime, st, defines)
+        got = r.render(upload(runtime, real4(pos, dtype)), len(pos), upload(runtime, death), 3)
+        assert r._splat._locate_lanes == lanes
+        results[lanes] = (got.image.tobytes(), got.nonfinite)
+    assert results[1][1] > 0
+    for lanes, got in results.items():
+        assert got == results[1], f"seed={seed}: LANES={lanes} differs from LANES=1"

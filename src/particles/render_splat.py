@@ -254,7 +254,8 @@ class SplatRenderer:
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
         self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
-        self._locate_lanes: int | None = None
+        #: Particles per work item of ``locate`` (LANES, kernels/lanes.h), as built.
+        self._locate_lanes = 1
         # With fp64 the device sums the copies straight into the FFT's zero-padded
         # float64 rows (kernels/render_splat.cl, SPLAT_FLOAT_GRID); else the int64 grid
         # comes back and the host converts it (the same doubles either way).
@@ -275,18 +276,16 @@ class SplatRenderer:
                 defines["DEPOSIT_ATOMIC"] = True
             if self.float_grid:
                 defines["SPLAT_FLOAT_GRID"] = True
+            # Built with exactly these defines, so that the launch below uses the LANES
+            # the program was compiled for (the environment may change in between).
+            defines = self.runtime.tuned("render_splat.cl", defines)
+            self._locate_lanes = int(defines.get("LANES", 1))
             program = self.runtime.program("render_splat.cl", defines)
             self._kernels[lifetime] = {
                 n: cl.Kernel(program, n) for n in ("locate", "scatter", "sum_copies")
             }
         return self._kernels[lifetime][name]
 
-    def _lanes(self) -> int:
-        """Particles per work item of ``locate`` (kernels/lanes.h; particles.tuning)."""
-        if self._locate_lanes is None:
-            tuned = self.runtime.tuned("render_splat.cl", self.defines)
-            self._locate_lanes = int(tuned.get("LANES", 1))
-        return self._locate_lanes
 
     def deposit(
         self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
@@ -311,8 +310,9 @@ class SplatRenderer:
         h = self.k * st.pixel_size
         u_off = (self.width * 0.5 - 0.5) / self.k + self.margin
         v_off = (self.height * 0.5 - 0.5) / self.k + self.margin
-        self._kernel(lifetime, "locate")(
-            queue, (_round_up(-(-count // self._lanes())),), None,
+        locate = self._kernel(lifetime, "locate")
+        locate(
+            queue, (_round_up(-(-count // self._locate_lanes)),), None,
             pos, death, np.int32(frame), np.uint32(count),
             real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
             np.int32(self.gw), np.int32(self.gh), self._located,

@@ -91,7 +91,7 @@ class Simulation:
                                        cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                                        hostbuf=params)
         self._renderer = None
-        self._lanes: dict[str, int] = {}
+        self._defines: dict[str, dict] = {}
         self._staging_capacity = 0
         self._staging_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
         self._scratch: cl.Buffer | None = None
@@ -116,18 +116,19 @@ class Simulation:
 
     def _program(self, source: str) -> cl.Program:
         if source not in self._programs:
-            self._programs[source] = self.runtime.program(source,
-                                                          self.plan.source_defines(source))
+            # The device's choices are fixed here once (the environment may override
+            # them, see particles.tuning): launches read LANES from the same defines.
+            defines = self.runtime.tuned(source, self.plan.source_defines(source))
+            self._defines[source] = defines
+            self._programs[source] = self.runtime.program(source, defines)
         return self._programs[source]
 
     def _lane_items(self, source: str | None = None) -> int:
         """Work items of a launch of the integrator's kernels (or ``source``'s): one per
         LANES slots in use (kernels/lanes.h; the device's choice, see particles.tuning)."""
         source = source or self.integrator.source
-        if source not in self._lanes:
-            tuned = self.runtime.tuned(source, self.plan.source_defines(source))
-            self._lanes[source] = int(tuned["LANES"])
-        return -(-self.count // self._lanes[source])
+        self._program(source)
+        return -(-self.count // int(self._defines[source]["LANES"]))
 
     def _kernel(self, source: str, name: str) -> cl.Kernel:
         key = (source, name)
