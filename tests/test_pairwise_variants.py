@@ -5,6 +5,12 @@ must compute the same sums up to rounding, at counts around work-group and vecto
 sizes, with dead slots skipped, for every law: the paper's, Plummer, Newtonian, boids
 and n-body plus boids. Tolerances are relative to the largest acceleration: float64
 1e-12 (summation order only), float32 1e-4 (a few thousand float32 terms).
+
+Boids' separation is discontinuous at its radius: a neighbour whose distance lies within
+rounding of the radius is inside in one precision and outside in the other, a jump of
+separation * r in the force. Particles with such a neighbour (|d - radius| within
+AMBIGUOUS of the radius, far wider than float32 rounding of d^2) are left out of the
+comparison; they are a few in 10^4, so the rest still tests every sum.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from particles.tuning import pair_layout
 
 COUNTS = (1, 63, 64, 65, 1000, 4097)
 TOL = {"float32": 1e-4, "float64": 1e-12}
+AMBIGUOUS = 1e-5
 DT_PREV = 0.01
 
 BOIDS = Force("boids", strength=1.0,
@@ -68,6 +75,17 @@ def reference(forces, pos, prev, mass, alive):
             out[alive] += ref.nbody_accel(p, m, f.strength, f.softening)
         else:
             out[alive] += ref.boids_accel(p, q, DT_PREV, f)
+    return out
+
+
+def ambiguous(forces, pos, alive) -> np.ndarray:
+    """Particles with a live neighbour at the boids separation radius, up to rounding."""
+    out = np.zeros(len(pos), bool)
+    for f in forces:
+        if f.kernel == "boids":
+            radius = f.boids.separation_radius
+            d = np.sqrt(((pos[None, :, :] - pos[:, None, :]) ** 2).sum(axis=2))
+            out |= ((np.abs(d - radius) < AMBIGUOUS * radius) & alive[None, :]).any(axis=1)
     return out
 
 
@@ -133,7 +151,9 @@ def check(runtime, layout, law, precision, counts, seed, lifetime=True, local_si
         assert (got[:, 3] == 0).all()
         want = reference(forces, pos, prev, mass, alive)
         scale = max(float(np.abs(want[alive]).max()) if alive.any() else 0.0, 1e-30)
-        err = float(np.abs(got[alive, :3] - want[alive]).max()) if alive.any() else 0.0
+        compared = alive & ~ambiguous(forces, pos, alive)
+        assert compared.sum() >= 0.99 * alive.sum(), f"seed {seed}, n {n}"
+        err = float(np.abs(got[compared, :3] - want[compared]).max()) if compared.any() else 0.0
         assert err <= TOL[precision] * scale, (
             f"seed {seed}, n {n}: max error {err:.3g} vs scale {scale:.3g} ({precision})")
 
