@@ -1,10 +1,12 @@
 """Per-device choices for kernels whose fastest layout differs between devices.
 
-Two kinds of kernel have such choices. The integrators (``kernels/integrators/``)
-take ``LANES`` particles per work item (:func:`integrator_lanes`, kernels/lanes.h): a
+Two kinds of kernel have such choices. The per-particle kernels written on
+kernels/lanes.h (the integrators, the state check and the splat renderer's ``locate``,
+:data:`LANE_SOURCES`) take ``LANES`` particles per work item (:func:`lane_width`): a
 vector of them on CPUs, one on GPUs; the environment variable ``PARTICLES_LANES``
 overrides it, and the host launches ``ceil(count / LANES)`` work items; the results
-are the same bits whatever the width (tests/test_integrator_lanes.py).
+are the same bits whatever the width (tests/test_integrator_lanes.py,
+tests/test_render_splat.py).
 ``kernels/pairwise.cl`` (see the comment at its top) has the same sum laid out for a
 CPU's vector units (``PAIR_VARIANT=1``: particles i in vector lanes) or for a GPU's
 local memory (``PAIR_VARIANT=2``: j tiles shared by a work-group); every variant keeps
@@ -89,8 +91,13 @@ def pair_layout(device, double: bool) -> PairLayout:
     return PairLayout(variant=2, tile=128, unroll=8)
 
 
-def integrator_lanes(device, double: bool) -> int:
-    """Particles per work item of the integrator kernels (``LANES``, kernels/lanes.h).
+#: Sources (or folders of them) whose kernels take ``LANES`` particles per work item.
+LANE_SOURCES = ("integrators/", "check.cl", "render_splat.cl")
+
+
+def lane_width(device, double: bool) -> int:
+    """Particles per work item of the kernels in :data:`LANE_SOURCES` (``LANES``,
+    kernels/lanes.h).
 
     CPUs: one vector of particles per work item, each lane one particle, which is what
     lets PoCL use the vector unit on the real4-per-particle state (docs/benchmarks.md
@@ -110,17 +117,16 @@ def sqrt_builtin(device) -> bool:
 
 
 def tuned_defines(device, source: str, defines: Mapping[str, Define]) -> dict[str, Define]:
-    """``defines`` plus this device's choices for ``source``: the pair-force layout for
-    pairwise.cl (unless ``PAIR_VARIANT`` is given), the inline sqrt for every program."""
+    """``defines`` plus this device's choices for ``source``: ``LANES`` for the sources
+    in :data:`LANE_SOURCES` (unless given), the pair-force layout for pairwise.cl (unless
+    ``PAIR_VARIANT`` is given), the inline sqrt for every program."""
     out = dict(defines)
     if sqrt_builtin(device):
         out.setdefault("PARTICLES_SQRT_BUILTIN", True)
-    if (source.startswith("integrators/") or source in ("check.cl", "render_splat.cl")) and (
-        "LANES" not in defines
-    ):
+    if source.startswith(LANE_SOURCES) and "LANES" not in defines:
         lanes = os.environ.get("PARTICLES_LANES", "").strip()
         out["LANES"] = (int(lanes) if lanes else
-                        integrator_lanes(device, bool(defines.get("PRECISION_DOUBLE"))))
+                        lane_width(device, bool(defines.get("PRECISION_DOUBLE"))))
     if source == "pairwise.cl" and "PAIR_VARIANT" not in defines:
         override = layout_from_env()
         if override is not None:
