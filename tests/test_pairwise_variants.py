@@ -9,8 +9,9 @@ and n-body plus boids. Tolerances are relative to the largest acceleration: floa
 Boids' separation is discontinuous at its radius: a neighbour whose distance lies within
 rounding of the radius is inside in one precision and outside in the other, a jump of
 separation * r in the force. Particles with such a neighbour (|d - radius| within
-AMBIGUOUS of the radius, far wider than float32 rounding of d^2) are left out of the
-comparison; they are a few in 10^4, so the rest still tests every sum.
+AMBIGUOUS of the radius: float32 rounding of d^2 and of radius^2 moves the decision by
+at most ~2.5e-7 of it) are left out of the comparison; they are ~1 in 10^4 (at most
+0.3% in 120 draws), so the rest still tests every sum.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from particles.tuning import pair_layout
 
 COUNTS = (1, 63, 64, 65, 1000, 4097)
 TOL = {"float32": 1e-4, "float64": 1e-12}
-AMBIGUOUS = 1e-5
+AMBIGUOUS = 1e-6
 DT_PREV = 0.01
 
 BOIDS = Force("boids", strength=1.0,
@@ -152,7 +153,7 @@ def check(runtime, layout, law, precision, counts, seed, lifetime=True, local_si
         want = reference(forces, pos, prev, mass, alive)
         scale = max(float(np.abs(want[alive]).max()) if alive.any() else 0.0, 1e-30)
         compared = alive & ~ambiguous(forces, pos, alive)
-        assert compared.sum() >= 0.99 * alive.sum(), f"seed {seed}, n {n}"
+        assert compared.sum() >= alive.sum() - max(2, alive.sum() // 100), f"seed {seed}, n {n}"
         err = float(np.abs(got[compared, :3] - want[compared]).max()) if compared.any() else 0.0
         assert err <= TOL[precision] * scale, (
             f"seed {seed}, n {n}: max error {err:.3g} vs scale {scale:.3g} ({precision})")
