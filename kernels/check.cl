@@ -3,9 +3,9 @@
  * (flags[1]; beyond it d^2 overflows and every force silently becomes zero).
  *
  * LANES particles per work item (lanes.h), tested with comparisons only (isfinite and
- * fabs are out-of-line calls on PoCL): x - x is 0 exactly when x is finite, and NaN
- * fails every comparison. The rare group holding a broken particle recounts its lanes
- * one by one and adds to the flags; a healthy state makes no atomic operation.
+ * fabs are out-of-line calls on PoCL; LANE_FINITE), and NaN fails every comparison.
+ * The rare group holding a broken particle recounts its lanes one by one and adds to
+ * the flags; a healthy state makes no atomic operation.
  */
 #include "lanes.h"
 
@@ -22,8 +22,7 @@ __kernel void check_state(__global const real4 *particle_pos,
     const lane_uint idx = base + LANE_IOTA;
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
     const pvec p = pload(particle_pos, base);
-    const lane_mask finite = LANE_MASK((p.x - p.x == R(0)) & (p.y - p.y == R(0)) &
-                                       (p.z - p.z == R(0)));
+    const lane_mask finite = LANE_MASK(LANE_FINITE(p.x) & LANE_FINITE(p.y) & LANE_FINITE(p.z));
     const lane_mask within = LANE_MASK((p.x <= limit) & (p.x >= -limit) & (p.y <= limit) &
                                        (p.y >= -limit) & (p.z <= limit) & (p.z >= -limit));
     if (!lanes_any(alive & ~(finite & within)))

@@ -122,6 +122,10 @@ inline lane LANE_SQRT(lane v)
 #define LANE_SQRT(x) sqrt(x)
 #endif
 
+/* Whether x is finite, lane by lane, without isfinite() (an out-of-line call on PoCL):
+ * x - x is 0 exactly for finite x; inf - inf and NaN give NaN, which fails ==. */
+#define LANE_FINITE(x) ((x) - (x) == R(0))
+
 /* b where m holds, else a, lane by lane (m: a lane_mask). */
 #define LANE_SELECT(a, b, m) ((m) ? (b) : (a))
 

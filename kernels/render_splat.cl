@@ -169,7 +169,7 @@ __kernel void locate(__global const real4 *particle_pos,
     const lane gv = -(p.y - cy) * inv_h + v_off;
     const lane_mask inside = alive & (gu >= R(0)) & (gu < (real)(gw - 1)) & (gv >= R(0)) &
                              (gv < (real)(gh - 1));
-    const lane_mask finite = (p.x - p.x == R(0)) & (p.y - p.y == R(0));
+    const lane_mask finite = LANE_FINITE(p.x) & LANE_FINITE(p.y);
     /* Outside lanes convert 0 (their results are replaced below). */
     const lane gu_in = inside ? gu : R(0);
     const lane gv_in = inside ? gv : R(0);

@@ -82,20 +82,15 @@ def _round_up(n: int, multiple: int) -> int:
 def _check_settings(settings: Render) -> None:
     """Refuse views the kernels cannot represent (they would divide by zero)."""
     w, h = settings.resolution
-    if settings.mode not in RENDER_MODES:
-        raise SceneError(
-            f"unknown render mode {settings.mode!r}",
-            json_path="render.mode",
-            value=settings.mode,
-            expected=" or ".join(RENDER_MODES),
-        )
-    if settings.method not in RENDER_METHODS:
-        raise SceneError(
-            f"unknown render method {settings.method!r}",
-            json_path="render.method",
-            value=settings.method,
-            expected=" or ".join(RENDER_METHODS),
-        )
+    for key, allowed in (("mode", RENDER_MODES), ("method", RENDER_METHODS)):
+        value = getattr(settings, key)
+        if value not in allowed:
+            raise SceneError(
+                f"unknown render {key} {value!r}",
+                json_path=f"render.{key}",
+                value=value,
+                expected=" or ".join(allowed),
+            )
     if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
         raise SceneError(
             f"render resolution must be two positive integers, got {settings.resolution!r}",
