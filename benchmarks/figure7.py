@@ -5,7 +5,7 @@
         [--csv PATH] [--out-md docs/benchmarks.md] [--chart docs/figure7.png]
 
 takes exactly the options of ``particles-sim bench`` (see ``--help``); the work is
-done by :mod:`particles.bench`. Run from a checkout without installing with
+done by :mod:`particles.tools.bench`. Run from a checkout without installing with
 ``PYTHONPATH=src python benchmarks/figure7.py``.
 """
 

@@ -1,11 +1,13 @@
 /* Shared definitions for every kernel file.
  *
- * Specialisation comes from -D defines chosen by the host for each scene:
+ * Specialisation comes from -D defines chosen by the host for each scene, and they
+ * choose structure only (which kinds of force, how many, integer exponents):
  *   PRECISION_DOUBLE       state and force arithmetic in double (else float)
  *   HAS_LIFETIME           some particles can die: particle_death decides who is alive
  *   HAS_FIXED              some particles never move: particle_fixed says which
- * Physical constants come in as defines too (GRAVITATIONAL_CONSTANT ...); nothing
- * physical is a literal in a kernel.
+ * Every number a user could animate reaches the kernels at run time: the scene's forces
+ * in one parameter buffer (force_params, packed by particles/params.py) and the step in
+ * one step_params argument. Nothing physical is a literal in a kernel.
  */
 #ifndef PARTICLES_COMMON_H
 #define PARTICLES_COMMON_H
@@ -19,8 +21,20 @@ typedef float real;
 typedef float4 real4;
 #endif
 
-/* Literals and defines are doubles in C; casting keeps float kernels in float. */
+/* Literals are doubles in C; casting keeps float kernels in float. */
 #define R(x) ((real)(x))
+
+/* The numbers of one integration step, passed by value to every kernel of a step
+ * (particles/params.py, step_dtype, is the host's copy of this layout). */
+typedef struct {
+    real dt;          /* this step */
+    real dt_prev;     /* the step before (position Verlet's time correction) */
+    real time;        /* simulated time at the start of this step */
+    uint step_index;  /* steps taken so far (low 32 bits): the noise streams' counter */
+    int frame;        /* the frame being simulated, counted from 0: who is alive */
+    uint seed_lo;     /* the scene's 64-bit seed */
+    uint seed_hi;
+} step_params;
 
 /* A slot holds a live particle when it lies below the count and its death frame
  * (frames are counted from 0; a negative death frame means immortal) is still ahead. */
@@ -46,6 +60,13 @@ inline uint hash_u32(uint x)
     x ^= x >> 15; x *= 0x846ca68bU;
     x ^= x >> 16;
     return x;
+}
+
+/* The random streams' key: both halves of the 64-bit seed, mixed (seeds 5 and
+ * 2^32 + 5 give different streams). */
+inline uint stream_seed(step_params s)
+{
+    return s.seed_lo ^ hash_u32(s.seed_hi ^ 0x9e3779b9U);
 }
 
 #endif

@@ -1,10 +1,25 @@
 /* The acceleration on one particle from every force the scene contains.
  *
- * Each force kind is compiled in only when the scene uses it (HAS_GRAVITY, HAS_NORMAL,
- * HAS_WIND with their *_COUNT and *_OFFSET into force_params); pairwise forces
- * (n-body, boids) are summed beforehand by pairwise.cl into particle_pair_accel
- * (HAS_PAIR_FORCES). FORCE_NOISE scales each force's strength by (1 + noise * u),
- * u uniform in [-1, 1) from a counter-based hash, only in scenes that ask for noise.
+ * Point forces (particles/forces/<kind>.py with kernels/forces/<kind>.cl): each kind
+ * the scene uses fills one slot i < POINT_FORCE_KINDS, in the order the kinds first
+ * appear in the scene, with the host's defines
+ *     PF_KIND_i    the kind's name: its file forces/<name>.cl defines <name>_accel
+ *     PF_COUNT_i   how many forces of that kind
+ *     PF_OFFSET_i  where the first one's record starts in force_params
+ *     PF_STRIDE_i  reals per record
+ * and one loop, PF_ACCUMULATE, sums the forces of each slot. Nothing here names a kind:
+ * a new kind is its module and its .cl file.
+ *
+ * A record starts with the fields every point force has (F_X ... F_NOISE, in the order
+ * of particles/params.py POINT_HEADER); the kind's own numbers follow from F_PARAMS, each
+ * named in its .cl file. <kind>_accel(p, v, f) gets the positions p and velocities v of
+ * this work item's particles (v: the integrator's estimate, zero unless a kind of the
+ * scene needs it, FORCES_NEED_VELOCITY) and its record f, and returns the acceleration
+ * with the force's strength applied; noise (FORCE_NOISE) scales it by (1 + noise * u),
+ * u uniform in [-1, 1) from a counter-based hash, per particle, step and force.
+ *
+ * Pairwise forces (n-body, boids) are summed beforehand by pairwise.cl into
+ * particle_pair_accel (HAS_PAIR_FORCES).
  *
  * Everything here works on LANES particles at once (lanes.h): p holds their positions,
  * idx their slots, and the result their accelerations.
@@ -14,45 +29,141 @@
 
 #include "lanes.h"
 
-#ifdef HAS_GRAVITY
-#include "forces/gravity.cl"
+/* The header of every point force's record (particles/params.py POINT_HEADER). */
+#define F_X 0
+#define F_Y 1
+#define F_Z 2
+#define F_STRENGTH 3
+#define F_NOISE 4
+/* The kind's own numbers start here. */
+#define F_PARAMS 5
+
+#ifndef POINT_FORCE_KINDS
+#define POINT_FORCE_KINDS 0
 #endif
-#ifdef HAS_NORMAL
-#include "forces/normal.cl"
+
+#define PF_STR_(x) #x
+#define PF_STR(x) PF_STR_(x)
+#define PF_FILE(kind) PF_STR(forces/kind.cl)
+#define PF_CAT_(a, b) a##b
+#define PF_CAT(a, b) PF_CAT_(a, b)
+
+#if POINT_FORCE_KINDS > 0
+#include PF_FILE(PF_KIND_0)
 #endif
-#ifdef HAS_WIND
-#include "forces/wind.cl"
+#if POINT_FORCE_KINDS > 1
+#include PF_FILE(PF_KIND_1)
+#endif
+#if POINT_FORCE_KINDS > 2
+#include PF_FILE(PF_KIND_2)
+#endif
+#if POINT_FORCE_KINDS > 3
+#include PF_FILE(PF_KIND_3)
+#endif
+#if POINT_FORCE_KINDS > 4
+#include PF_FILE(PF_KIND_4)
+#endif
+#if POINT_FORCE_KINDS > 5
+#include PF_FILE(PF_KIND_5)
+#endif
+#if POINT_FORCE_KINDS > 6
+#include PF_FILE(PF_KIND_6)
+#endif
+#if POINT_FORCE_KINDS > 7
+#include PF_FILE(PF_KIND_7)
+#endif
+#if POINT_FORCE_KINDS > 8
+#include PF_FILE(PF_KIND_8)
+#endif
+#if POINT_FORCE_KINDS > 9
+#include PF_FILE(PF_KIND_9)
+#endif
+#if POINT_FORCE_KINDS > 10
+#include PF_FILE(PF_KIND_10)
+#endif
+#if POINT_FORCE_KINDS > 11
+#include PF_FILE(PF_KIND_11)
+#endif
+#if POINT_FORCE_KINDS > 12
+#include PF_FILE(PF_KIND_12)
+#endif
+#if POINT_FORCE_KINDS > 13
+#include PF_FILE(PF_KIND_13)
+#endif
+#if POINT_FORCE_KINDS > 14
+#include PF_FILE(PF_KIND_14)
+#endif
+#if POINT_FORCE_KINDS > 15
+#include PF_FILE(PF_KIND_15)
 #endif
 
 #ifdef FORCE_NOISE
-#define NOISE_FACTOR(f, noise_index, k) \
-    (R(1) + (f)[noise_index] * lane_signed_unit(seed, idx, step_index, (uint)(k)))
+/* The force's stream is its record's offset: unique in the scene. */
+#define NOISE_FACTOR(f) \
+    (R(1) + (f)[F_NOISE] * lane_signed_unit(seed, idx, step_index, (uint)((f) - force_params)))
 #else
-#define NOISE_FACTOR(f, noise_index, k) ((lane)(R(1)))
+#define NOISE_FACTOR(f) ((lane)(R(1)))
 #endif
 
-inline pvec total_accel(pvec p, __constant const real *force_params,
+/* The forces of slot i, one record after the other. */
+#define PF_ACCUMULATE(i)                                                                   \
+    for (int k = 0; k < PF_COUNT_##i; ++k) {                                              \
+        __constant const real *f = force_params + PF_OFFSET_##i + k * PF_STRIDE_##i;      \
+        a = padd(a, pscale(PF_CAT(PF_KIND_##i, _accel)(p, v, f), NOISE_FACTOR(f)));        \
+    }
+
+inline pvec total_accel(pvec p, pvec v, __constant const real *force_params,
                         __global const real4 *particle_pair_accel,
                         uint base, lane_uint idx, uint step_index, uint seed)
 {
     pvec a = pzero();
-#ifdef HAS_GRAVITY
-    for (int k = 0; k < GRAVITY_COUNT; ++k) {
-        __constant const real *f = force_params + GRAVITY_OFFSET + k * GRAVITY_STRIDE;
-        a = padd(a, pscale(gravity_accel(p, f), NOISE_FACTOR(f, 5, GRAVITY_OFFSET + k)));
-    }
+#if POINT_FORCE_KINDS > 0
+    PF_ACCUMULATE(0)
 #endif
-#ifdef HAS_NORMAL
-    for (int k = 0; k < NORMAL_COUNT; ++k) {
-        __constant const real *f = force_params + NORMAL_OFFSET + k * NORMAL_STRIDE;
-        a = padd(a, pscale(normal_accel(p, f), NOISE_FACTOR(f, 7, NORMAL_OFFSET + k)));
-    }
+#if POINT_FORCE_KINDS > 1
+    PF_ACCUMULATE(1)
 #endif
-#ifdef HAS_WIND
-    for (int k = 0; k < WIND_COUNT; ++k) {
-        __constant const real *f = force_params + WIND_OFFSET + k * WIND_STRIDE;
-        a = padd(a, pscale(wind_accel(p, f), NOISE_FACTOR(f, 7, WIND_OFFSET + k)));
-    }
+#if POINT_FORCE_KINDS > 2
+    PF_ACCUMULATE(2)
+#endif
+#if POINT_FORCE_KINDS > 3
+    PF_ACCUMULATE(3)
+#endif
+#if POINT_FORCE_KINDS > 4
+    PF_ACCUMULATE(4)
+#endif
+#if POINT_FORCE_KINDS > 5
+    PF_ACCUMULATE(5)
+#endif
+#if POINT_FORCE_KINDS > 6
+    PF_ACCUMULATE(6)
+#endif
+#if POINT_FORCE_KINDS > 7
+    PF_ACCUMULATE(7)
+#endif
+#if POINT_FORCE_KINDS > 8
+    PF_ACCUMULATE(8)
+#endif
+#if POINT_FORCE_KINDS > 9
+    PF_ACCUMULATE(9)
+#endif
+#if POINT_FORCE_KINDS > 10
+    PF_ACCUMULATE(10)
+#endif
+#if POINT_FORCE_KINDS > 11
+    PF_ACCUMULATE(11)
+#endif
+#if POINT_FORCE_KINDS > 12
+    PF_ACCUMULATE(12)
+#endif
+#if POINT_FORCE_KINDS > 13
+    PF_ACCUMULATE(13)
+#endif
+#if POINT_FORCE_KINDS > 14
+    PF_ACCUMULATE(14)
+#endif
+#if POINT_FORCE_KINDS > 15
+    PF_ACCUMULATE(15)
 #endif
 #ifdef HAS_PAIR_FORCES
     a = padd(a, pload(particle_pair_accel, base));

@@ -1,16 +1,20 @@
 /* Forces between every pair of live particles, summed into particle_pair_accel
  * before the integrator runs (it needs every position of the same instant).
  *
+ * The laws' numbers are run-time parameters: force_params holds one record per pair
+ * kind (particles/forces/nbody.py and boids.py pack them; <KIND>_PARAMS is where it
+ * starts), named below; the step's numbers come in step (common.h).
+ *
  * HAS_NBODY: the paper's n-body law, each particle pulled by every other one's mass:
- *     a_i = NBODY_STRENGTH * G * sum_j m_j * dir_ij / (d_ij + 1)^2
- * or, with NBODY_PLUMMER, Plummer softening (Newtonian for NBODY_EPS2 = 0):
- *     a_i = NBODY_STRENGTH * G * sum_j m_j * r_ij / (d_ij^2 + eps^2)^(3/2)
+ *     a_i = strength * G * sum_j m_j * dir_ij / (d_ij + 1)^2
+ * or, with NBODY_PLUMMER, Plummer softening (Newtonian for eps = 0):
+ *     a_i = strength * G * sum_j m_j * r_ij / (d_ij^2 + eps^2)^(3/2)
  * Coincident particles (d = 0) contribute nothing instead of a NaN.
  *
  * HAS_BOIDS: Reynolds' flocking rules as accelerations (the original's boids kernel,
  * with its weights as parameters):
  *     cohesion   * (centroid of the others - p_i)
- *   + separation * sum over neighbours closer than BOIDS_RADIUS of (p_i - p_j)
+ *   + separation * sum over neighbours closer than the radius of (p_i - p_j)
  *   + alignment  * (mean velocity of the others - v_i)
  * where velocities come from particle_motion: the previous positions, v = (p - p_prev)
  * / dt_prev, for position Verlet (VELOCITY_FROM_PREV), else the velocities themselves.
@@ -52,17 +56,54 @@
 #define VELOCITY(k, p) (particle_motion[k])
 #endif
 
+/* The records of force_params (particles/forces/nbody.py, boids.py: params). */
+#define NBODY_GS 0         /* the n-body forces' summed strength times G */
+#define NBODY_EPS2 1       /* Plummer's eps^2 */
+#define BOIDS_COHESION 0   /* weights, times their forces' strengths, summed */
+#define BOIDS_SEPARATION 1
+#define BOIDS_ALIGNMENT 2
+#define BOIDS_RADIUS 3     /* the separation radius */
+
+/* The laws' numbers as the kernels use them, read once per work item. */
+typedef struct {
+    real nbody_gs, nbody_eps2;
+    real cohesion, separation, alignment, radius;
+} pair_law;
+
+inline pair_law read_law(__constant const real *force_params)
+{
+    pair_law law = {R(0), R(0), R(0), R(0), R(0), R(0)};
+#ifdef HAS_NBODY
+    law.nbody_gs = force_params[NBODY_PARAMS + NBODY_GS];
+    law.nbody_eps2 = force_params[NBODY_PARAMS + NBODY_EPS2];
+#endif
+#ifdef HAS_BOIDS
+    law.cohesion = force_params[BOIDS_PARAMS + BOIDS_COHESION];
+    law.separation = force_params[BOIDS_PARAMS + BOIDS_SEPARATION];
+    law.alignment = force_params[BOIDS_PARAMS + BOIDS_ALIGNMENT];
+    law.radius = force_params[BOIDS_PARAMS + BOIDS_RADIUS];
+#endif
+    return law;
+}
+
 /* Every layout below takes the same arguments, in the order the host passes them. */
 #define PAIR_FORCES_ARGS                                                          \
     __global const real4 *particle_pos, __global const real4 *particle_motion,   \
     __global const real *particle_mass, __global const int *particle_death,      \
-    __global real4 *particle_pair_accel, const uint count, const int frame,      \
-    const real dt_prev
+    __global real4 *particle_pair_accel, __constant const real *force_params,    \
+    const uint count, const step_params step
+
+/* Opens every layout's kernel: the step's numbers and the laws'. */
+#define PAIR_PROLOGUE                                                             \
+    const int frame = step.frame;                                                \
+    const real dt_prev = step.dt_prev;                                           \
+    const pair_law law = read_law(force_params);
 
 #if PAIR_VARIANT == 0
 
 __kernel void pair_forces(PAIR_FORCES_ARGS)
 {
+    PAIR_PROLOGUE
     const uint gid = get_global_id(0);
     if (gid >= count)
         return;
@@ -85,7 +126,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         const real d = length(r);
 #ifdef HAS_NBODY
 #ifdef NBODY_PLUMMER
-        const real s2 = d * d + R(NBODY_EPS2);
+        const real s2 = d * d + law.nbody_eps2;
         if (s2 > R(0))
             a_grav += r * (particle_mass[j] / (s2 * sqrt(s2)));
 #else
@@ -98,22 +139,22 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
             centroid += pj;
             mean_v += VELOCITY(j, pj);
             others += 1;
-            if (d < R(BOIDS_RADIUS))
+            if (d < law.radius)
                 push -= r;
         }
 #endif
     }
     real4 a = (real4)(R(0));
 #ifdef HAS_NBODY
-    a += a_grav * (R(NBODY_STRENGTH) * R(GRAVITATIONAL_CONSTANT));
+    a += a_grav * law.nbody_gs;
 #endif
 #ifdef HAS_BOIDS
     if (others > 0) {
         const real inv = R(1) / (real)others;
-        a += (centroid * inv - pi) * R(BOIDS_COHESION);
-        a += (mean_v * inv - vi) * R(BOIDS_ALIGNMENT);
+        a += (centroid * inv - pi) * law.cohesion;
+        a += (mean_v * inv - vi) * law.alignment;
     }
-    a += push * R(BOIDS_SEPARATION);
+    a += push * law.separation;
 #endif
     a.w = R(0);
     particle_pair_accel[gid] = a;
@@ -137,7 +178,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #ifdef NBODY_PLUMMER
 #define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
     do {                                                                                \
-        const T s2_ = (d2) + R(NBODY_EPS2);                                             \
+        const T s2_ = (d2) + law.nbody_eps2;                                             \
         const T w_ = (s2_ > R(0)) ? (m) / (s2_ * SQRT(s2_)) : (T)(R(0));                \
         ax += (rx) * w_; ay += (ry) * w_; az += (rz) * w_;                              \
     } while (0)
@@ -162,12 +203,12 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #endif
 
 /* The acceleration of particle i from the sums over all live j (see the top). */
-inline real4 pair_result(real4 pi, real4 a_grav, real4 sum_p, real4 sum_v, real4 push,
-                         real4 vi, int alive_j, int i_alive)
+inline real4 pair_result(pair_law law, real4 pi, real4 a_grav, real4 sum_p, real4 sum_v,
+                         real4 push, real4 vi, int alive_j, int i_alive)
 {
     real4 a = (real4)(R(0));
 #ifdef HAS_NBODY
-    a += a_grav * (R(NBODY_STRENGTH) * R(GRAVITATIONAL_CONSTANT));
+    a += a_grav * law.nbody_gs;
 #endif
 #ifdef HAS_BOIDS
     const int others = alive_j - i_alive;
@@ -177,10 +218,10 @@ inline real4 pair_result(real4 pi, real4 a_grav, real4 sum_p, real4 sum_v, real4
     }
     if (others > 0) {
         const real inv = R(1) / (real)others;
-        a += (sum_p * inv - pi) * R(BOIDS_COHESION);
-        a += (sum_v * inv - vi) * R(BOIDS_ALIGNMENT);
+        a += (sum_p * inv - pi) * law.cohesion;
+        a += (sum_v * inv - vi) * law.alignment;
     }
-    a += push * R(BOIDS_SEPARATION);
+    a += push * law.separation;
 #endif
     a.w = R(0);
     return a;
@@ -237,6 +278,7 @@ typedef PAIR_CAT(float, PAIR_VW) realv;
 
 __kernel void pair_forces(PAIR_FORCES_ARGS)
 {
+    PAIR_PROLOGUE
     const uint lid = get_local_id(0);
     const uint group_lo = get_global_id(0) - lid;
     const uint group_hi = min(group_lo + (uint)get_local_size(0), count);
@@ -288,7 +330,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #endif
 #ifdef HAS_BOIDS
             const realv zero = (realv)(R(0));
-            const realv rr = (realv)(R(BOIDS_RADIUS));
+            const realv rr = (realv)(law.radius);
             /* d < radius, compared squared (both sides non-negative). */
             px[k] -= (d2 < rr * rr) ? rx : zero;
             py[k] -= (d2 < rr * rr) ? ry : zero;
@@ -323,11 +365,11 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         vi = VELOCITY(i, particle_pos[i]);
         alive_all = alive_j;
         i_alive = PARTICLE_ALIVE(particle_death, i, frame) ? 1 : 0;
-        particle_pair_accel[i] = pair_result(pi, a_grav, sum_p, sum_v, push, vi, alive_all,
-                                             i_alive);
+        particle_pair_accel[i] = pair_result(law, pi, a_grav, sum_p, sum_v, push, vi,
+                                             alive_all, i_alive);
 #else
-        particle_pair_accel[i] = pair_result(pi, a_grav, push, push, push, vi, alive_all,
-                                             i_alive);
+        particle_pair_accel[i] = pair_result(law, pi, a_grav, push, push, push, vi,
+                                             alive_all, i_alive);
 #endif
     }
 }
@@ -351,6 +393,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #ifdef HAS_BOIDS
     __local real4 tile_v[PAIR_TILE]; /* velocity; w: 1 for a live particle, else 0 */
 #endif
+    PAIR_PROLOGUE
     const uint gid = get_global_id(0);
     const uint lid = get_local_id(0);
     const uint ls = get_local_size(0);
@@ -386,7 +429,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         }
         barrier(CLK_LOCAL_MEM_FENCE);
 #ifdef HAS_BOIDS
-        const real rr = R(BOIDS_RADIUS) * R(BOIDS_RADIUS);
+        const real rr = law.radius * law.radius;
 #endif
         PAIR_UNROLL_BY(PAIR_UNROLL)
         for (uint t = 0; t < PAIR_TILE; ++t) {
@@ -412,11 +455,11 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
     const real4 a_grav = (real4)(ax, ay, az, R(0));
 #ifdef HAS_BOIDS
     const int i_alive = PARTICLE_ALIVE(particle_death, gid, frame) ? 1 : 0;
-    particle_pair_accel[gid] = pair_result(pi, a_grav, sum_p, sum_v, push,
+    particle_pair_accel[gid] = pair_result(law, pi, a_grav, sum_p, sum_v, push,
                                            VELOCITY(gid, pi), alive_j, i_alive);
 #else
     const real4 z = (real4)(R(0));
-    particle_pair_accel[gid] = pair_result(pi, a_grav, z, z, z, z, 0, 0);
+    particle_pair_accel[gid] = pair_result(law, pi, a_grav, z, z, z, z, 0, 0);
 #endif
 }
 

@@ -1,10 +1,14 @@
-/* The paper's section 3.5 renderer: particles projected orthographically onto the xy
- * plane (z ignored) into a greyscale image.
+/* The exact rasteriser of the paper's section 3.5 renderer: every pixel centre within
+ * a particle's disc gets the mode's profile, summed over the particles, into a C-channel
+ * image (CHANNELS; 1, grey, today).
  *
- * Pixel (row r, column c) of a w x h image has its centre at
- *     x = cx + (c + 0.5 - w/2) * s,   y = cy - (r + 0.5 - h/2) * s,   s = width / w,
- * so row 0 is the top and +y is up. Every live particle at distance d < epsilon from a
- * pixel centre adds exposure (RENDER_CLOUDY) or exposure * (epsilon - d) (RENDER_SMOOTH).
+ * It reads only the projection step's screen records (project.cl, camera.h): per slot
+ * (u, v, depth, radius), u the column and v the row in pixels (pixel centres at
+ * integers, row 0 at the top), w > 0 a disc to draw, w = 0 nothing, w < 0 a live
+ * particle with a non-finite position (counted, skipped). Every disc has the same radius
+ * (rad, an argument: today's orthographic camera). A particle at distance d < rad
+ * pixels from a pixel centre adds exposure (RENDER_CLOUDY) or exposure * epsilon *
+ * (1 - d / rad) (RENDER_SMOOTH, i.e. exposure * (epsilon - d) in scene units).
  *
  * Not pixels x particles: particles are first binned into TILE_SIZE x TILE_SIZE pixel
  * tiles (bin_particles, counting then filling per-tile particle lists; the host scans the
@@ -16,18 +20,17 @@
  * sum is accumulated in 64-bit fixed point, where addition is associative and the
  * result is the same whatever the order (and whatever the chunking by the host).
  *   cloudy: the accumulator counts hits exactly; the host scales by exposure.
- *   smooth: each hit adds round((epsilon - d) / epsilon * 2^30), a weight in [0, 1] in
- *           units of 2^-30 (9.3e-10) of the largest possible contribution
- *           exposure * epsilon, so at most 4.7e-10 of it is lost to rounding per hit;
- *           the float32 weight itself is only good to 2^-24 relative. The host scales
- *           by exposure * epsilon / 2^30. Normalising by epsilon (not by a fixed
- *           absolute unit) keeps the resolution relative, so tiny epsilons or
- *           exposures never round to zero. A pixel overflows only past 2^33
- *           full-weight hits.
+ *   smooth: each hit adds round((rad - d) / rad * 2^30), a weight in [0, 1] in units of
+ *           2^-30 (9.3e-10) of the largest possible contribution exposure * epsilon,
+ *           so at most 4.7e-10 of it is lost to rounding per hit; the float32 weight
+ *           itself is only good to 2^-24 relative. The host scales by
+ *           exposure * epsilon / 2^30. Normalising by the radius (not by a fixed
+ *           absolute unit) keeps the resolution relative, so tiny epsilons or exposures
+ *           never round to zero. A pixel overflows only past 2^33 full-weight hits.
  *
- * Every view quantity (centre, pixel size, epsilon, sizes) is a kernel argument;
- * compile-time options are RENDER_SMOOTH or RENDER_CLOUDY, TILE_SIZE, PIXEL_VEC and
- * the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
+ * Every view quantity (radius, sizes) is a kernel argument; compile-time options are
+ * RENDER_SMOOTH or RENDER_CLOUDY (the mode's define, particles/render/modes.py),
+ * TILE_SIZE, PIXEL_VEC, CHANNELS and the shared PRECISION_DOUBLE of common.h.
  */
 #include "common.h"
 
@@ -37,6 +40,9 @@
 
 #ifndef TILE_SIZE
 #define TILE_SIZE 16
+#endif
+#ifndef CHANNELS
+#define CHANNELS 1
 #endif
 
 #if !defined(RENDER_SMOOTH) && !defined(RENDER_CLOUDY)
@@ -53,31 +59,21 @@
 #define FIXED_ONE R(1)
 #endif
 
-/* One pass over particles [start, start + n): with fill == 0, count per tile the
- * particles whose epsilon-disc may reach a pixel centre of the tile (tile_counts[tiles]
- * also counts the live particles with a non-finite x or y, which are skipped); with
- * fill != 0, append each such particle to its tiles' lists. A list entry is the
- * particle's (x, y) relative to the view centre rather than its index: gather then
- * streams its tile's entries in order instead of fetching positions scattered over
- * the whole particle buffer, which is what limited it on CPUs (and costs GPUs
- * uncoalesced reads); it is twice the memory of an index. Both passes run
- * this same code, so they find the same tiles; the fill still never writes past a
- * tile's counted length.
+/* One pass over slots [start, start + n): with fill == 0, count per tile the particles
+ * whose disc may reach a pixel centre of the tile (tile_counts[tiles] also counts the
+ * live particles with a non-finite position, which are skipped); with fill != 0,
+ * append each such particle's (u, v) to its tiles' lists. Storing the screen position
+ * rather than the slot lets gather stream its tile's entries in order instead of
+ * fetching records scattered over the whole buffer, which is what limited it on CPUs
+ * (and costs GPUs uncoalesced reads). Both passes run this same code, so they find
+ * the same tiles; the fill still never writes past a tile's counted length.
  *
- * The disc test is done in pixel units: u, v are the particle's column and row
- * coordinates (pixel centres at integers) and rad its radius in pixels, padded by half
- * a pixel plus a relative 1e-5 so that rounding differences with gather's scene-unit
- * test can only add a tile, never miss one (extra tiles cost work, not correctness:
- * gather tests every pair exactly). */
-__kernel void bin_particles(__global const real4 *particle_pos,
-                            __global const int *particle_death,
-                            const int frame,
+ * The disc test is padded by half a pixel plus a relative 1e-5 of the radius, so that
+ * rounding differences with gather's test can only add a tile, never miss one (extra
+ * tiles cost work, not correctness: gather tests every pair exactly). */
+__kernel void bin_particles(__global const real4 *particle_screen,
                             const uint start,
                             const uint n,
-                            const real cx,
-                            const real cy,
-                            const real inv_s,
-                            const real rad,
                             const int w,
                             const int h,
                             const int tiles_x,
@@ -91,21 +87,15 @@ __kernel void bin_particles(__global const real4 *particle_pos,
     const uint gid = get_global_id(0);
     if (gid >= n)
         return;
-    const uint i = start + gid;
-    if (!PARTICLE_ALIVE(particle_death, i, frame))
-        return;
-    const real4 p = particle_pos[i];
-    if (!isfinite(p.x) || !isfinite(p.y)) {
-        if (!fill)
+    const real4 sp = particle_screen[start + gid];
+    if (!(sp.w > R(0))) {
+        if (sp.w < R(0) && !fill)
             atomic_inc(&tile_counts[tiles]);
         return;
     }
-    /* Relative to the view centre, as the lists store it. Far particles (1e30) may
-     * overflow to infinity here; the negated range test below rejects them (and NaN). */
-    const real rx = p.x - cx;
-    const real ry = p.y - cy;
-    const real u = rx * inv_s + ((real)w * R(0.5) - R(0.5));
-    const real v = -ry * inv_s + ((real)h * R(0.5) - R(0.5));
+    const real u = sp.x, v = sp.y;
+    const real rad = sp.w + R(0.5) + R(1e-5) * sp.w;
+    /* The negated range test also rejects far particles whose u or v overflowed. */
     if (!(u + rad >= R(0) && u - rad <= (real)(w - 1) && v + rad >= R(0)
           && v - rad <= (real)(h - 1)))
         return;
@@ -134,8 +124,8 @@ __kernel void bin_particles(__global const real4 *particle_pos,
                 const uint slot = atomic_inc(&tile_cursor[tile]);
                 if (slot < tile_counts[tile]) {
                     const size_t at = 2 * ((size_t)tile_offsets[tile] + slot);
-                    tile_list[at] = rx;
-                    tile_list[at + 1] = ry;
+                    tile_list[at] = u;
+                    tile_list[at + 1] = v;
                 }
             }
         }
@@ -194,15 +184,14 @@ typedef CAT(long, PIXEL_VEC) vlong;
 /* One work-group per tile, (TILE_SIZE / PIXEL_VEC) x TILE_SIZE work items, each
  * summing the hits of its PIXEL_VEC pixels over the tile's list into the fixed-point
  * accumulator (kept across the host's chunks; each pixel has one owner, so no
- * atomics). Lanes beyond w or h compute but never write. */
+ * atomics). Lanes beyond w or h compute but never write. Distances are in pixels. */
 __kernel __attribute__((reqd_work_group_size(TILE_SIZE / PIXEL_VEC, TILE_SIZE, 1)))
 void gather(__global const uint *tile_counts,
             __global const uint *tile_cursor,
             __global const uint *tile_offsets,
             __global const real *tile_list,
-            const real s,
-            const real epsilon,
-            const real inv_epsilon,
+            const real rad,
+            const real inv_rad,
             const int w,
             const int h,
             const int tiles_x,
@@ -214,33 +203,32 @@ void gather(__global const uint *tile_counts,
     __global const real *entry = tile_list + 2 * (size_t)tile_offsets[tile];
     /* min() guards against a fill that found fewer entries than the count. */
     const uint n = min(tile_counts[tile], tile_cursor[tile]);
-    /* The pixel centres relative to the view centre; the first and last lane again as
-     * scalars, computed by the same operations, for the segment test below. */
-    const real half_w = (real)w * R(0.5);
-    const vreal ox = (((vreal)((real)c0) + LANES) + R(0.5) - half_w) * s;
-    const real ox_first = ((real)c0 + R(0.5) - half_w) * s;
-    const real ox_last = ((real)(c0 + PIXEL_VEC - 1) + R(0.5) - half_w) * s;
-    const real oy = ((real)h * R(0.5) - (real)r - R(0.5)) * s;
-    const real eps2 = epsilon * epsilon;
+    /* This work item's pixel columns; the first and last again as scalars for the
+     * segment test below. */
+    const vreal cols = (vreal)((real)c0) + LANES;
+    const real col_first = (real)c0;
+    const real col_last = (real)(c0 + PIXEL_VEC - 1);
+    const real row = (real)r;
+    const real rad2 = rad * rad;
     vlong sum = (vlong)(0);
     for (uint k = 0; k < n; ++k) {
-        const real rx = entry[2 * k];
-        const real dy = entry[2 * k + 1] - oy;
-        const real dy2 = dy * dy;
+        const real u = entry[2 * k];
+        const real dv = entry[2 * k + 1] - row;
+        const real dv2 = dv * dv;
         /* Skip a particle whose disc misses this row, or this work item's segment of
-         * it: exact (never skips a hit), since rounding is monotone, a lane's dx is at
-         * least the nearer end's and d2 >= dx * dx, dy2. */
-        if (!(dy2 < eps2) || !(rx - ox_last < epsilon) || !(ox_first - rx < epsilon))
+         * it: exact (never skips a hit), since rounding is monotone, a lane's du is at
+         * least the nearer end's and d2 >= du * du, dv2. */
+        if (!(dv2 < rad2) || !(u - col_last < rad) || !(col_first - u < rad))
             continue;
-        const vreal dx = (vreal)(rx) - ox;
-        const vreal d2 = dx * dx + (vreal)(dy2);
+        const vreal du = (vreal)(u) - cols;
+        const vreal d2 = du * du + (vreal)(dv2);
 #ifdef RENDER_SMOOTH
-        /* With a correctly rounded sqrt, d2 < eps2 keeps epsilon - d >= 0; fmax keeps
-         * a device's merely faithful sqrt from making a hit negative. */
+        /* With a correctly rounded sqrt, d2 < rad2 keeps rad - d >= 0; fmax keeps a
+         * device's merely faithful sqrt from making a hit negative. */
         const vreal weight = PICK(
-            d2 < (vreal)(eps2), fmax((vreal)(epsilon) - sqrt(d2), (vreal)(R(0))) * inv_epsilon);
+            d2 < (vreal)(rad2), fmax((vreal)(rad) - sqrt(d2), (vreal)(R(0))) * inv_rad);
 #else
-        const vreal weight = PICK(d2 < (vreal)(eps2), (vreal)(R(1)));
+        const vreal weight = PICK(d2 < (vreal)(rad2), (vreal)(R(1)));
 #endif
         sum += convert_vlong(convert_vint_rte(weight * FIXED_ONE));
     }
@@ -248,13 +236,14 @@ void gather(__global const uint *tile_counts,
         return;
     long out[PIXEL_VEC];
     STORE_LANES(sum, out);
-    const size_t row = (size_t)r * (size_t)w;
+    const size_t at = (size_t)r * (size_t)w;
     for (int j = 0; j < PIXEL_VEC; ++j)
         if (c0 + j < w)
-            accum[row + (size_t)(c0 + j)] += out[j];
+            accum[at + (size_t)(c0 + j)] += out[j];
 }
 
-/* The fixed-point accumulator to float luminance, scale = exposure (cloudy) or
+/* The fixed-point accumulator (CHANNELS planes of pixels) to float luminance, pixel by
+ * pixel with its channels interleaved, scale = exposure (cloudy) or
  * exposure * epsilon / 2^30 (smooth), both set by the host. */
 __kernel void finish(__global const long *accum,
                      const real scale,
@@ -264,5 +253,7 @@ __kernel void finish(__global const long *accum,
     const uint gid = get_global_id(0);
     if (gid >= pixels)
         return;
-    image[gid] = (float)((real)accum[gid] * scale);
+    for (int c = 0; c < CHANNELS; ++c)
+        image[(size_t)gid * CHANNELS + c] =
+            (float)((real)accum[(size_t)c * pixels + gid] * scale);
 }

@@ -32,8 +32,12 @@
  *                   work items, one per core, each streaming its range); sum_copies
  *                   then adds the copies.
  *
+ * It reads only the projection step's screen records (project.cl, camera.h): (u, v) in
+ * pixels and w > 0 for a disc to draw (w < 0: a live particle with a non-finite
+ * position, counted; w = 0: nothing).
+ *
  * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC,
- * SPLAT_FLOAT_GRID and the shared PRECISION_DOUBLE / HAS_LIFETIME of common.h.
+ * SPLAT_FLOAT_GRID and the shared PRECISION_DOUBLE of common.h.
  */
 #include "lanes.h"
 
@@ -58,41 +62,38 @@
 
 /* One work item per particle: where it is deposited, as (index of the top-left node of
  * its cell, qu << 16 | qv), qu and qv its position within the cell in units of 1/SUB;
- * or (NONFINITE, 0) for a live particle with a non-finite x or y, (SKIPPED, 0) for a
- * dead one or one whose cell is not inside the grid.
+ * or (NONFINITE, 0) for a live particle with a non-finite position, (SKIPPED, 0) for a
+ * slot with nothing to draw or one whose cell is not inside the grid.
  *
- * The grid coordinates are gu = (x - cx) * inv_h + u_off (columns) and
- * gv = -(y - cy) * inv_h + v_off (rows), the host's offsets putting node (P, P) on
- * pixel (0, 0); the cell must satisfy 0 <= gu < gw - 1, 0 <= gv < gh - 1 (the margin
- * makes every particle that can reach a pixel centre pass).
+ * The grid coordinates are gu = u * inv_k + margin (columns) and gv = v * inv_k + margin
+ * (rows), node (margin, margin) on pixel (0, 0); the cell must satisfy 0 <= gu < gw - 1,
+ * 0 <= gv < gh - 1 (the margin makes every particle that can reach a pixel centre pass).
  *
  * Split from the adding (scatter) because PoCL runs this data-parallel loop far
  * faster than the same arithmetic inside scatter's serial one (measured: locate plus
  * scatter take a third of the time of one fused serial kernel on random positions). */
 /* One particle's locate (the whole kernel for LANES == 1, the tail group otherwise). */
-inline uint2 locate_one(__global const real4 *particle_pos, __global const int *particle_death,
-                        const int frame, const uint i, const real cx, const real cy,
-                        const real inv_h, const real u_off, const real v_off, const int gw,
-                        const int gh)
+inline uint2 locate_one(__global const real4 *particle_screen, const uint i, const real inv_k,
+                        const real margin, const int gw, const int gh)
 {
     uint2 out = (uint2)(SKIPPED, 0u);
-    if (PARTICLE_ALIVE(particle_death, i, frame)) {
-        const real4 p = particle_pos[i];
-        const real gu = (p.x - cx) * inv_h + u_off;
-        const real gv = -(p.y - cy) * inv_h + v_off;
+    const real4 sp = particle_screen[i];
+    if (sp.w > R(0)) {
+        const real gu = sp.x * inv_k + margin;
+        const real gv = sp.y * inv_k + margin;
         if (gu >= R(0) && gu < (real)(gw - 1) && gv >= R(0) && gv < (real)(gh - 1)) {
-            /* (An overflow to infinity, 1e30 * inv_h, fails the test above.) gu, gv >= 0,
-             * so truncation is floor (much cheaper than floor() and convert_int_rte()
-             * on PoCL); gu - i0 is exact in binary floating point, and rounding it half
-             * up to 1/SUB gives an integer in [0, SUB]. */
+            /* (An overflow to infinity fails the test above.) gu, gv >= 0, so truncation
+             * is floor (much cheaper than floor() and convert_int_rte() on PoCL); gu - i0
+             * is exact in binary floating point, and rounding it half up to 1/SUB gives
+             * an integer in [0, SUB]. */
             const int i0 = min((int)gu, gw - 2);
             const int j0 = min((int)gv, gh - 2);
             const uint qu = (uint)(int)((gu - (real)i0) * R(SUB) + R(0.5));
             const uint qv = (uint)(int)((gv - (real)j0) * R(SUB) + R(0.5));
             out = (uint2)((uint)j0 * (uint)gw + (uint)i0, (qu << 16) | qv);
-        } else if (!isfinite(p.x) || !isfinite(p.y)) {
-            out.x = NONFINITE;
         }
+    } else if (sp.w < R(0)) {
+        out.x = NONFINITE;
     }
     return out;
 }
@@ -103,8 +104,7 @@ inline uint2 locate_one(__global const real4 *particle_pos, __global const int *
  * sitofp: the truncation and exact widening that the scalar casts are, inline where
  * convert_intN is an out-of-line call on PoCL 3.0; lanes outside the grid convert 0
  * instead of their coordinate (no out-of-range conversion). A group that straddles
- * count goes lane by lane: the position buffer need not hold a whole group (a
- * Renderer.render_points upload holds exactly count). */
+ * count goes lane by lane. */
 #if LANES > 1
 #ifdef PRECISION_DOUBLE
 typedef LANE_CAT(long, LANES) lane_cmp;
@@ -133,15 +133,10 @@ typedef lane_int lane_cmp;
 #endif
 #endif
 
-__kernel void locate(__global const real4 *particle_pos,
-                     __global const int *particle_death,
-                     const int frame,
+__kernel void locate(__global const real4 *particle_screen,
                      const uint count,
-                     const real cx,
-                     const real cy,
-                     const real inv_h,
-                     const real u_off,
-                     const real v_off,
+                     const real inv_k,
+                     const real margin,
                      const int gw,
                      const int gh,
                      __global uint2 *cells)
@@ -150,26 +145,22 @@ __kernel void locate(__global const real4 *particle_pos,
     const uint i = get_global_id(0);
     if (i >= count)
         return;
-    cells[i] = locate_one(particle_pos, particle_death, frame, i, cx, cy, inv_h, u_off,
-                          v_off, gw, gh);
+    cells[i] = locate_one(particle_screen, i, inv_k, margin, gw, gh);
 #else
     const uint base = get_global_id(0) * LANES;
     if (base >= count)
         return;
     if (count - base < LANES) {
         for (uint i = base; i < count; ++i)
-            cells[i] = locate_one(particle_pos, particle_death, frame, i, cx, cy, inv_h,
-                                  u_off, v_off, gw, gh);
+            cells[i] = locate_one(particle_screen, i, inv_k, margin, gw, gh);
         return;
     }
-    const lane_uint idx = base + LANE_IOTA;
-    const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
-    const pvec p = pload(particle_pos, base);
-    const lane gu = (p.x - cx) * inv_h + u_off;
-    const lane gv = -(p.y - cy) * inv_h + v_off;
-    const lane_mask inside = alive & (gu >= R(0)) & (gu < (real)(gw - 1)) & (gv >= R(0)) &
+    const pvec sp = pload(particle_screen, base);
+    const lane gu = sp.x * inv_k + margin;
+    const lane gv = sp.y * inv_k + margin;
+    const lane_mask drawn = LANE_MASK(sp.w > R(0));
+    const lane_mask inside = drawn & (gu >= R(0)) & (gu < (real)(gw - 1)) & (gv >= R(0)) &
                              (gv < (real)(gh - 1));
-    const lane_mask finite = LANE_FINITE(p.x) & LANE_FINITE(p.y);
     /* Outside lanes convert 0 (their results are replaced below). */
     const lane gu_in = inside ? gu : R(0);
     const lane gv_in = inside ? gv : R(0);
@@ -177,7 +168,7 @@ __kernel void locate(__global const real4 *particle_pos,
     const lane_int j0 = LANE_MIN(TO_INT(gv_in), gh - 2);
     const lane_uint qu = AS_UINT(TO_INT((gu_in - TO_REAL(i0)) * R(SUB) + R(0.5)));
     const lane_uint qv = AS_UINT(TO_INT((gv_in - TO_REAL(j0)) * R(SUB) + R(0.5)));
-    const lane_int in = FROM_CMP(inside), bad = FROM_CMP(alive & ~finite);
+    const lane_int in = FROM_CMP(inside), bad = FROM_CMP(LANE_MASK(sp.w < R(0)));
     const lane_uint where = in ? AS_UINT(j0) * (uint)gw + AS_UINT(i0)
                                : (bad ? (lane_uint)NONFINITE : (lane_uint)SKIPPED);
     const lane_uint weights = in ? (qu << 16) | qv : (lane_uint)0u;

@@ -14,9 +14,10 @@ import math
 import numpy as np
 import pytest
 
-from particles import accuracy, cli
+from particles import cli
 from particles.reference.orbits import kepler_position
 from particles.reference.plummer import plummer_energy, plummer_sphere
+from particles.tools import accuracy
 
 #: --plot needs matplotlib; without it the rest of the quick run is still tested.
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
@@ -174,13 +175,15 @@ def test_plummer_sphere_is_a_plummer_sphere():
     assert abs((kinetic + potential) / plummer_energy() - 1.0) < 0.1
 
 
-def test_built_in_two_forces_matches_the_scene_file():
-    """The fallback an installed package uses is the same scene as systems/two-forces.psys."""
-    from particles.scene import from_dict, load
+def test_two_forces_problem_reads_the_shipped_scene():
+    """The reduced two-forces problem is systems/two-forces.psys, found through the
+    installed package (the scenes ship in the wheel), with fewer particles."""
+    from particles.resources import systems_dir
+    from particles.scene import load
 
-    if not accuracy.TWO_FORCES_FILE.is_file():
-        pytest.skip("no systems/ folder next to the package")
-    on_disk, built_in = load(accuracy.TWO_FORCES_FILE), from_dict(accuracy._TWO_FORCES_FALLBACK)
-    assert built_in.forces == on_disk.forces
-    assert built_in.integration == on_disk.integration
-    assert built_in.initial_particles == on_disk.initial_particles
+    scene = load(systems_dir() / accuracy.TWO_FORCES_NAME)
+    problem = next(p for p in accuracy.make_problems(quick=True) if p.name == "two-forces")
+    problem._build()
+    built = problem.system(scene.integration)
+    assert built.forces == scene.forces
+    assert built.initial_particles.count < scene.initial_particles.count

@@ -12,10 +12,10 @@ import re
 import numpy as np
 import pytest
 
-from particles import bench
 from particles.cli import main as cli_main
 from particles.reference import physics as ref
 from particles.scene.model import GRAVITATIONAL_CONSTANT
+from particles.tools import bench
 
 
 @pytest.fixture(scope="module")

@@ -58,11 +58,15 @@ def test_frames_are_deterministic(gravity_run, tmp_path):
         assert (first / name).read_bytes() == (again / name).read_bytes()
 
 
-def test_frame_names_widen_past_9999_frames():
+def test_frame_names_are_four_digits_and_widen_only_past_9999():
+    """ffmpeg's %04d and Blender's #### read every frame of a long run: frame 7 of a
+    12,345-frame run is frame_0007.png, frame 12,345 is frame_12345.png."""
     from particles.frames import frame_name
 
-    assert frame_name(1, 120) == "frame_0001.png"
-    assert frame_name(7, 12345) == "frame_00007.png"
+    assert frame_name(1) == "frame_0001.png"
+    assert frame_name(7) == "frame_0007.png"
+    assert frame_name(9999) == "frame_9999.png"
+    assert frame_name(12345) == "frame_12345.png"
 
 
 def test_bad_scene_exits_2_with_a_message_and_writes_nothing(tmp_path):

@@ -92,7 +92,7 @@ def test_one_step_matches_numpy(runtime, seed, kernel, pairs):
     sim.step()
 
     def accel(x):
-        return ref.total_accel(system, x, x, mass, dt)
+        return ref.total_accel(system, x, np.zeros_like(x), mass)
 
     want_x, want_v = ref.velocity_step(kernel, accel, pos, vel, dt)
     moved = np.abs(want_x - pos).max()

@@ -12,7 +12,6 @@ import pytest
 
 from particles.reference import physics as ref
 from particles.scene.model import (
-    Boids,
     ExplicitParticle,
     Falloff,
     Force,
@@ -50,8 +49,9 @@ def one_step_reference(system: System, pos, vel, mass):
     """The second-order Verlet start (p_prev = p - v dt + a dt^2 / 2), then one step."""
     dt = system.integration.timestep
     prev = pos - vel * dt
-    prev = prev + 0.5 * dt * dt * ref.total_accel(system, pos, prev, mass, dt)
-    a = ref.total_accel(system, pos, prev, mass, dt)
+    # Velocity-dependent forces see the backward difference (p - p_prev) / dt_prev.
+    prev = prev + 0.5 * dt * dt * ref.total_accel(system, pos, (pos - prev) / dt, mass)
+    a = ref.total_accel(system, pos, (pos - prev) / dt, mass)
     nxt, _ = ref.verlet_step(pos, prev, a, dt)
     fixed = np.array([p.fixed for p in system.initial_particles.particles])
     nxt[fixed] = pos[fixed]
@@ -127,8 +127,7 @@ def test_plummer_nbody_step_matches_numpy(runtime, seed, precision, epsilon):
 def test_boids_step_matches_numpy(runtime, seed, precision):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, 200, spread=0.3)
-    boids = Force("boids", boids=Boids(cohesion=0.5, separation=2.0, separation_radius=0.1,
-                                       alignment=0.3))
+    boids = Force("boids", cohesion=0.5, separation=2.0, separation_radius=0.1, alignment=0.3)
     check_step(runtime, scene(pos, vel, mass, [boids], precision), pos, vel, mass, seed)
 
 
@@ -173,7 +172,8 @@ def test_particle_exactly_on_force_point_is_finite(runtime, kind):
     pos = np.array([[0.5, 0.5, 0.5], [0.0, 0.0, 0.0]])
     soft = Softening("plummer", 0.0) if kind == "newton" else Softening()
     kind = "gravity" if kind == "newton" else kind
-    force = Force(kind, mass=1e11, position=(0.5, 0.5, 0.5), softening=soft)
+    keys = {"mass": 1e11, "softening": soft} if kind == "gravity" else {}
+    force = Force(kind, position=(0.5, 0.5, 0.5), **keys)
     system = scene(pos, np.zeros((2, 3)), np.ones(2), [force], "float32")
     sim = Simulation(system, runtime=runtime)
     sim.step(5)

@@ -18,7 +18,6 @@ from particles.scene import (
     INTEGRATORS,
     PRECISIONS,
     RENDER_MODES,
-    Boids,
     Emitter,
     ExplicitParticle,
     Falloff,
@@ -26,13 +25,14 @@ from particles.scene import (
     InitialParticles,
     Integration,
     Render,
+    Softening,
     System,
     from_dict,
     load,
-    loader,
     loads,
     schema,
 )
+from particles.scene.validation import plainly_valid_particle
 
 REPO = Path(__file__).parents[1]
 SYSTEMS = REPO / "systems"
@@ -159,7 +159,7 @@ def check_two_forces(system: System) -> None:
         assert force.falloff == Falloff(strength=2.0, min=0.0, max=10000.0)
         assert force.noise == 0.0
         assert force.strength == 1.0
-        assert force.integer_falloff == 2
+        assert force.falloff.integer_strength == 2
     assert system.forces[0].position == (0.3, 0.3, 0.5)
     assert system.forces[1].position == (0.7, 0.7, 0.5)
 
@@ -168,7 +168,8 @@ def check_gravity(system: System) -> None:
     assert system.initial_particles.count == 1
     wells = system.forces_of("gravity")
     assert len(wells) == 3 == len(system.forces)
-    assert all(w.mass == 1e11 and w.strength == 1.0 and w.falloff == Falloff() for w in wells)
+    assert all(w.mass == 1e11 and w.strength == 1.0 and w.softening == Softening()
+               for w in wells)
     assert [w.position for w in wells] == [(1.2, 1.2, 0.5), (0.2, 1.2, 0.5), (0.0, -0.5, 0.5)]
     assert len(system.emitters) == 2
     for emitter in system.emitters:
@@ -188,7 +189,8 @@ def check_sample(system: System) -> None:
     assert system.initial_particles.count == 1024
     boids, normal = system.forces
     assert boids.kernel == "boids"
-    assert boids.boids == Boids()
+    assert (boids.cohesion, boids.separation, boids.separation_radius, boids.alignment) == (
+        0.01, 1.0, 0.1, 0.125)
     assert normal.kernel == "normal"
     assert normal.strength == 50.0
     assert normal.falloff.strength == 2.0
@@ -287,7 +289,7 @@ def test_cheap_particle_check_never_accepts_what_the_schema_rejects(item: Any) -
     for key in ("type", "properties", "additionalProperties"):
         del particle_schema[key]
     valid = jsonschema.Draft202012Validator(particle_schema).is_valid(item)
-    cheap = loader._plainly_valid_particle(item)
+    cheap = plainly_valid_particle(item)
     assert valid or not cheap
     # The common, well-formed case must take the cheap path.
     assert cheap or not (valid and item == {"position": [1, 2, 3]})
@@ -338,9 +340,9 @@ def test_boids_weights_and_emitter_mass() -> None:
         ' "separationRadius": 0.25, "alignment": 0}],'
         ' "emitters": [{"mass": 3, "lifetime": 100, "lifetimeNoise": 5}]}'
     )
-    assert system.forces[0].boids == Boids(
-        cohesion=0.5, separation=2.0, separation_radius=0.25, alignment=0.0
-    )
+    boids = system.forces[0]
+    assert (boids.cohesion, boids.separation, boids.separation_radius, boids.alignment) == (
+        0.5, 2.0, 0.25, 0.0)
     assert system.emitters[0].mass == 3.0
     assert system.emitters[0].lifetime == 100.0
     assert system.has_mortal_particles
@@ -546,13 +548,13 @@ BROKEN: list[tuple[str, str, str, tuple[str, ...]]] = [
     ),
     (
         "falloff min > default max",
-        scene(forces=[{"kernel": "gravity", "falloff": {"min": 20000}}]),
+        scene(forces=[{"kernel": "normal", "falloff": {"min": 20000}}]),
         "forces[0].falloff.min",
         ("got 20000",),
     ),
     (
         "negative falloff max",
-        scene(forces=[{"kernel": "gravity", "falloff": {"max": -1}}]),
+        scene(forces=[{"kernel": "wind", "falloff": {"max": -1}}]),
         "forces[0].falloff.max",
         ("too small",),
     ),
@@ -560,7 +562,7 @@ BROKEN: list[tuple[str, str, str, tuple[str, ...]]] = [
         "unknown kernel",
         scene(forces=[GOOD_FORCE, {"kernel": "magnet"}]),
         "forces[1].kernel",
-        ('unknown kernel: got "magnet"', "gravity, normal, nbody, wind, boids"),
+        ('unknown kernel: got "magnet"', "boids, gravity, nbody, normal, wind"),
     ),
     (
         "missing kernel",
@@ -826,9 +828,6 @@ def _snake(name: str) -> str:
 @pytest.mark.parametrize(
     ("definition", "cls", "skip"),
     [
-        ("force", Force, {"kernel", "falloff", "particle", "softening"}),
-        ("force", Boids, {"kernel", "strength", "noise", "mass", "falloff", "particle",
-                          "softening"}),
         ("falloff", Falloff, set()),
         ("emitter", Emitter, {"particle"}),
         ("integration", Integration, set()),
@@ -837,14 +836,35 @@ def _snake(name: str) -> str:
 )
 def test_schema_defaults_match_the_dataclasses(definition: str, cls: type, skip: set[str]) -> None:
     properties = schema()["$defs"][definition]["properties"]
-    instance = cls() if cls is not Force else Force(kernel="normal")
+    instance = cls()
     for key, sub in properties.items():
-        if key in skip or (cls is Force and key in loader._BOIDS_KEYS):
+        if key in skip:
             continue
         value = getattr(instance, _snake(key))
         assert "default" in sub, key
         default = tuple(sub["default"]) if isinstance(sub["default"], list) else sub["default"]
         assert default == value, key
+
+
+@pytest.mark.parametrize("kind", FORCE_KERNELS)
+def test_schema_defaults_of_every_force_kind_match_the_model(kind: str) -> None:
+    """Each kind's definition (generated from its registry entry) has a default for every
+    plain key, equal to what Force(kind) holds; object keys default to their classes'."""
+    properties = schema()["$defs"][f"force-{kind}"]["properties"]
+    force = Force(kernel=kind)
+    for key, sub in properties.items():
+        if key == "kernel":
+            continue
+        attr = "position" if key == "particle" else _snake(key)
+        value = getattr(force, attr)
+        if key == "particle":  # the point object: every coordinate defaults to 0
+            assert value == (0.0, 0.0, 0.0)
+            continue
+        if "$ref" in sub:  # an object: its own definition's defaults, tested above
+            assert value == type(value)(), key
+            continue
+        assert "default" in sub, key
+        assert sub["default"] == value, key
 
 
 @pytest.mark.parametrize(

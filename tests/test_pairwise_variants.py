@@ -20,8 +20,9 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
+from particles.params import layout, pack, step_params
 from particles.reference import physics as ref
-from particles.scene.model import GRAVITATIONAL_CONSTANT, Boids, Force, Softening
+from particles.scene.model import Force, Softening, System
 from particles.tuning import pair_layout
 
 COUNTS = (1, 63, 64, 65, 1000, 4097)
@@ -29,8 +30,8 @@ TOL = {"float32": 1e-4, "float64": 1e-12}
 AMBIGUOUS = 1e-6
 DT_PREV = 0.01
 
-BOIDS = Force("boids", strength=1.0,
-              boids=Boids(cohesion=0.5, separation=2.0, separation_radius=0.2, alignment=0.3))
+BOIDS = Force("boids", strength=1.0, cohesion=0.5, separation=2.0, separation_radius=0.2,
+              alignment=0.3)
 LAWS = {
     "paper": (Force("nbody", strength=1.5),),
     "plummer": (Force("nbody", softening=Softening("plummer", 0.05)),),
@@ -50,21 +51,9 @@ LAYOUTS = {
 
 
 def law_defines(forces) -> dict:
-    defines = {"VELOCITY_FROM_PREV": True, "GRAVITATIONAL_CONSTANT": GRAVITATIONAL_CONSTANT}
-    for f in forces:
-        if f.kernel == "nbody":
-            defines["HAS_NBODY"] = True
-            defines["NBODY_STRENGTH"] = f.strength
-            if f.softening.plummer:
-                defines["NBODY_PLUMMER"] = True
-                defines["NBODY_EPS2"] = f.softening.epsilon**2
-        else:
-            b = f.boids
-            defines.update(HAS_BOIDS=True, BOIDS_COHESION=f.strength * b.cohesion,
-                           BOIDS_SEPARATION=f.strength * b.separation,
-                           BOIDS_ALIGNMENT=f.strength * b.alignment,
-                           BOIDS_RADIUS=b.separation_radius)
-    return defines
+    """The defines a scene with ``forces`` builds pairwise.cl with (from the registry)."""
+    system = System(forces=forces)
+    return {"VELOCITY_FROM_PREV": True} | layout(system).pair_defines(system)
 
 
 def reference(forces, pos, prev, mass, alive):
@@ -84,13 +73,13 @@ def ambiguous(forces, pos, alive) -> np.ndarray:
     out = np.zeros(len(pos), bool)
     for f in forces:
         if f.kernel == "boids":
-            radius = f.boids.separation_radius
+            radius = f.separation_radius
             d = np.sqrt(((pos[None, :, :] - pos[:, None, :]) ** 2).sum(axis=2))
             out |= ((np.abs(d - radius) < AMBIGUOUS * radius) & alive[None, :]).any(axis=1)
     return out
 
 
-def run_kernel(runtime, defines, pos, prev, mass, death, frame, local_size):
+def run_kernel(runtime, defines, pos, prev, mass, death, frame, local_size, forces):
     real = np.float64 if defines.get("PRECISION_DOUBLE") else np.float32
     n = len(pos)
     ctx, queue = runtime.context, runtime.queue
@@ -106,8 +95,11 @@ def run_kernel(runtime, defines, pos, prev, mass, death, frame, local_size):
     out = np.full((n, 4), np.nan, real)  # poisoned: every slot must be written
     out_buf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=out)
     global_size = -(-n // local_size) * local_size
+    params = pack(System(forces=forces)).astype(real)
+    step = step_params(real, dt=DT_PREV, dt_prev=DT_PREV, time=0.0, step_index=0, frame=frame,
+                       seed=0)
     kernel(queue, (global_size,), (local_size,), buf(p4), buf(q4), buf(mass.astype(real)),
-           buf(death), out_buf, np.uint32(n), np.int32(frame), real(DT_PREV))
+           buf(death), out_buf, buf(params), np.uint32(n), step)
     cl.enqueue_copy(queue, out, out_buf)
     return out
 
@@ -147,7 +139,7 @@ def check(runtime, layout, law, precision, counts, seed, lifetime=True, local_si
         pos, prev, mass = (x.astype(real).astype(np.float64) for x in (pos, prev, mass))
         alive = (death < 0) | (frame < death)
         got = run_kernel(runtime, defines, pos, prev, mass, death, frame,
-                         local_size or runtime.work_group_size)
+                         local_size or runtime.work_group_size, forces)
         assert np.isfinite(got).all(), f"seed {seed}, n {n}: non-finite accelerations"
         assert (got[:, 3] == 0).all()
         want = reference(forces, pos, prev, mass, alive)
@@ -209,6 +201,7 @@ def test_coincident_and_overflowing_pairs_stay_finite(runtime, layout, native):
     pos = np.array([[0.5, 0.5, 0.5]] * 3 + [[0.7, 0.5, 0.5], [1e20, 0, 0], [-1e20, 0, 0]])
     mass = np.full(len(pos), 1e10)
     death = np.full(len(pos), -1, np.int32)
-    got = run_kernel(runtime, defines, pos, pos.copy(), mass, death, 0, runtime.work_group_size)
+    got = run_kernel(runtime, defines, pos, pos.copy(), mass, death, 0, runtime.work_group_size,
+                     LAWS["nbody+boids"])
     assert np.isfinite(got).all()
     np.testing.assert_array_equal(got[0], got[1])  # coincident ones feel the same pulls

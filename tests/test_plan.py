@@ -1,12 +1,28 @@
-"""The frame plan matches the scene, and a run does exactly what the plan says."""
+"""The frame plan matches the scene, and a run does exactly what the plan says.
+
+"Exactly": the programs built (source and every define, the device's choices
+included), the launches of every kernel at the start, in a frame and in a written
+frame (check and render, splat renders included), and the bytes each moves, on every
+scene in systems/ and on small scenes covering each path.
+"""
 
 from __future__ import annotations
 
 import pytest
 
+import particles
+from conftest import SYSTEMS
 from particles.plan import plan_frame
 from particles.runtime import Runtime
-from particles.scene.model import Emitter, Falloff, Force, InitialParticles, Integration, System
+from particles.scene.model import (
+    Emitter,
+    Falloff,
+    Force,
+    InitialParticles,
+    Integration,
+    Render,
+    System,
+)
 from particles.simulation import Simulation
 
 WELL = Force("gravity", mass=1e11, position=(1.0, 1.0, 0.5))
@@ -20,7 +36,15 @@ SCENES = {
         forces=(Force("nbody"), WELL), emitters=(Emitter(birth_rate=5, lifetime=3),),
         integration=Integration(substeps=3),
     ),
+    "rk4 + boids, float64, splat": System(
+        initial_particles=InitialParticles(count=300), forces=(Force("boids"), PUSH),
+        integration=Integration(kernel="rk4", precision="float64"),
+        render=Render(method="splat", epsilon=0.3, center=(0.5, 0.5), width=2.0),
+    ),
 }
+SHIPPED = sorted(p.name for p in SYSTEMS.glob("*.psys"))
+#: Frames to run: n-body is 16,384^2 pairs a frame, two-forces a million particles.
+FRAMES = {"n-body.psys": 1, "two-forces.psys": 1}
 
 
 def all_defines(plan):
@@ -31,14 +55,34 @@ def test_scene_without_nbody_or_emitters_compiles_only_its_point_forces():
     plan = plan_frame(SCENES["wells only"])
     assert plan.kernels == ("integrate",)
     assert [p.source for p in plan.programs] == ["integrators/verlet.cl", "check.cl",
-                                                 "render.cl"]
-    defines = all_defines(plan)
-    assert {"HAS_GRAVITY", "HAS_NORMAL", "NORMAL_FALLOFF_POW"} <= defines
-    assert not defines & {"HAS_NBODY", "HAS_PAIR_FORCES", "HAS_LIFETIME", "HAS_WIND",
-                          "FORCE_NOISE", "HAS_FIXED"}
-    assert plan.source_defines("integrators/verlet.cl")["NORMAL_FALLOFF_POW"] == 2
+                                                 "project.cl", "render.cl"]
+    defines = plan.source_defines("integrators/verlet.cl")
+    assert defines["POINT_FORCE_KINDS"] == 2
+    assert (defines["PF_KIND_0"], defines["PF_KIND_1"]) == ("gravity", "normal")
+    assert defines["NORMAL_FALLOFF_POW"] == 2
+    assert not all_defines(plan) & {"HAS_NBODY", "HAS_PAIR_FORCES", "HAS_LIFETIME",
+                                    "FORCE_NOISE", "HAS_FIXED", "FORCES_NEED_VELOCITY"}
     assert plan.bytes_per_frame("host->device", writing=False) == 0
     assert plan.bytes_per_frame("device->host", writing=False) == 0
+
+
+def test_numbers_are_not_defines():
+    """Strengths, masses, points and weights live in the parameter buffer: scenes that
+    differ only in such numbers build the same programs."""
+    a = System(forces=(Force("gravity", mass=1e11, position=(1.0, 2.0, 3.0)),
+                       Force("nbody", strength=2.0), Force("boids", cohesion=0.3)))
+    b = System(forces=(Force("gravity", mass=5e9, strength=-2.0, position=(0.0, 1.0, 0.0)),
+                       Force("nbody", strength=0.5), Force("boids", cohesion=0.9,
+                                                           separation_radius=0.4)))
+    assert plan_frame(a).programs == plan_frame(b).programs
+    assert plan_frame(a).bytes_at_start("host->device") > 0
+
+
+def test_a_static_scene_uploads_its_parameters_once():
+    plan = plan_frame(SCENES["wells only"])
+    start = [t for t in plan.transfers if t.per == "start" and "force parameters" in t.what]
+    assert len(start) == 1 and start[0].bytes == 2 * 8 * 4  # two records of 8 float32
+    assert not [t for t in plan.transfers if t.per != "start" and "parameters" in t.what]
 
 
 def test_real_falloff_exponent_keeps_powr():
@@ -51,7 +95,8 @@ def test_nbody_scene_adds_the_pair_kernel_and_no_emitter_work():
     assert plan.kernels == ("pair_forces", "integrate")
     assert "spawn.cl" not in [p.source for p in plan.programs]
     assert plan.bytes_per_frame("host->device", writing=False) == 0
-    assert "HAS_GRAVITY" not in all_defines(plan)
+    assert "POINT_FORCE_KINDS" not in all_defines(plan)
+    assert plan.source_defines("pairwise.cl")["NBODY_PARAMS"] == 0
 
 
 def test_emitter_scene_uploads_only_newborns():
@@ -61,34 +106,69 @@ def test_emitter_scene_uploads_only_newborns():
     assert "HAS_LIFETIME" not in all_defines(plan)  # immortal particles: no death buffer
 
 
-def test_plan_text_names_kernels_and_bytes():
+def test_plan_text_names_kernels_and_bytes_per_frame():
     text = plan_frame(SCENES["mortal emitters + n-body"]).describe()
     assert "3 x pair_forces" in text and "3 x integrate" in text and "1 x spawn" in text
+    assert "per frame (1 per substep)" in text  # 3 substeps: 3 launches per frame
+    assert "per substep " not in text.replace("(1 per substep)", "")
     assert "200 B" in text  # 5 newborns x 40 B
+
+
+def test_splat_scenes_plan_the_splat():
+    plan = plan_frame(SCENES["rk4 + boids, float64, splat"])
+    assert plan.render_method == "splat"
+    sources = [p.source for p in plan.programs]
+    assert "render_splat.cl" in sources and "render.cl" not in sources
+    assert {"locate", "scatter"} <= set(plan.launches_per_written_frame())
+
+
+def _built(runtime: Runtime) -> set[tuple[str, tuple[str, ...]]]:
+    return set(runtime._programs)
+
+
+def _expected(runtime: Runtime, plan, when: set[str]) -> set[tuple[str, tuple[str, ...]]]:
+    return {(p.source, runtime.options(p.defines)) for p in plan.programs if p.when in when}
+
+
+def _run_and_compare(runtime, system: System, frames: int) -> None:
+    fresh = Runtime(runtime.device)  # its caches hold only what this scene builds
+    sim = Simulation(system, runtime=fresh)
+    plan = sim.plan
+    assert plan == plan_frame(system, fresh.traits)
+    assert _built(fresh) == _expected(fresh, plan, {"at start"})
+    at_start: dict[str, int] = {}
+    for lc in plan.launches:
+        if lc.per == "start":
+            at_start[lc.kernel] = at_start.get(lc.kernel, 0) + lc.times
+    # Nothing to start from when the scene begins empty (OpenCL has no empty launches).
+    assert dict(sim.launch_counts) == (at_start if sim.count else {})
+    assert sim.bytes_up == plan.bytes_at_start("host->device")
+    sim.launch_counts.clear()
+    up0, down0 = sim.bytes_up, sim.bytes_down
+    sim.step(frames)
+    # spawn is skipped in a frame with no births; these scenes have births every frame.
+    assert dict(sim.launch_counts) == {k: v * frames
+                                       for k, v in plan.launches_per_frame().items()}
+    assert sim.bytes_up - up0 == plan.bytes_per_frame("host->device", writing=False) * frames
+    assert sim.bytes_down == down0  # nothing written, nothing copied back
+    # A written frame: the check and the render, exactly as planned.
+    sim.launch_counts.clear()
+    up0, down0 = sim.bytes_up, sim.bytes_down
+    sim.render()
+    assert dict(sim.launch_counts) == plan.launches_per_written_frame()
+    for direction, moved in (("host->device", sim.bytes_up - up0),
+                             ("device->host", sim.bytes_down - down0)):
+        planned = plan.bytes_per_frame(direction, True) - plan.bytes_per_frame(direction, False)
+        assert moved == planned, direction
+    assert _built(fresh) == _expected(fresh, plan, {"at start", "on the first check",
+                                                    "on the first written frame"})
 
 
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_run_executes_exactly_the_plan(runtime, name):
-    system = SCENES[name]
-    fresh = Runtime(runtime.device)  # its program cache holds only what this scene builds
-    sim = Simulation(system, runtime=fresh)
-    plan = sim.plan
-    built = {source for source, _ in fresh._programs}
-    for program in plan.programs:
-        if program.when == "at start":
-            assert program.source in built
-    assert not built - {p.source for p in plan.programs}
-    at_start = {}
-    for lc in plan.launches:
-        if lc.per == "start":
-            at_start[lc.kernel] = at_start.get(lc.kernel, 0) + 1
-    # Nothing to start from when the scene begins empty (OpenCL has no empty launches).
-    assert dict(sim.launch_counts) == (at_start if sim.count else {})
-    sim.launch_counts.clear()
-    up0, frames = sim.bytes_up, 6
-    sim.step(frames)
-    per_frame = plan.launches_per_frame()
-    # spawn is skipped in a frame with no births; here every frame has births.
-    assert dict(sim.launch_counts) == {k: v * frames for k, v in per_frame.items()}
-    assert sim.bytes_up - up0 == plan.bytes_per_frame("host->device", writing=False) * frames
-    assert sim.bytes_down == 0  # nothing written, nothing copied back
+    _run_and_compare(runtime, SCENES[name], 4)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_scene_runs_exactly_its_plan(runtime, name):
+    _run_and_compare(runtime, particles.load(SYSTEMS / name), FRAMES.get(name, 3))

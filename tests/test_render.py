@@ -29,10 +29,10 @@ import pyopencl as cl
 import pytest
 from PIL import Image
 
-from particles.png import to_gray8, write_png
 from particles.reference.render import pixel_centres, render_reference
 from particles.render import Renderer, RenderResult
 from particles.scene.model import Render
+from particles.sinks.png import to_gray8, write_png
 
 BOUNDARY_MARGIN = 2e-5
 SMOOTH_ATOL_PER_HIT = 2e-6

@@ -29,9 +29,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from particles import render_splat
 from particles.reference.render import render_reference
 from particles.render import Renderer
+from particles.render import splat as render_splat
 from particles.scene.model import Render
 from test_render import draw_positions, real4, upload
 
@@ -85,7 +85,7 @@ def test_splat_is_within_its_error_bound(runtime, seed, mode, radius_px):
     rng = np.random.default_rng(seed)
     st = settings(mode, radius_px)
     r = Renderer(runtime, st)
-    assert r.method == "splat" and r._splat.k == 1
+    assert r.method == "splat" and r.rasteriser.k == 1
     pos = draw_positions(rng, 300, st)
     result = r.render_positions_result(pos)
     assert result.nonfinite == 0
@@ -104,7 +104,7 @@ def test_coarse_grid_is_within_the_doubled_bound(runtime, seed, monkeypatch):
     rng = np.random.default_rng(seed)
     st = settings("smooth", 16.0)
     r = Renderer(runtime, st)
-    assert r._splat.k == 3
+    assert r.rasteriser.k == 3
     pos = draw_positions(rng, 300, st)
     assert_within_bound(r.render_positions(pos), pos, st, seed, k=3)
 
@@ -311,9 +311,9 @@ def test_atomic_deposit_gives_the_same_bits(runtime, seed):
     images = []
     for atomic in (False, True):
         r = Renderer(runtime, st)
-        r._splat.atomic = atomic  # before the first render builds the program
+        r.rasteriser.atomic = atomic  # before the first render builds the program
         if atomic:
-            r._splat.max_copies = 1
+            r.rasteriser.max_copies = 1
         images.append(r.render_positions_result(pos))
     assert images[0].nonfinite == images[1].nonfinite == len(pos[::997])
     assert images[0].image.tobytes() == images[1].image.tobytes(), f"seed={seed}"
@@ -350,7 +350,7 @@ def test_every_locate_width_gives_the_bits_of_one_lane(runtime, monkeypatch, see
         monkeypatch.setenv("PARTICLES_LANES", str(lanes))
         r = Renderer(runtime, st, defines)
         got = r.render(upload(runtime, real4(pos, dtype)), len(pos), upload(runtime, death), 3)
-        assert r._splat._locate_lanes == lanes
+        assert r.rasteriser._locate_lanes == lanes
         results[lanes] = (got.image.tobytes(), got.nonfinite)
     assert results[1][1] > 0
     for lanes, got in results.items():

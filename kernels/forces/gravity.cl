@@ -1,4 +1,4 @@
-/* Gravity well at a fixed point.
+/* gravity: a well at the force's point (particles/forces/gravity.py).
  *
  * The paper's law (its published gravity kernel), softened by "+ 1":
  *     a = strength * G * mass * dir / (d + 1)^2
@@ -9,19 +9,19 @@
  * on the well feels nothing under either law, never a NaN: lanes with nothing to
  * divide by divide by 1 and are then set to 0. When d^2 overflows, both laws give 0,
  * which is also the limit of the exact law.
- * Parameters, GRAVITY_STRIDE reals per force (packed by particles/forces.py):
- *     x, y, z, strength, mass, noise, plummer (0 or 1), eps^2
  */
-#define GRAVITY_STRIDE 8
+#define GRAVITY_GM (F_PARAMS + 0)      /* G * mass */
+#define GRAVITY_PLUMMER (F_PARAMS + 1) /* 1 for the plummer law, else 0 */
+#define GRAVITY_EPS2 (F_PARAMS + 2)    /* eps^2 */
 
-inline pvec gravity_accel(pvec p, __constant const real *f)
+inline pvec gravity_accel(pvec p, pvec v, __constant const real *f)
 {
-    const lane rx = f[0] - p.x, ry = f[1] - p.y, rz = f[2] - p.z;
-    const real gm = f[3] * R(GRAVITATIONAL_CONSTANT) * f[4];
+    const lane rx = f[F_X] - p.x, ry = f[F_Y] - p.y, rz = f[F_Z] - p.z;
+    const real gm = f[F_STRENGTH] * f[GRAVITY_GM];
     const lane d2 = rx * rx + ry * ry + rz * rz;
     lane s;
-    if (f[6] != R(0)) {
-        const lane s2 = d2 + f[7];
+    if (f[GRAVITY_PLUMMER] != R(0)) {
+        const lane s2 = d2 + f[GRAVITY_EPS2];
         const lane_mask ok = LANE_MASK(s2 > R(0));
         s = LANE_SELECT((lane)(R(0)), gm / LANE_SELECT((lane)(R(1)), s2 * LANE_SQRT(s2), ok), ok);
     } else {

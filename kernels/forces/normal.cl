@@ -1,11 +1,10 @@
-/* Normal force: pushes away from a point, with falloff (the paper's figure 4):
+/* normal: a push away from the force's point, with falloff (the paper's figure 4;
+ * particles/forces/normal.py):
  *
  *     a = strength * dir_away / (d + 1)^falloff.strength,   0 outside [falloff.min, falloff.max]
  *
  * When every normal force of the scene has the same small integer exponent the host
  * defines NORMAL_FALLOFF_POW=n and the power becomes n multiplications; otherwise powr.
- * Parameters, NORMAL_STRIDE reals per force:
- *     x, y, z, strength, falloff.strength, falloff.min, falloff.max, noise
  *
  * Evaluated as (r * s) * strength with s = 1 / (d (d + 1)^n), s = 0 at d = 0 or
  * outside the range: one square root and one division per force (the unit vector and
@@ -15,7 +14,9 @@
  * d (which may be 0), and are then set to 0: selects, not branches, so that the loop
  * over forces stays straight-line in every lane.
  */
-#define NORMAL_STRIDE 8
+#define NORMAL_FALLOFF (F_PARAMS + 0) /* falloff.strength */
+#define NORMAL_MIN (F_PARAMS + 1)     /* falloff.min */
+#define NORMAL_MAX (F_PARAMS + 2)     /* falloff.max */
 
 /* (d + 1)^n for the compile-time exponent, unrolled here (a loop the compiler keeps
  * would serialise the multiplications of every particle). */
@@ -28,16 +29,16 @@ inline lane normal_falloff(lane x, __constant const real *f)
         r *= x;
     return r;
 #else
-    return powr(x, (lane)(f[4]));
+    return powr(x, (lane)(f[NORMAL_FALLOFF]));
 #endif
 }
 
-inline pvec normal_accel(pvec p, __constant const real *f)
+inline pvec normal_accel(pvec p, pvec v, __constant const real *f)
 {
-    const lane rx = p.x - f[0], ry = p.y - f[1], rz = p.z - f[2];
+    const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
     const lane d = LANE_SQRT(rx * rx + ry * ry + rz * rz);
     const lane den = d * normal_falloff(d + R(1), f);
-    const lane_mask inside = LANE_MASK((d >= f[5]) & (d <= f[6]) & (d > R(0)));
+    const lane_mask inside = LANE_MASK((d >= f[NORMAL_MIN]) & (d <= f[NORMAL_MAX]) & (d > R(0)));
     const lane s = LANE_SELECT((lane)(R(0)), R(1) / LANE_SELECT((lane)(R(1)), den, inside), inside);
-    return pscale(pvec_of(rx * s, ry * s, rz * s, (lane)(R(0))), f[3]);
+    return pscale(pvec_of(rx * s, ry * s, rz * s, (lane)(R(0))), f[F_STRENGTH]);
 }

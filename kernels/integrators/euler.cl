@@ -11,7 +11,7 @@ __kernel void integrate(INTEGRATOR_ARGS)
     __global real4 *particle_vel = particle_motion;
     const pvec p = pload(particle_pos, base);
     const pvec v = pload(particle_vel, base);
-    const pvec a = ACCEL_AT(p);
+    const pvec a = ACCEL_AT(p, v);
     pstore_where(particle_pos, base, moving, pmoved(p, pscale(v, dt)), p);
     pstore_where(particle_vel, base, moving, padd(v, pscale(a, dt)), v);
 }

@@ -1,15 +1,17 @@
 /* What every integrator kernel shares: its arguments, in the order the host passes them
- * (src/particles/simulation.py, Simulation._integrator_kernel), and its guards.
+ * (src/particles/simulation.py, Simulation._integrator_args), and its guards.
  *
  * particle_motion is the second half of the state: the previous position for position
- * Verlet, the velocity for every other integrator.
+ * Verlet, the velocity for every other integrator. step holds the step's numbers (dt,
+ * dt_prev, time, step index, frame, seed: common.h); force_params the scene's forces
+ * (particles/params.py).
  *
  * Each work item integrates LANES consecutive particles (lanes.h; the host launches
  * ceil(count / LANES) work items). LANE_GROUP opens a kernel: it leaves work items
  * past the count, and defines base (the first slot), idx (each lane's slot), alive
- * (lanes below the count whose particle lives) and moving (alive and not fixed).
- * Stores then go through pstore_where(..., moving, ...), so masked lanes keep their
- * slots' values bit for bit.
+ * (lanes below the count whose particle lives), moving (alive and not fixed) and the
+ * step's dt, frame, step_index and seed. Stores then go through
+ * pstore_where(..., moving, ...), so masked lanes keep their slots' values bit for bit.
  */
 #ifndef PARTICLES_INTEGRATOR_H
 #define PARTICLES_INTEGRATOR_H
@@ -23,8 +25,7 @@
     __global real4 *particle_pos, __global real4 *particle_motion,                  \
     __global const int *particle_death, __global const uchar *particle_fixed,       \
     __global const real4 *particle_pair_accel, __constant const real *force_params, \
-    const uint count, const int frame, const real dt, const uint step_index,        \
-    const uint seed
+    const uint count, const step_params step
 
 /* Live lanes (lanes_alive, lanes.h) not fixed in place. */
 inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *particle_fixed)
@@ -41,13 +42,24 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
     const uint base = get_global_id(0) * LANES;                                  \
     if (base >= count)                                                           \
         return;                                                                  \
+    const real dt = step.dt;                                                     \
+    const int frame = step.frame;                                                \
+    const uint step_index = step.step_index;                                     \
+    const uint seed = stream_seed(step);                                         \
     const lane_uint idx = base + LANE_IOTA;                                      \
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame); \
     const lane_mask moving = lanes_moving(alive, base, particle_fixed);          \
     if (!lanes_any(which))                                                       \
         return;
 
-/* The acceleration at positions p of this work item's particles, from every force. */
-#define ACCEL_AT(p) total_accel((p), force_params, particle_pair_accel, base, idx, step_index, seed)
+/* The acceleration at positions p, velocities v of this work item's particles, from
+ * every force. Velocities are evaluated only where a force of the scene reads them. */
+#ifdef FORCES_NEED_VELOCITY
+#define ACCEL_AT(p, v) \
+    total_accel((p), (v), force_params, particle_pair_accel, base, idx, step_index, seed)
+#else
+#define ACCEL_AT(p, v) \
+    total_accel((p), pzero(), force_params, particle_pair_accel, base, idx, step_index, seed)
+#endif
 
 #endif

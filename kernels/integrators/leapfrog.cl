@@ -15,7 +15,7 @@ __kernel void kick_drift(INTEGRATOR_ARGS)
     __global real4 *particle_vel = particle_motion;
     const pvec p = pload(particle_pos, base);
     const pvec v = pload(particle_vel, base);
-    const pvec v_half = padd(v, pscale(ACCEL_AT(p), dt * R(0.5)));
+    const pvec v_half = padd(v, pscale(ACCEL_AT(p, v), dt * R(0.5)));
     pstore_where(particle_pos, base, moving, pmoved(p, pscale(v_half, dt)), p);
     pstore_where(particle_vel, base, moving, v_half, v);
 }
@@ -25,6 +25,8 @@ __kernel void kick(INTEGRATOR_ARGS)
     LANE_GROUP(moving)
     __global real4 *particle_vel = particle_motion;
     const pvec v = pload(particle_vel, base);
-    const pvec a = ACCEL_AT(pload(particle_pos, base));
+    /* Velocity-dependent forces see the half-step velocity: v_next is what this
+     * kick computes. */
+    const pvec a = ACCEL_AT(pload(particle_pos, base), v);
     pstore_where(particle_vel, base, moving, padd(v, pscale(a, dt * R(0.5))), v);
 }

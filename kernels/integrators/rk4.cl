@@ -29,7 +29,7 @@ __kernel void rk4_stage(INTEGRATOR_ARGS,
     const pvec old_vs = pload(particle_stage_vel, base);
     const pvec xs = stage == 0 ? x : old_xs;
     const pvec vs = stage == 0 ? v : old_vs;
-    const pvec a = ACCEL_AT(xs);
+    const pvec a = ACCEL_AT(xs, vs);
     const pvec dx = pload(particle_rk_dx, base);
     const pvec dv = pload(particle_rk_dv, base);
     if (stage == 0) {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -35,10 +36,13 @@ def _add_device(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from particles import __version__
+
     parser = argparse.ArgumentParser(
         prog="particles-sim",
         description="Simulate and render .psys particle systems with OpenCL.",
     )
+    parser.add_argument("--version", action="version", version=f"particles-sim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="simulate a scene and write one PNG per frame")
@@ -50,23 +54,26 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-output", action="store_true",
                      help="simulate only: render and write nothing")
     run.add_argument("--overwrite", action="store_true",
-                     help="replace frames an earlier run left in the output folder")
+                     help="replace what an earlier run left (the folder then holds exactly "
+                          "this run's frames; an existing energy log is replaced)")
     run.add_argument("--seed", type=_seed, help="override the scene's seed")
     run.add_argument("--energy-log", metavar="CSV",
                      help="write energies and angular momentum after every frame to CSV")
-    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    run.add_argument("--quiet", "-q", action="store_true",
+                     help="no progress bar (there is none either when stderr is not a terminal)")
     _add_device(run)
 
     plan = sub.add_parser("plan", help="show what a scene compiles, launches and transfers")
     plan.add_argument("scene", help="the .psys file")
     plan.add_argument("--json", action="store_true", help="print the plan as JSON")
+    _add_device(plan)
 
     sub.add_parser("devices", help="list the OpenCL devices")
 
     # Tools with many options define them in their own module (imported only to build
     # their parser, so a module must stay import-light: no OpenCL at import time).
     for name, help_text in TOOLS.items():
-        module = importlib.import_module(f"particles.{name}")
+        module = importlib.import_module(f"particles.tools.{name}")
         module.configure(sub.add_parser(name, help=help_text, description=help_text))
     return parser
 
@@ -80,7 +87,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     system = load(args.scene)
     out = None if args.no_output else Path(args.out or Path("out") / Path(args.scene).stem)
     sim = Simulation(system, device=args.device, seed=args.seed)
-    summary = sim.run(args.frames, out, progress=not args.quiet, overwrite=args.overwrite,
+    progress = not args.quiet and sys.stderr.isatty()
+    summary = sim.run(args.frames, out, progress=progress, overwrite=args.overwrite,
                       energy_log=args.energy_log)
     print(f"{summary.line()} on {sim.device_name}")
     return 0
@@ -88,9 +96,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from particles.plan import plan_frame
+    from particles.runtime.device import select_device
+    from particles.runtime.traits import DeviceTraits
     from particles.scene import load
 
-    plan = plan_frame(load(args.scene))
+    system = load(args.scene)
+    # The plan of a run on the device the run would use (its layout choices differ).
+    plan = plan_frame(system, DeviceTraits.of(select_device(args.device)))
     print(plan.to_json() if args.json else plan.describe())
     return 0
 
@@ -123,16 +135,16 @@ COMMANDS = {"run": _cmd_run, "plan": _cmd_plan, "devices": _cmd_devices}
 def _command(name: str):
     if name in COMMANDS:
         return COMMANDS[name]
-    return importlib.import_module(f"particles.{name}").main
+    return importlib.import_module(f"particles.tools.{name}").main
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from particles.errors import ParticlesError, SceneError
+    from particles.errors import OptionalDependencyError, ParticlesError, SceneError
 
     try:
         return _command(args.command)(args)
-    except SceneError as exc:
+    except (SceneError, OptionalDependencyError) as exc:
         print(f"particles-sim: error: {exc}", file=sys.stderr)
         return 2
     except ParticlesError as exc:
@@ -141,6 +153,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("particles-sim: interrupted; frames written so far are complete", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`particles-sim plan X | head -1`): stop quietly, as a
+        # tool killed by SIGPIPE does; Python would otherwise complain at exit while
+        # flushing stdout.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

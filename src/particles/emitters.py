@@ -109,9 +109,16 @@ class EmitterManager:
         self.emitters = emitters
         self.rng = rng
         self._accumulated = np.zeros(len(emitters))
+        self.slots = SlotAllocator(initial_count, self.initial_capacity(emitters, initial_count))
+
+    @staticmethod
+    def initial_capacity(emitters: tuple[Emitter, ...], initial_count: int) -> int:
+        """The slots allocated at the start: the initial particles plus the paper's
+        headroom for emission. Pure arithmetic, so that memory is checked before
+        anything is allocated."""
         per_frame = sum(e.birth_rate * (1.0 + e.birth_rate_noise) for e in emitters)
         headroom = math.ceil(per_frame * HEADROOM_FRAMES) + (EXTRA_SLOTS if emitters else 0)
-        self.slots = SlotAllocator(initial_count, initial_count + headroom)
+        return round_up(initial_count + headroom)
 
     def births(self, frame: int) -> Births:
         """Release the slots of particles dead at ``frame``, then emit this frame's newborns."""

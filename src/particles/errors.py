@@ -7,6 +7,9 @@ as a traceback to a user.
 
 from __future__ import annotations
 
+#: The ``json_path`` of errors about the document as a whole.
+TOP_LEVEL = "(top level)"
+
 
 class ParticlesError(Exception):
     """Base class of every error this package raises on purpose."""
@@ -17,6 +20,10 @@ class SceneError(ParticlesError, ValueError):
 
     ``path`` is the file, ``json_path`` the place inside it (``forces[2].falloff.max``),
     ``value`` the offending value and ``expected`` what would have been accepted.
+    Errors built by :func:`particles.scene.validation.scene_error` also keep
+    ``problem`` and ``got``, the parts of their one-paragraph message, so that an error
+    found inside one object of a scene can be re-issued at its place in the whole file
+    (:meth:`at`).
     """
 
     def __init__(
@@ -27,12 +34,29 @@ class SceneError(ParticlesError, ValueError):
         json_path: str | None = None,
         value: object = None,
         expected: str | None = None,
+        problem: str | None = None,
+        got: str | None = None,
+        path_elements: tuple[str | int, ...] | None = None,
     ) -> None:
         self.path = path
         self.json_path = json_path
         self.value = value
         self.expected = expected
+        self.problem = problem
+        self.got = got
+        self.path_elements = path_elements
         super().__init__(message)
+
+    def at(self, source: str, prefix: tuple[str | int, ...]) -> SceneError:
+        """This error as found in ``source``, inside the object at ``prefix``.
+
+        Errors without their parts (built by hand) come back unchanged."""
+        if self.problem is None or self.path_elements is None:
+            return self
+        from particles.scene.validation import scene_error
+
+        return scene_error(source, (*prefix, *self.path_elements), self.problem,
+                           value=self.value, expected=self.expected or "", got=self.got)
 
 
 class DeviceError(ParticlesError, RuntimeError):
@@ -45,6 +69,10 @@ class KernelBuildError(ParticlesError, RuntimeError):
 
 class SimulationError(ParticlesError, ArithmeticError):
     """The simulated state became non-finite or exploded; no frame is written from it."""
+
+
+class OptionalDependencyError(ParticlesError, ImportError):
+    """A feature needs an optional extra that is not installed (``pip install "particles[X]"``)."""
 
 
 class PrecisionWarning(UserWarning):

@@ -1,10 +1,15 @@
-"""What a scene compiles, launches and transfers each frame, decided before anything runs.
+"""What a scene compiles, launches and transfers, decided before anything runs.
 
-The plan is derived from the scene alone, and :class:`particles.simulation.Simulation`
-executes exactly this plan (it dispatches the launches listed here), so what
-``particles-sim plan`` prints is what a run does. A scene pays only for what it
-contains: no pair-force kernel without ``nbody``/``boids``, no spawn kernel and no
-per-frame upload without emitters, no copy back in a frame that writes nothing.
+The plan is derived from the scene and the device's traits alone
+(:class:`~particles.runtime.traits.DeviceTraits`), and
+:class:`particles.simulation.Simulation` executes exactly this plan: it builds the
+programs listed here with exactly these defines and dispatches the launches listed
+here, its renderer runs the written-frame launches its rasteriser listed, so what
+``particles-sim plan`` prints is what a run does (tests/test_plan.py compares them on
+every scene in ``systems/``). A scene pays only for what it contains: no pair-force
+kernel without ``nbody``/``boids``, no spawn kernel and no per-frame upload without
+emitters, no upload of force parameters after the start while nothing changes over
+time, no copy back in a frame that writes nothing.
 """
 
 from __future__ import annotations
@@ -12,16 +17,18 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
+from particles.runtime.defines import Define, define_flags
+from particles.runtime.traits import GENERIC_CPU, DeviceTraits
+from particles.scene.model import System
 
-from particles.forces import Define, pair_force_defines, point_force_params
-from particles.integrators import INTEGRATORS
-from particles.scene.model import GRAVITATIONAL_CONSTANT, System
+#: When a launch or a transfer happens.
+START, FRAME, SUBSTEP, WRITTEN = "start", "frame", "substep", "written frame"
 
 
 @dataclass(frozen=True)
 class ProgramBuild:
-    """One ``.cl`` file built with one set of ``-D`` defines."""
+    """One ``.cl`` file built with one set of ``-D`` defines (the device's choices
+    included: exactly what is built)."""
 
     source: str
     defines: dict[str, Define]
@@ -30,20 +37,22 @@ class ProgramBuild:
 
 @dataclass(frozen=True)
 class Launch:
-    """A kernel enqueued once ``per`` start, frame, substep or written frame.
+    """A kernel enqueued ``times`` times per start, frame, substep or written frame.
 
     ``pair_at``: for ``pair_forces``, the positions it reads (``pos`` or ``stage_pos``);
     ``cached``: skipped when the previous step left valid pairwise forces behind;
-    ``rk_stage``: the stage argument of ``rk4_stage``.
-    """
+    ``rk_stage``: the stage argument of ``rk4_stage``; ``condition``: when a launch
+    listed here is skipped (said in words; counted by the tests)."""
 
     kernel: str
     source: str
-    per: str  # "start", "frame", "substep" or "written frame"
+    per: str
     work_items: str
     pair_at: str | None = None
     cached: bool = False
     rk_stage: int | None = None
+    times: int = 1
+    condition: str = ""
 
     @property
     def note(self) -> str:
@@ -52,27 +61,44 @@ class Launch:
             notes.append("at the stage positions")
         if self.cached:
             notes.append("only on the first step and after births")
+        if self.condition:
+            notes.append(self.condition)
         return f" [{'; '.join(notes)}]" if notes else ""
 
 
 @dataclass(frozen=True)
 class Transfer:
-    """Bytes crossing between host and device, on average, each frame."""
+    """Bytes crossing between host and device: once ``per`` start, or on average each
+    frame (``per`` frame: every frame; written frame: frames that write output)."""
 
     what: str
     direction: str  # "host->device" or "device->host"
-    bytes_per_frame: float
-    when: str
+    bytes: float
+    per: str
+    when: str = ""
+
+
+@dataclass(frozen=True)
+class PlanPart:
+    """What one stage of the pipeline (a rasteriser, say) adds to the plan."""
+
+    programs: tuple[ProgramBuild, ...] = ()
+    launches: tuple[Launch, ...] = ()
+    transfers: tuple[Transfer, ...] = ()
 
 
 @dataclass(frozen=True)
 class FramePlan:
     system: System = field(repr=False)
+    device: str
     real_bytes: int
     programs: tuple[ProgramBuild, ...]
     launches: tuple[Launch, ...]
     transfers: tuple[Transfer, ...]
     bytes_per_particle: int
+    #: The rasteriser written frames use (``exact`` or ``splat``) and why.
+    render_method: str = "exact"
+    render_reason: str = ""
 
     def source_defines(self, source: str) -> dict[str, Define]:
         return next(p.defines for p in self.programs if p.source == source)
@@ -80,30 +106,50 @@ class FramePlan:
     @property
     def kernels(self) -> tuple[str, ...]:
         """Kernels launched every frame, in order (those of start and output aside)."""
-        return tuple(lc.kernel for lc in self.launches if lc.per in ("frame", "substep"))
+        return tuple(lc.kernel for lc in self.launches if lc.per in (FRAME, SUBSTEP))
 
     def launches_per_frame(self, steady: bool = True) -> dict[str, int]:
         """Launches of each kernel in a frame without output (``steady``: cached ones skipped)."""
         substeps = self.system.integration.substeps
         counts: dict[str, int] = {}
         for lc in self.launches:
-            if lc.per not in ("frame", "substep") or (steady and lc.cached):
+            if lc.per not in (FRAME, SUBSTEP) or (steady and lc.cached):
                 continue
-            counts[lc.kernel] = counts.get(lc.kernel, 0) + (substeps if lc.per == "substep" else 1)
+            n = lc.times * (substeps if lc.per == SUBSTEP else 1)
+            counts[lc.kernel] = counts.get(lc.kernel, 0) + n
+        return counts
+
+    def launches_per_written_frame(self) -> dict[str, int]:
+        """Launches of each kernel that writing a frame adds (check and render)."""
+        counts: dict[str, int] = {}
+        for lc in self.launches:
+            if lc.per == WRITTEN:
+                counts[lc.kernel] = counts.get(lc.kernel, 0) + lc.times
         return counts
 
     def bytes_per_frame(self, direction: str, writing: bool) -> float:
-        return sum(
-            t.bytes_per_frame
-            for t in self.transfers
-            if t.direction == direction and (writing or t.when != "written frames only")
-        )
+        """Bytes one frame moves in ``direction`` (``writing``: a frame that is written)."""
+        substeps = self.system.integration.substeps
+        total = 0.0
+        for t in self.transfers:
+            if t.direction != direction:
+                continue
+            if t.per == FRAME or (writing and t.per == WRITTEN):
+                total += t.bytes
+            elif t.per == SUBSTEP:
+                total += t.bytes * substeps
+        return total
+
+    def bytes_at_start(self, direction: str) -> float:
+        return sum(t.bytes for t in self.transfers if t.direction == direction and t.per == START)
 
     def to_dict(self) -> dict:
         return {
             "scene": str(self.system.source) if self.system.source else None,
+            "device": self.device,
             "precision": self.system.integration.precision,
             "bytes_per_particle": self.bytes_per_particle,
+            "render_method": self.render_method,
             "programs": [asdict(p) for p in self.programs],
             "launches": [asdict(lc) for lc in self.launches],
             "transfers": [asdict(t) for t in self.transfers],
@@ -114,37 +160,42 @@ class FramePlan:
 
     def describe(self) -> str:
         s = self.system
+        substeps = s.integration.substeps
         lines = [
             f"scene: {s.source or '<in memory>'}",
+            f"device: {self.device}",
             f"particles at start: {s.initial_particles.total}; emitters: {len(s.emitters)}; "
             f"forces: {', '.join(f.kernel for f in s.forces) or 'none'}",
             f"integration: {s.integration.kernel}, timestep {s.integration.timestep}, "
-            f"{s.integration.substeps} substep(s) per frame, {s.integration.precision}",
+            f"{substeps} substep(s) per frame, {s.integration.precision}; "
+            f"{self.bytes_per_particle} B of device state per particle",
+            f"rendering: {self.render_method} ({self.render_reason})",
             "",
             "compiled:",
         ]
         for p in self.programs:
-            flags = " ".join(
-                f"-D{k}" if v is True or v is None else f"-D{k}={v}"
-                for k, v in sorted(p.defines.items())
-            )
-            lines.append(f"  {p.source:<24} {p.when:<26} {flags}")
+            lines.append(f"  {p.source:<24} {p.when:<26} {' '.join(define_flags(p.defines))}")
         lines += ["", "launched:"]
-        substeps = self.system.integration.substeps
         for lc in self.launches:
-            times = f"{substeps} x" if lc.per == "substep" else "1 x"
-            lines.append(f"  {times} {lc.kernel:<12} per {lc.per:<13} ({lc.source}) over "
+            if lc.per == SUBSTEP:
+                count = lc.times * substeps
+                per = "per frame" + (f" ({lc.times} per substep)" if substeps > 1 else "")
+            else:
+                count, per = lc.times, f"per {lc.per}"
+            lines.append(f"  {count} x {lc.kernel:<14} {per:<26} ({lc.source}) over "
                          f"{lc.work_items}{lc.note}")
-        lines += ["", "host <-> device per frame:"]
-        if not self.transfers:
-            lines.append("  nothing")
+        lines += ["", "host <-> device:"]
         for t in self.transfers:
-            lines.append(
-                f"  {t.direction}  {t.bytes_per_frame:>12,.0f} B  {t.what} ({t.when})"
-            )
+            per = {START: "once, at start", FRAME: "per frame", SUBSTEP: "per substep",
+                   WRITTEN: "per written frame"}[t.per]
+            when = f"; {t.when}" if t.when else ""
+            lines.append(f"  {t.direction}  {t.bytes:>12,.0f} B  {per}: {t.what}{when}")
+        down, up = "device->host", "host->device"
+        written = self.bytes_per_frame(down, True) - self.bytes_per_frame(down, False)
         lines.append(
-            f"  total without output: {self.bytes_per_frame('host->device', False):,.0f} B up, "
-            f"{self.bytes_per_frame('device->host', False):,.0f} B down"
+            f"  each frame without output: {self.bytes_per_frame(up, False):,.0f} B up, "
+            f"{self.bytes_per_frame(down, False):,.0f} B down; a written frame adds "
+            f"{written:,.0f} B down"
         )
         return "\n".join(lines)
 
@@ -159,16 +210,25 @@ def shared_defines(system: System) -> dict[str, Define]:
     return defines
 
 
-def plan_frame(system: System) -> FramePlan:
-    """The plan for ``system``: see the module docstring."""
+def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
+    """The plan for ``system`` on a device with ``traits`` (default: a generic CPU)."""
+    from particles.integrators import INTEGRATORS
+    from particles.params import layout, varies_in_time
+    from particles.render.pipeline import render_plan
+    from particles.state import bytes_per_particle
+    from particles.tuning import tuned_defines
+
+    traits = traits or GENERIC_CPU
     real_bytes = 8 if system.integration.precision == "float64" else 4
     shared = shared_defines(system)
-    _, point_defines = point_force_params(system, np.float64)
-    pair_defines = pair_force_defines(system)
+    params = layout(system)
+    point_defines = params.point_defines(system)
+    pair_defines = params.pair_defines(system)
+
+    def build(source: str, defines: dict[str, Define], when: str = "at start") -> ProgramBuild:
+        return ProgramBuild(source, tuned_defines(traits, source, defines), when)
 
     step_defines = dict(shared) | point_defines
-    if point_defines:
-        step_defines["GRAVITATIONAL_CONSTANT"] = GRAVITATIONAL_CONSTANT
     if pair_defines:
         step_defines["HAS_PAIR_FORCES"] = True
     if system.has_fixed_particles:
@@ -177,63 +237,65 @@ def plan_frame(system: System) -> FramePlan:
     verlet = integrator.motion == "previous"
     state_bytes = 4 * real_bytes
 
-    programs = []
-    launches = []
-    transfers = []
+    programs: list[ProgramBuild] = []
+    launches: list[Launch] = []
+    n0 = system.initial_particles.total
+    motion = "previous position" if verlet else "velocity"
+    transfers: list[Transfer] = [
+        Transfer(f"force parameters ({params.size} reals: every number of the scene's forces)",
+                 "host->device", params.size * real_bytes, START),
+    ]
+    if varies_in_time(system):
+        transfers.append(Transfer("force parameters, animated", "host->device",
+                                  params.size * real_bytes, SUBSTEP))
+    if n0:
+        per_initial = 2 * state_bytes + real_bytes
+        per_initial += 4 if system.has_mortal_particles else 0
+        per_initial += 1 if system.has_fixed_particles else 0
+        transfers.append(Transfer(f"initial particles ({n0:,} x {per_initial} B: position, "
+                                  f"{motion}, mass)", "host->device", n0 * per_initial, START))
     if system.emitters:
-        programs.append(ProgramBuild("spawn.cl", dict(shared)))
-        launches.append(Launch("spawn", "spawn.cl", "frame", "the particles born this frame"))
+        programs.append(build("spawn.cl", dict(shared)))
+        launches.append(Launch("spawn", "spawn.cl", FRAME, "the particles born this frame",
+                               condition="frames without births skip it"))
         births = sum(e.birth_rate for e in system.emitters)
         per_particle = 2 * state_bytes + 2 * 4  # pos+mass, prev pos or velocity, (slot, death)
-        what = "previous position" if verlet else "velocity"
-        transfers.append(
-            Transfer(
-                f"newborn particles ({per_particle} B each: position+mass, {what}, slot+death;"
-                f" {births:g} per frame)",
-                "host->device",
-                births * per_particle,
-                "frames with births",
-            )
-        )
+        transfers.append(Transfer(
+            f"newborn particles ({per_particle} B each: position+mass, {motion}, slot+death;"
+            f" {births:g} per frame)", "host->device", births * per_particle, FRAME,
+            "frames with births"))
     if pair_defines:
-        motion = {"VELOCITY_FROM_PREV": True} if verlet else {}
-        programs.append(ProgramBuild("pairwise.cl", dict(shared) | pair_defines | motion))
-    programs.append(ProgramBuild(integrator.source, step_defines))
+        velocity = {"VELOCITY_FROM_PREV": True} if verlet else {}
+        programs.append(build("pairwise.cl", dict(shared) | pair_defines | velocity))
+    programs.append(build(integrator.source, step_defines))
     pair_work = "slots in use, each over all slots"
     if verlet:
         if pair_defines:
-            launches.append(Launch("pair_forces", "pairwise.cl", "start", pair_work, "pos"))
-        launches.append(Launch("verlet_start", integrator.source, "start",
+            launches.append(Launch("pair_forces", "pairwise.cl", START, pair_work, "pos"))
+        launches.append(Launch("verlet_start", integrator.source, START,
                                "slots in use (second-order start from the velocities)"))
     for stage in integrator.stages:
         if pair_defines:
-            launches.append(Launch("pair_forces", "pairwise.cl", "substep", pair_work,
+            launches.append(Launch("pair_forces", "pairwise.cl", SUBSTEP, pair_work,
                                    stage.pair_at, cached=stage.reuses_pairs))
-        launches.append(Launch(stage.kernel, integrator.source, "substep", "slots in use",
+        launches.append(Launch(stage.kernel, integrator.source, SUBSTEP, "slots in use",
                                rk_stage=stage.rk_stage))
-    programs.append(ProgramBuild("check.cl", dict(shared), "on the first check"))
-    launches.append(Launch("check_state", "check.cl", "written frame",
+    programs.append(build("check.cl", dict(shared), "on the first check"))
+    launches.append(Launch("check_state", "check.cl", WRITTEN,
                            "slots in use (non-finite or exploded positions)"))
-    transfers.append(Transfer("state check flags", "device->host", 8, "written frames only"))
-    w, h = system.render.resolution
-    programs.append(ProgramBuild("render.cl", dict(shared), "on the first written frame"))
-    transfers.append(Transfer("rendered image (float32)", "device->host", w * h * 4 + 4,
-                              "written frames only"))
-
-    bytes_per_particle = 2 * state_bytes + real_bytes  # pos, prev pos or velocity, mass
-    if pair_defines:
-        bytes_per_particle += state_bytes
-    if integrator.needs_rk_buffers:
-        bytes_per_particle += 4 * state_bytes
-    if system.has_mortal_particles:
-        bytes_per_particle += 4
-    if system.has_fixed_particles:
-        bytes_per_particle += 1
+    transfers.append(Transfer("state check flags", "device->host", 8, WRITTEN))
+    render = render_plan(system.render, traits, shared)
+    programs += render.part.programs
+    launches += render.part.launches
+    transfers += render.part.transfers
     return FramePlan(
         system=system,
+        device=traits.label,
         real_bytes=real_bytes,
         programs=tuple(programs),
         launches=tuple(launches),
         transfers=tuple(transfers),
-        bytes_per_particle=bytes_per_particle,
+        bytes_per_particle=bytes_per_particle(system),
+        render_method=render.method,
+        render_reason=render.reason,
     )

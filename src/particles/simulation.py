@@ -1,23 +1,31 @@
-"""The one object users drive: :class:`Simulation`."""
+"""The one object users drive: :class:`Simulation`.
+
+Three layers, as in NVIDIA Warp's ``sim``: the scene description (:class:`System`,
+frozen), the built device-backed system (the plan's programs, the parameter buffer, the
+renderer; built once) and the per-frame state (:class:`~particles.state.ParticleState`,
+the step counters). The frame plan (:mod:`particles.plan`) decides every launch; this
+module dispatches them through a table of handlers (:attr:`Simulation._handlers`).
+"""
 
 from __future__ import annotations
 
 import os
 import warnings
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pyopencl as cl
 
+from particles import diagnostics
 from particles.emitters import EmitterManager
 from particles.errors import PrecisionWarning, SceneError, SimulationError
-from particles.forces import POINT_FORCE_LAYOUT, point_force_params
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
-from particles.plan import FramePlan, Launch, plan_frame
-from particles.reference import physics
+from particles.params import layout as param_layout
+from particles.params import pack, step_params, varies_in_time
+from particles.plan import FRAME, START, SUBSTEP, FramePlan, Launch, plan_frame, shared_defines
 from particles.runtime import Runtime
+from particles.runtime.launch import Launcher
 from particles.scene.model import System
 from particles.state import ParticleState
 
@@ -27,6 +35,8 @@ MEMORY_FRACTION = 0.8
 #: Host bytes per initial particle while it is generated (float64 position, velocity,
 #: mass and their device-precision copies).
 HOST_BYTES_PER_INITIAL_PARTICLE = 160
+#: Host bytes per slot the emitter manager keeps (its death-frame mirror).
+HOST_BYTES_PER_SLOT = 4
 #: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
 FLOAT32_SPACING = 1e-4
 #: ... and as a fraction of the largest initial displacement per step.
@@ -56,11 +66,15 @@ class Simulation:
     def __init__(self, system: System, device: str | cl.Device | None = None,
                  seed: int | None = None, runtime: Runtime | None = None, *,
                  second_order_start: bool = True) -> None:
+        if not isinstance(system, System):
+            raise TypeError(f"Simulation takes a particles.scene.System (from particles.load), "
+                            f"not {type(system).__name__}")
         self.system = system
-        self.seed = system.seed if seed is None else int(seed)
-        self.plan: FramePlan = plan_frame(system)
+        self.seed = system.seed if seed is None else _checked_seed(seed)
         self.integrator = INTEGRATORS[system.integration.kernel]
         self.runtime = runtime or Runtime(device)
+        #: What every frame compiles, launches and copies, on this device.
+        self.plan: FramePlan = plan_frame(system, self.runtime.traits)
         if system.integration.precision == "float64" and not self.runtime.has_fp64:
             raise SceneError(
                 f"{system.source or '<scene>'}: integration.precision: float64 is not "
@@ -68,30 +82,28 @@ class Simulation:
                 path=str(system.source), json_path="integration.precision", value="float64",
                 expected="float32 on this device",
             )
+        #: Counted launches and transfers (the renderer's too).
+        self.launcher = Launcher(self.runtime)
         #: Frames simulated so far.
         self.frame = 0
-        #: Kernel launches and bytes moved so far, counted where they happen.
-        self.launch_counts: Counter[str] = Counter()
-        self.bytes_up = 0
-        self.bytes_down = 0
 
+        # Checked before anything is allocated, on the device or on the host.
+        total = system.initial_particles.total
+        self._check_memory(EmitterManager.initial_capacity(system.emitters, total))
         initial_seq, emitter_seq = np.random.SeedSequence(self.seed).spawn(2)
         self.emitters = EmitterManager(system.emitters, np.random.default_rng(emitter_seq),
-                                       system.initial_particles.total)
-        # Checked before anything is allocated, on the device or on the host.
-        self._check_memory(self.emitters.slots.capacity)
+                                       total)
         init = initial_state(system.initial_particles, np.random.default_rng(initial_seq))
-        self.state = ParticleState(self.runtime.context, self.runtime.queue, self.plan,
+        self.state = ParticleState(self.runtime.context, self.runtime.queue, system,
                                    self.emitters.slots.capacity)
         self.real = self.state.real
-        self._programs: dict[str, cl.Program] = {}
+        self._defines = {p.source: p.defines for p in self.plan.programs}
         self._kernels: dict[tuple[str, str], cl.Kernel] = {}
-        params, _ = point_force_params(system, self.real)
-        self._force_params = cl.Buffer(self.runtime.context,
-                                       cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                                       hostbuf=params)
+        self._params_layout = param_layout(system)
+        self._animated = varies_in_time(system)
+        self._params = cl.Buffer(self.runtime.context, cl.mem_flags.READ_ONLY,
+                                 self._params_layout.size * self.state.real_bytes)
         self._renderer = None
-        self._defines: dict[str, dict] = {}
         self._staging_capacity = 0
         self._staging_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
         self._scratch: cl.Buffer | None = None
@@ -103,53 +115,66 @@ class Simulation:
         self._step_index = 0
         #: Whether particle_pair_accel holds the pairwise forces at the current positions.
         self._pairs_current = False
+        #: The plan's launches, by the kernel they launch (default: an integrator stage).
+        self._handlers = {"spawn": self._spawn, "pair_forces": self._pair_forces_launch}
         for program in self.plan.programs:
             if program.when == "at start":
-                self._program(program.source)
+                self.runtime.program(program.source, program.defines)
+        self._upload_params(0.0)
         self._warn_precision(init)
         self._upload_initial(init)
         for launch in self.plan.launches:
-            if launch.per == "start" and (second_order_start or launch.kernel != "verlet_start"):
+            if launch.per == START and (second_order_start or launch.kernel != "verlet_start"):
                 self._dispatch(launch)
+
+    # -- counters ----------------------------------------------------------------------
+
+    @property
+    def launch_counts(self):
+        """Launches of each kernel so far (the renderer's included)."""
+        return self.launcher.counts
+
+    @property
+    def bytes_up(self) -> int:
+        return self.launcher.bytes_up
+
+    @property
+    def bytes_down(self) -> int:
+        return self.launcher.bytes_down
 
     # -- set-up ----------------------------------------------------------------------
 
-    def _program(self, source: str) -> cl.Program:
-        if source not in self._programs:
-            # The device's choices are fixed here once (the environment may override
-            # them, see particles.tuning): launches read LANES from the same defines.
-            defines = self.runtime.tuned(source, self.plan.source_defines(source))
-            self._defines[source] = defines
-            self._programs[source] = self.runtime.program(source, defines)
-        return self._programs[source]
+    def _kernel(self, source: str, name: str) -> cl.Kernel:
+        key = (source, name)
+        if key not in self._kernels:
+            # Built with exactly the plan's defines (the device's choices included), so
+            # that launches read LANES from what was compiled.
+            self._kernels[key] = self.runtime.kernel(source, self._defines[source], name)
+        return self._kernels[key]
 
     def _lane_items(self, source: str | None = None) -> int:
         """Work items of a launch of the integrator's kernels (or ``source``'s): one per
         LANES slots in use (kernels/lanes.h; the device's choice, see particles.tuning)."""
         source = source or self.integrator.source
-        self._program(source)
-        return -(-self.count // int(self._defines[source]["LANES"]))
-
-    def _kernel(self, source: str, name: str) -> cl.Kernel:
-        key = (source, name)
-        if key not in self._kernels:
-            self._kernels[key] = cl.Kernel(self._program(source), name)
-        return self._kernels[key]
+        return -(-self.count // int(self._defines[source].get("LANES", 1)))
 
     def _check_memory(self, capacity: int) -> None:
-        need = capacity * self.plan.bytes_per_particle
+        """Refuse a scene whose slots would not fit, before anything is allocated."""
+        per_particle = self.plan.bytes_per_particle
+        need = capacity * per_particle
         device = self.runtime.device
         largest = capacity * 4 * self.plan.real_bytes
         # The initial particles are generated on the host in float64 first.
-        host_need = self.system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
+        host_need = (self.system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
+                     + capacity * HOST_BYTES_PER_SLOT)
         host_limit = MEMORY_FRACTION * _host_memory()
         if (need > MEMORY_FRACTION * device.global_mem_size
                 or largest > device.max_mem_alloc_size or host_need > host_limit):
-            max_n = int(min(MEMORY_FRACTION * device.global_mem_size / self.plan.bytes_per_particle,
+            max_n = int(min(MEMORY_FRACTION * device.global_mem_size / per_particle,
                             device.max_mem_alloc_size / (4 * self.plan.real_bytes),
-                            host_limit / HOST_BYTES_PER_INITIAL_PARTICLE))
+                            host_limit / (HOST_BYTES_PER_INITIAL_PARTICLE + HOST_BYTES_PER_SLOT)))
             spec = self.system.initial_particles
-            grow = capacity > spec.total + 2048
+            grow = capacity > spec.total + 2048 and self.system.emitters
             json_path = "emitters" if grow else (
                 "initialParticles.particles" if spec.particles else "initialParticles.count")
             raise SceneError(
@@ -170,8 +195,7 @@ class Simulation:
             return
         points = [init.position.reshape(-1, 3)]
         points += [np.array([e.position]) for e in self.system.emitters]
-        points += [np.array([f.position]) for f in self.system.forces
-                   if f.kernel in ("gravity", "normal")]
+        points += [np.array([f.position]) for f in self.system.forces if f.kind.has_place]
         far = max(float(np.abs(p).max(initial=0.0)) for p in points)
         spacing = float(np.spacing(np.float32(far)))
         speeds = [float(np.linalg.norm(init.velocity, axis=1).max(initial=0.0))]
@@ -204,23 +228,29 @@ class Simulation:
         n = len(init.mass)
         if not n:
             return
+        s, up = self.state, self.launcher.upload
         pos = np.zeros((n, 4), dtype=self.real)
         pos[:, :3] = init.position
-        self.bytes_up += self.state.upload("particle_pos", pos)
-        self.bytes_up += self.state.upload(self.state.motion, self._motion(init.position,
-                                                                           init.velocity))
-        self.bytes_up += self.state.upload("particle_mass", init.mass.astype(self.real))
-        if self.state.particle_death is not None:
-            self.bytes_up += self.state.upload("particle_death", np.full(n, -1, np.int32))
-        if self.state.particle_fixed is not None:
-            self.bytes_up += self.state.upload("particle_fixed", init.fixed.astype(np.uint8))
+        up(s.particle_pos, pos)
+        up(s.particle_motion, self._motion(init.position, init.velocity))
+        up(s.particle_mass, init.mass.astype(self.real))
+        if s.particle_death is not None:
+            up(s.particle_death, np.full(n, -1, np.int32))
+        if s.particle_fixed is not None:
+            up(s.particle_fixed, init.fixed.astype(np.uint8))
+
+    def _upload_params(self, time: float) -> None:
+        """The scene's numbers at ``time`` (frames) into the persistent parameter buffer."""
+        values = pack(self.system, time, self._params_layout).astype(self.real)
+        self.launcher.upload(self._params, values, blocking=True)
 
     def _point_accel(self, position: np.ndarray) -> np.ndarray:
         """Point forces at host positions (float64 reference), for newborns' Verlet start."""
         a = np.zeros_like(position)
+        still = np.zeros_like(position)
         for force in self.system.forces:
-            if force.kernel in POINT_FORCE_LAYOUT:
-                a += getattr(physics, f"{force.kernel}_accel")(position, force)
+            if force.kind.is_point:
+                a += force.kind.accel(position, still, force)
         return a
 
     # -- time --------------------------------------------------------------------------
@@ -246,6 +276,12 @@ class Simulation:
         """Simulated time so far (the sum of the steps taken)."""
         return self._time
 
+    def _step(self, frame: int | None = None) -> np.ndarray:
+        """The ``step_params`` argument of this step's kernels."""
+        return step_params(self.real, dt=float(self.dt), dt_prev=float(self.dt_prev),
+                           time=self._time, step_index=self._step_index,
+                           frame=self.frame if frame is None else frame, seed=self.seed)
+
     # -- the frame loop's pieces -----------------------------------------------------
 
     @property
@@ -253,26 +289,12 @@ class Simulation:
         """Slots in use (live or awaiting reuse): the range every kernel covers."""
         return self.emitters.slots.count
 
-    def _enqueue(self, launch_name: str, kernel: cl.Kernel, n: int, *args) -> None:
-        if n:  # OpenCL rejects an empty range
-            # A fixed work-group size, with the range rounded up (kernels guard gid >= count):
-            # letting the driver choose makes PoCL compile a new variant for each new count.
-            wg = self.runtime.work_group_size
-            kernel(self.runtime.queue, (-(-n // wg) * wg,), (wg,), *args)
-            self.launch_counts[launch_name] += 1
-
     def _dispatch(self, launch: Launch) -> None:
-        """Run one start, frame or substep launch of the plan (written-frame launches,
-        check_state, run through :meth:`check` from :meth:`render`)."""
-        if launch.kernel == "spawn":
-            self._spawn()
-        elif launch.kernel == "pair_forces":
-            if not (launch.cached and self._pairs_current):
-                self._pair_forces(launch.pair_at or "pos")
-        else:
-            self._integrator_kernel(launch)
+        """Run one start, frame or substep launch of the plan (the written-frame ones run
+        from :meth:`check` and the renderer)."""
+        self._handlers.get(launch.kernel, self._integrator_kernel)(launch)
 
-    def _spawn(self) -> None:
+    def _spawn(self, launch: Launch) -> None:
         births = self.emitters.births(self.frame)
         slots = self.emitters.slots
         if slots.capacity > self.state.capacity:
@@ -292,12 +314,11 @@ class Simulation:
         slot_death = np.stack([births.slots, births.death], axis=1).astype(np.int32)
         staging = self._staging(n)
         for buf, host in zip(staging, (pos_mass, motion, slot_death), strict=True):
-            cl.enqueue_copy(self.runtime.queue, buf, host)
-            self.bytes_up += host.nbytes
+            self.launcher.upload(buf, host)
         s = self.state
-        self._enqueue("spawn", self._kernel("spawn.cl", "spawn"), n, s.particle_pos,
-                      s.particle_motion, s.particle_mass, s.particle_death, *staging,
-                      np.uint32(n))
+        self.launcher.launch("spawn", self._kernel("spawn.cl", "spawn"), n, s.particle_pos,
+                             s.particle_motion, s.particle_mass, s.particle_death, *staging,
+                             np.uint32(n))
 
     def _staging(self, n: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
         """Upload buffers for ``n`` newborns, grown geometrically and reused across frames."""
@@ -310,46 +331,54 @@ class Simulation:
                                   cl.Buffer(ctx, ro, self._staging_capacity * 8))
         return self._staging_bufs
 
-    def _pair_forces(self, at: str) -> None:
+    def _pair_forces_launch(self, launch: Launch) -> None:
+        if not (launch.cached and self._pairs_current):
+            self._pair_forces(launch.pair_at or "pos")
+
+    def _pair_forces(self, at: str, frame: int | None = None) -> None:
         s = self.state
         if at == "stage_pos":
             pos, motion = s.particle_stage_pos, s.particle_stage_vel
         else:
             pos, motion = s.particle_pos, s.particle_motion
-        self._enqueue("pair_forces", self._kernel("pairwise.cl", "pair_forces"), self.count,
-                      pos, motion, s.particle_mass, s.particle_death, s.particle_pair_accel,
-                      np.uint32(self.count), np.int32(self.frame), self.dt_prev)
+        self.launcher.launch("pair_forces", self._kernel("pairwise.cl", "pair_forces"),
+                             self.count, pos, motion, s.particle_mass, s.particle_death,
+                             s.particle_pair_accel, self._params, np.uint32(self.count),
+                             self._step(frame))
         self._pairs_current = at == "pos"
 
-    def _integrator_args(self, frame: int) -> list:
+    def _integrator_args(self, frame: int | None = None) -> list:
         """The arguments every integrator kernel starts with (INTEGRATOR_ARGS)."""
         s = self.state
         return [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
-                s.particle_pair_accel, self._force_params, np.uint32(self.count),
-                np.int32(frame), self.dt, np.uint32(self._step_index & 0xFFFFFFFF),
-                np.uint32(self.seed & 0xFFFFFFFF)]
+                s.particle_pair_accel, self._params, np.uint32(self.count), self._step(frame)]
 
     def _integrator_kernel(self, launch: Launch) -> None:
         s = self.state
-        args = self._integrator_args(self.frame)
-        if launch.kernel == "integrate" and self.integrator.motion == "previous":
-            args.append(self.dt_prev)
+        args = self._integrator_args()
         if launch.rk_stage is not None:
             args += [s.particle_stage_pos, s.particle_stage_vel, s.particle_rk_dx,
                      s.particle_rk_dv, np.int32(launch.rk_stage)]
-        self._enqueue(launch.kernel, self._kernel(launch.source, launch.kernel),
-                      self._lane_items(), *args)
+        self.launcher.launch(launch.kernel, self._kernel(launch.source, launch.kernel),
+                             self._lane_items(), *args)
         if launch.kernel != "kick":  # only leapfrog's closing kick leaves positions alone
             self._pairs_current = False
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames: emit, then ``substeps`` steps of the integrator each."""
-        per_frame = [lc for lc in self.plan.launches if lc.per == "frame"]
-        per_substep = [lc for lc in self.plan.launches if lc.per == "substep"]
+        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
+            raise TypeError(f"step() takes a whole number of frames, not {frames!r}")
+        if frames < 0:
+            raise ValueError(f"step() takes a number of frames >= 0, not {frames}")
+        per_frame = [lc for lc in self.plan.launches if lc.per == FRAME]
+        per_substep = [lc for lc in self.plan.launches if lc.per == SUBSTEP]
+        substeps = self.system.integration.substeps
         for _ in range(frames):
             for lc in per_frame:
                 self._dispatch(lc)
-            for _ in range(self.system.integration.substeps):
+            for sub in range(substeps):
+                if self._animated:
+                    self._upload_params(self.frame + sub / substeps)
                 for lc in per_substep:
                     self._dispatch(lc)
                 self.dt_prev = self.dt
@@ -392,15 +421,14 @@ class Simulation:
             return
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
-        flags = np.zeros(2, np.int32)
-        cl.enqueue_copy(self.runtime.queue, self._flags, flags)
+        self.launcher.fill(self._flags, np.int32(0), 8)
         limit = self.real(EXPLOSION_LIMIT[self.plan.real_bytes])
-        self._enqueue("check_state", self._kernel("check.cl", "check_state"),
-                      self._lane_items("check.cl"), self.state.particle_pos,
-                      self.state.particle_death, np.uint32(self.count),
-                      np.int32(self._shown_frame), limit, self._flags)
-        cl.enqueue_copy(self.runtime.queue, flags, self._flags)
-        self.bytes_down += flags.nbytes
+        self.launcher.launch("check_state", self._kernel("check.cl", "check_state"),
+                             self._lane_items("check.cl"), self.state.particle_pos,
+                             self.state.particle_death, np.uint32(self.count),
+                             np.int32(self._shown_frame), limit, self._flags)
+        flags = np.zeros(2, np.int32)
+        self.launcher.download(flags, self._flags)
         nonfinite, exploded = (int(v) for v in flags)
         if nonfinite or exploded:
             what = []
@@ -422,22 +450,28 @@ class Simulation:
         return max(self.frame - 1, 0)
 
     @property
-    def _alive(self) -> np.ndarray:
+    def alive_mask(self) -> np.ndarray:
+        """Which slots in use hold a live particle now."""
         return self.emitters.slots.alive_mask(self._shown_frame)
+
+    _alive = alive_mask
 
     @property
     def live_count(self) -> int:
-        return int(self._alive.sum())
+        return int(self.alive_mask.sum())
 
-    def _download(self, name: str) -> np.ndarray:
+    def download(self, name: str) -> np.ndarray:
+        """Slots in use of one state buffer (``particle_pos``...), counted."""
         data = self.state.download(name, self.count)
-        self.bytes_down += data.nbytes
+        self.launcher.bytes_down += data.nbytes
         return data
+
+    _download = download
 
     @property
     def positions(self) -> np.ndarray:
         """Positions of the live particles, (n, 3) float64 copy."""
-        return self._download("particle_pos")[self._alive, :3].astype(np.float64)
+        return self.download("particle_pos")[self.alive_mask, :3].astype(np.float64)
 
     @property
     def velocities(self) -> np.ndarray:
@@ -447,14 +481,14 @@ class Simulation:
         ``(p - p_prev) / dt_prev + a(p) * dt_prev / 2`` (what velocity Verlet carries).
         """
         if self.state.motion == "particle_vel":
-            return self._download("particle_vel")[self._alive, :3].astype(np.float64)
-        pos = self._download("particle_pos")[:, :3].astype(np.float64)
-        prev = self._download("particle_prev_pos")[:, :3].astype(np.float64)
+            return self.download("particle_vel")[self.alive_mask, :3].astype(np.float64)
+        pos = self.download("particle_pos")[:, :3].astype(np.float64)
+        prev = self.download("particle_prev_pos")[:, :3].astype(np.float64)
         dt_prev = float(self.dt_prev)
         v = (pos - prev) / dt_prev + self._device_accel() * (dt_prev / 2)
         if self.state.particle_fixed is not None:
-            v[self._download("particle_fixed").astype(bool)] = 0.0
-        return v[self._alive]
+            v[self.download("particle_fixed").astype(bool)] = 0.0
+        return v[self.alive_mask]
 
     def _device_accel(self) -> np.ndarray:
         """a(p) for every slot in use, evaluated by the scene's own kernels."""
@@ -462,33 +496,28 @@ class Simulation:
         out = np.zeros((n, 3))
         if not n:
             return out
-        if "pair_forces" in self.plan.kernels:
-            self._pair_forces("pos")
+        if "pairwise.cl" in self._defines:
+            self._pair_forces("pos", self._shown_frame)
         size = self.state.capacity * 4 * self.plan.real_bytes
         if self._scratch is None or self._scratch.size < size:
             self._scratch = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, size)
-        self._enqueue("acceleration", self._kernel(self.integrator.source, "acceleration"),
-                      self._lane_items(), *self._integrator_args(self._shown_frame),
-                      self._scratch)
+        self.launcher.launch("acceleration", self._kernel(self.integrator.source, "acceleration"),
+                             self._lane_items(), *self._integrator_args(self._shown_frame),
+                             self._scratch)
         a = np.empty((n, 4), dtype=self.real)
-        cl.enqueue_copy(self.runtime.queue, a, self._scratch)
-        self.bytes_down += a.nbytes
+        self.launcher.download(a, self._scratch)
         return a[:, :3].astype(np.float64)
 
     @property
     def masses(self) -> np.ndarray:
         """Masses of the live particles, (n,) float64 copy."""
-        return self._download("particle_mass")[self._alive].astype(np.float64)
+        return self.download("particle_mass")[self.alive_mask].astype(np.float64)
 
     # -- diagnostics (host, float64) ---------------------------------------------------
 
     def energy_terms(self) -> dict[str, float]:
         """Kinetic, potential and total energy in float64 (fixed wells are external)."""
-        pos, vel, mass = self.positions, self.velocities, self.masses
-        fixed = self._fixed_live()
-        kinetic = 0.5 * float(np.sum(mass[~fixed] * np.sum(vel[~fixed] ** 2, axis=1)))
-        potential = physics.potential_energy(self.system, pos, mass)
-        return {"kinetic": kinetic, "potential": potential, "total": kinetic + potential}
+        return diagnostics.energy_terms(self)
 
     def energy(self) -> float:
         """Total energy (kinetic + potential), float64 on the host."""
@@ -496,30 +525,25 @@ class Simulation:
 
     def angular_momentum(self) -> np.ndarray:
         """Total angular momentum about the origin, ``sum m r x v``, float64 3-vector."""
-        pos, vel, mass = self.positions, self.velocities, self.masses
-        moving = ~self._fixed_live()
-        return np.sum(mass[moving, None] * np.cross(pos[moving], vel[moving]), axis=0)
-
-    def _fixed_live(self) -> np.ndarray:
-        if self.state.particle_fixed is None:
-            return np.zeros(self.live_count, dtype=bool)
-        return self._download("particle_fixed")[self._alive].astype(bool)
+        return diagnostics.angular_momentum(self)
 
     # -- output ----------------------------------------------------------------------
 
     @property
     def renderer(self):
+        """The renderer of the scene's ``render`` settings (built on first use)."""
         if self._renderer is None:
             from particles.render import Renderer
 
             self._renderer = Renderer(self.runtime, self.system.render,
-                                      self.plan.source_defines("render.cl"))
+                                      shared_defines(self.system), launcher=self.launcher)
         return self._renderer
 
     def build_output_programs(self) -> None:
         """Build the check and render programs now rather than at the first written frame."""
         self._kernel("check.cl", "check_state")
-        _ = self.renderer
+        renderer = self.renderer
+        renderer._project_kernel("HAS_LIFETIME" in renderer.defines)
 
     def render(self) -> np.ndarray:
         """The current frame as (h, w) float32 luminance, before clipping.
@@ -530,7 +554,6 @@ class Simulation:
         self.check()
         result = self.renderer.render(self.state.particle_pos, self.count,
                                       self.state.particle_death, self._shown_frame)
-        self.bytes_down += result.image.nbytes + 4
         return result.image
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
@@ -542,11 +565,28 @@ class Simulation:
         after every frame (a download and a host evaluation per frame).
         """
         from particles.frames import run_frames
+        from particles.sinks import EnergyLogSink, PngSink
 
-        return run_frames(self, frames, None if out is None else Path(out),
-                          progress=progress, overwrite=overwrite,
-                          energy_log=None if energy_log is None else Path(energy_log))
+        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
+            raise TypeError(f"run() takes a whole number of frames, not {frames!r}")
+        sinks = []
+        if out is not None:
+            if str(out) == "":
+                raise ValueError("run(out=...) needs a folder name (None: write no frames)")
+            sinks.append(PngSink(Path(out), overwrite=overwrite))
+        if energy_log is not None:
+            sinks.append(EnergyLogSink(Path(energy_log), overwrite=overwrite))
+        return run_frames(self, int(frames), sinks, progress=progress)
 
     @property
     def device_name(self) -> str:
         return self.runtime.device_name
+
+
+def _checked_seed(seed: object) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be a whole number, not {seed!r}")
+    if not 0 <= int(seed) < 2**63:
+        raise ValueError(f"seed must be from 0 to 2**63 - 1, not {seed}")
+    return int(seed)
+

@@ -1,71 +1,103 @@
 """Per-frame device state: one buffer per particle attribute, named by entity.
 
-All buffers hold ``capacity`` slots; the kernels work on slots ``[0, count)``. Buffers
-a scene does not need are never allocated (``None``).
+:data:`ATTRIBUTES` is the table of every attribute a particle can have, each with the
+rule that says when a scene needs it; a buffer a scene does not need is never allocated
+(its attribute reads ``None``). The plan's bytes per particle come from the same table.
+All buffers hold ``capacity`` slots; the kernels work on slots ``[0, count)``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 import pyopencl as cl
 
-from particles.integrators import INTEGRATORS
-from particles.plan import FramePlan
+from particles.scene.model import System
 
-_FIELDS = (
-    "particle_pos",
-    "particle_prev_pos",
-    "particle_vel",
-    "particle_mass",
-    "particle_death",
-    "particle_fixed",
-    "particle_pair_accel",
-    "particle_stage_pos",
-    "particle_stage_vel",
-    "particle_rk_dx",
-    "particle_rk_dv",
+
+def _integrator(system: System):
+    from particles.integrators import INTEGRATORS
+
+    return INTEGRATORS[system.integration.kernel]
+
+
+def _has_pair_forces(system: System) -> bool:
+    return any(not f.kind.is_point for f in system.forces)
+
+
+@dataclass(frozen=True)
+class Attribute:
+    """One per-particle device array."""
+
+    name: str
+    #: "real" (the scene's precision), "int32" or "uint8".
+    element: str
+    #: Elements per particle (4: a real4).
+    width: int
+    doc: str
+    needed: Callable[[System], bool]
+
+    def item_bytes(self, real_bytes: int) -> int:
+        size = {"real": real_bytes, "int32": 4, "uint8": 1}[self.element]
+        return size * self.width
+
+    def dtype(self, real: type) -> np.dtype:
+        return np.dtype({"real": real, "int32": np.int32, "uint8": np.uint8}[self.element])
+
+
+_RK = ("particle_stage_pos", "the next rk4 stage's evaluation point"), (
+    "particle_stage_vel", "the next rk4 stage's velocity"), (
+    "particle_rk_dx", "rk4's weighted sum of position slopes"), (
+    "particle_rk_dv", "rk4's weighted sum of velocity slopes")
+
+#: Every attribute a particle can have, and when a scene needs it.
+ATTRIBUTES: tuple[Attribute, ...] = (
+    Attribute("particle_pos", "real", 4, "position x, y, z (w unused, 0)", lambda s: True),
+    Attribute("particle_prev_pos", "real", 4, "the position one step earlier (position Verlet)",
+              lambda s: _integrator(s).motion == "previous"),
+    Attribute("particle_vel", "real", 4, "the velocity (every integrator but position Verlet)",
+              lambda s: _integrator(s).motion != "previous"),
+    Attribute("particle_mass", "real", 1, "mass (n-body forces, diagnostics)", lambda s: True),
+    Attribute("particle_death", "int32", 1, "frame of death, -1 never (mortal particles)",
+              lambda s: s.has_mortal_particles),
+    Attribute("particle_fixed", "uint8", 1, "1 where a particle never moves",
+              lambda s: s.has_fixed_particles),
+    Attribute("particle_pair_accel", "real", 4, "the pairwise forces' acceleration",
+              _has_pair_forces),
+    *(Attribute(name, "real", 4, doc, lambda s: _integrator(s).needs_rk_buffers)
+      for name, doc in _RK),
 )
 
 
+def needed_attributes(system: System) -> tuple[Attribute, ...]:
+    return tuple(a for a in ATTRIBUTES if a.needed(system))
+
+
+def bytes_per_particle(system: System) -> int:
+    real_bytes = 8 if system.integration.precision == "float64" else 4
+    return sum(a.item_bytes(real_bytes) for a in needed_attributes(system))
+
+
 class ParticleState:
-    """Device arrays of the simulation.
+    """Device arrays of the simulation: ``particle_pos`` ... (see :data:`ATTRIBUTES`)."""
 
-    - ``particle_pos`` (real4 per slot): position x, y, z; w is unused (0).
-    - ``particle_prev_pos`` (real4, position Verlet only): the position one step earlier.
-    - ``particle_vel`` (real4, every other integrator): the velocity.
-    - ``particle_mass`` (real): mass, read by the n-body force and the diagnostics.
-    - ``particle_death`` (int32, scenes with mortal particles only): frame of death, -1 never.
-    - ``particle_fixed`` (uint8, scenes with fixed particles only): 1 where a particle never moves.
-    - ``particle_pair_accel`` (real4, scenes with n-body or boids only): pairwise acceleration.
-    - ``particle_stage_pos``, ``particle_stage_vel``, ``particle_rk_dx``, ``particle_rk_dv``
-      (real4, rk4 only): the next stage's evaluation point and the weighted stage sums.
-    """
-
-    def __init__(self, context: cl.Context, queue: cl.CommandQueue, plan: FramePlan,
+    def __init__(self, context: cl.Context, queue: cl.CommandQueue, system: System,
                  capacity: int) -> None:
         self.context = context
         self.queue = queue
-        self.real_bytes = plan.real_bytes
-        self.real = np.float64 if plan.real_bytes == 8 else np.float32
-        system = plan.system
-        integrator = INTEGRATORS[system.integration.kernel]
-        vec = 4 * self.real_bytes
+        self.real_bytes = 8 if system.integration.precision == "float64" else 4
+        self.real = np.float64 if self.real_bytes == 8 else np.float32
         #: The buffer holding the second half of the state: previous position or velocity.
-        self.motion = "particle_prev_pos" if integrator.motion == "previous" else "particle_vel"
-        self.item_bytes = {"particle_pos": vec, self.motion: vec, "particle_mass": self.real_bytes}
-        if system.has_mortal_particles:
-            self.item_bytes["particle_death"] = 4
-        if system.has_fixed_particles:
-            self.item_bytes["particle_fixed"] = 1
-        if "pair_forces" in plan.kernels:
-            self.item_bytes["particle_pair_accel"] = vec
-        if integrator.needs_rk_buffers:
-            for name in ("particle_stage_pos", "particle_stage_vel", "particle_rk_dx",
-                         "particle_rk_dv"):
-                self.item_bytes[name] = vec
+        self.motion = ("particle_prev_pos" if _integrator(system).motion == "previous"
+                       else "particle_vel")
+        self.attributes = {a.name: a for a in needed_attributes(system)}
+        self.item_bytes = {name: a.item_bytes(self.real_bytes)
+                           for name, a in self.attributes.items()}
         self.capacity = 0
-        for name in _FIELDS:
-            setattr(self, name, None)
+        for attribute in ATTRIBUTES:
+            setattr(self, attribute.name, None)
         self.grow(capacity, count=0)
 
     @property
@@ -73,9 +105,10 @@ class ParticleState:
         return getattr(self, self.motion)
 
     def _alloc(self, name: str, capacity: int) -> cl.Buffer:
-        buf = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, capacity * self.item_bytes[name])
+        nbytes = capacity * self.item_bytes[name]
+        buf = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
         # Fresh slots must read as dead (death 0), unfixed and at rest.
-        cl.enqueue_fill_buffer(self.queue, buf, np.int32(0), 0, capacity * self.item_bytes[name])
+        cl.enqueue_fill_buffer(self.queue, buf, np.int32(0), 0, nbytes)
         return buf
 
     def grow(self, capacity: int, count: int) -> None:
@@ -97,9 +130,9 @@ class ParticleState:
 
     def download(self, name: str, count: int) -> np.ndarray:
         """Slots ``[0, count)`` of one buffer as a host array."""
-        dtype = {"particle_death": np.int32, "particle_fixed": np.uint8}.get(name, self.real)
-        width = self.item_bytes[name] // np.dtype(dtype).itemsize
-        out = np.empty((count, width) if width > 1 else count, dtype=dtype)
+        attribute = self.attributes[name]
+        dtype = attribute.dtype(self.real)
+        out = np.empty((count, attribute.width) if attribute.width > 1 else count, dtype=dtype)
         if count:
             cl.enqueue_copy(self.queue, out, getattr(self, name))
         return out

@@ -30,6 +30,8 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from particles.runtime.traits import DeviceTraits
+
 Define = str | int | float | bool | None
 
 
@@ -60,18 +62,20 @@ class PairLayout:
         return out
 
 
+def _traits(device) -> DeviceTraits:
+    return DeviceTraits.of(device)
+
+
 def _is_pocl(device) -> bool:
-    return "portable computing language" in device.platform.name.lower()
+    return _traits(device).is_pocl
 
 
 def _is_cpu(device) -> bool:
-    import pyopencl as cl
-
-    return bool(device.type & cl.device_type.CPU)
+    return _traits(device).is_cpu
 
 
 def _is_nvidia(device) -> bool:
-    return "nvidia" in (device.platform.name + " " + device.vendor).lower()
+    return _traits(device).is_nvidia
 
 
 def pair_layout(device, double: bool) -> PairLayout:
@@ -92,7 +96,7 @@ def pair_layout(device, double: bool) -> PairLayout:
 
 
 #: Sources (or folders of them) whose kernels take ``LANES`` particles per work item.
-LANE_SOURCES = ("integrators/", "check.cl", "render_splat.cl")
+LANE_SOURCES = ("integrators/", "check.cl", "render_splat.cl", "project.cl")
 
 
 def lane_width(device, double: bool) -> int:

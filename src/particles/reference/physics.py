@@ -1,99 +1,55 @@
-"""NumPy references for the force kernels and the integrator.
+"""NumPy references of the whole scene's forces and of the integrators.
 
-Written for clarity, in float64 unless told otherwise, straight from the formulas
-that the kernel files cite. Tests compare the OpenCL kernels against these on random
-inputs; benchmarks time them as "what a user would write by hand".
+Written for clarity, in float64, straight from the formulas the kernel files cite. Each
+force kind's own reference (its acceleration and potential) lives in its module
+(:mod:`particles.forces`); this module sums them over a scene. Tests compare the OpenCL
+kernels against these on random inputs; benchmarks time them as "what a user would
+write by hand".
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from particles.scene.model import GRAVITATIONAL_CONSTANT, Force, Softening, System
-
-
-def _unit_or_zero(r: np.ndarray, d: np.ndarray) -> np.ndarray:
-    safe = np.where(d > 0, d, 1.0)
-    return np.where((d > 0)[..., None], r / safe[..., None], 0.0)
-
-
-def _pull(r: np.ndarray, softening: Softening) -> np.ndarray:
-    """``dir / (d + 1)^2`` (paper) or ``r / (d^2 + eps^2)^(3/2)`` (Plummer), 0 where singular."""
-    d2 = (r * r).sum(axis=-1)
-    if softening.plummer:
-        s2 = d2 + softening.epsilon**2
-        safe = np.where(s2 > 0, s2, 1.0)
-        return np.where((s2 > 0)[..., None], r / (safe * np.sqrt(safe))[..., None], 0.0)
-    d = np.sqrt(d2)
-    return _unit_or_zero(r, d) / ((d + 1.0) ** 2)[..., None]
+from particles.errors import SceneError
+from particles.scene.model import Force, Softening, System
 
 
 def gravity_accel(pos: np.ndarray, force: Force) -> np.ndarray:
-    """``strength * G * mass`` times the softened pull toward the well."""
-    r = np.asarray(force.position, dtype=pos.dtype) - pos
-    return _pull(r, force.softening) * (force.strength * GRAVITATIONAL_CONSTANT * force.mass)
+    return force.kind.accel(pos, np.zeros_like(pos), force)
 
 
 def normal_accel(pos: np.ndarray, force: Force) -> np.ndarray:
-    """``strength * dir_away / (d + 1)^falloff``, zero outside ``[min, max]``."""
-    r = pos - np.asarray(force.position, dtype=pos.dtype)
-    d = np.sqrt((r * r).sum(axis=1))
-    scale = force.strength / (d + 1.0) ** force.falloff.strength
-    inside = (d >= force.falloff.min) & (d <= force.falloff.max)
-    return _unit_or_zero(r, d) * np.where(inside, scale, 0.0)[:, None]
+    return force.kind.accel(pos, np.zeros_like(pos), force)
 
 
 def wind_accel(pos: np.ndarray, force: Force) -> np.ndarray:
-    """``strength * point / (d + 1)^falloff``, zero outside ``[min, max]``."""
-    v = np.asarray(force.position, dtype=pos.dtype)
-    d = np.sqrt(((v - pos) ** 2).sum(axis=1))
-    scale = force.strength / (d + 1.0) ** force.falloff.strength
-    inside = (d >= force.falloff.min) & (d <= force.falloff.max)
-    return v[None, :] * np.where(inside, scale, 0.0)[:, None]
+    return force.kind.accel(pos, np.zeros_like(pos), force)
 
 
 def nbody_accel(pos: np.ndarray, mass: np.ndarray, strength: float = 1.0,
-                softening: Softening | None = None, chunk: int = 512) -> np.ndarray:
+                softening: Softening | None = None) -> np.ndarray:
     """``strength * G * sum_j m_j pull(r_ij)`` over all j (self and coincident pairs: 0)."""
-    softening = softening or Softening()
-    out = np.empty_like(pos)
-    for lo in range(0, len(pos), chunk):
-        r = pos[None, :, :] - pos[lo:lo + chunk, None, :]
-        out[lo:lo + chunk] = (_pull(r, softening) * mass[None, :, None]).sum(axis=1)
-    return out * (strength * GRAVITATIONAL_CONSTANT)
+    force = Force("nbody", strength=strength, softening=softening or Softening())
+    return force.kind.accel(pos, np.zeros_like(pos), mass, force)
 
 
 def boids_accel(pos: np.ndarray, prev: np.ndarray, dt_prev: float, force: Force) -> np.ndarray:
-    """Cohesion, separation and alignment (see kernels/pairwise.cl)."""
-    n = len(pos)
-    b = force.boids
-    vel = (pos - prev) / dt_prev
-    out = np.zeros_like(pos)
-    if n > 1:
-        out += ((pos.sum(0) - pos) / (n - 1) - pos) * (force.strength * b.cohesion)
-        out += ((vel.sum(0) - vel) / (n - 1) - vel) * (force.strength * b.alignment)
-    r = pos[None, :, :] - pos[:, None, :]
-    d = np.sqrt((r * r).sum(axis=2))
-    near = (d < b.separation_radius) & ~np.eye(n, dtype=bool)
-    out += -(r * near[..., None]).sum(axis=1) * (force.strength * b.separation)
-    return out
+    """Cohesion, separation and alignment, velocities from previous positions."""
+    return force.kind.accel(pos, (pos - prev) / dt_prev, np.ones(len(pos)), force)
 
 
-def total_accel(system: System, pos: np.ndarray, prev: np.ndarray, mass: np.ndarray,
-                dt_prev: float) -> np.ndarray:
-    """The acceleration every force of ``system`` puts on each particle (noise off)."""
-    a = np.zeros_like(pos)
+def total_accel(system: System, pos: np.ndarray, vel: np.ndarray,
+                mass: np.ndarray) -> np.ndarray:
+    """The acceleration every force of ``system`` puts on each particle (noise off);
+    ``vel`` is the velocity the integrator gives velocity-dependent forces."""
+    a = np.zeros_like(pos, dtype=np.float64)
     for force in system.forces:
-        if force.kernel == "gravity":
-            a += gravity_accel(pos, force)
-        elif force.kernel == "normal":
-            a += normal_accel(pos, force)
-        elif force.kernel == "wind":
-            a += wind_accel(pos, force)
-        elif force.kernel == "nbody":
-            a += nbody_accel(pos, mass, force.strength, force.softening)
-        elif force.kernel == "boids":
-            a += boids_accel(pos, prev, dt_prev, force)
+        kind = force.kind
+        if kind.is_point:
+            a += kind.accel(pos, vel, force)
+        else:
+            a += kind.accel(pos, vel, mass, force)
     return a
 
 
@@ -105,63 +61,42 @@ def verlet_step(pos: np.ndarray, prev: np.ndarray, accel: np.ndarray, dt: float,
     return nxt, pos
 
 
-# -- potentials, for the energy diagnostics ---------------------------------------------
+def has_potential(system: System) -> bool:
+    """Whether every force of the scene has a potential (its energy is defined)."""
+    return all(f.kind.potential_energy is not None for f in system.forces)
 
 
-def _well_potential(d: np.ndarray, softening: Softening) -> np.ndarray:
-    """``phi`` with ``-dphi/dd`` the pull's magnitude: ``-1/(d+1)`` or ``-1/sqrt(d^2+eps^2)``."""
-    if softening.plummer:
-        s = np.sqrt(d * d + softening.epsilon**2)
-        with np.errstate(divide="ignore"):
-            return np.where(s > 0, -1.0 / np.where(s > 0, s, 1.0), -np.inf)
-    return -1.0 / (d + 1.0)
-
-
-def _normal_potential(d: np.ndarray, force: Force) -> np.ndarray:
-    """Per unit mass: ``-d/dd phi = 1/(d+1)^k`` inside [min, max], constant outside."""
-    k = force.falloff.strength
-    x = np.clip(d, force.falloff.min, force.falloff.max) + 1.0
-    phi = -np.log(x) if k == 1 else x ** (1.0 - k) / (k - 1.0)
-    return force.strength * phi
-
-
-def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray,
-                     chunk: int = 512) -> float:
+def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray) -> float:
     """The potential matching every force's law and softening, in float64.
 
     Gravity wells are external potentials; n-body counts each pair once. Wind and
     boids are not conservative: a scene with them has no potential energy.
     """
     total = 0.0
-    for force in system.forces:
-        if force.kernel == "gravity":
-            d = np.sqrt(((pos - np.asarray(force.position)) ** 2).sum(axis=1))
-            gm = force.strength * GRAVITATIONAL_CONSTANT * force.mass
-            total += gm * float(np.sum(mass * _well_potential(d, force.softening)))
-        elif force.kernel == "normal":
-            d = np.sqrt(((pos - np.asarray(force.position)) ** 2).sum(axis=1))
-            total += float(np.sum(mass * _normal_potential(d, force)))
-        elif force.kernel == "nbody":
-            g = force.strength * GRAVITATIONAL_CONSTANT
-            for lo in range(0, len(pos), chunk):
-                r = pos[None, :, :] - pos[lo:lo + chunk, None, :]
-                d = np.sqrt((r * r).sum(axis=2))
-                phi = _well_potential(d, force.softening)
-                # Each pair once (j > i); a particle has no energy with itself.
-                upper = np.arange(len(pos))[None, :] > np.arange(lo, lo + len(d))[:, None]
-                pair = mass[lo:lo + chunk, None] * mass[None, :] * np.where(upper, phi, 0.0)
-                total += g * float(pair.sum())
-        else:
-            from particles.errors import SceneError
-
-            raise SceneError(
-                f"{system.source or '<scene>'}: forces: a {force.kernel} force has no "
-                f"potential, so the scene's energy is undefined; expected gravity, normal "
-                f"and nbody forces only.",
-                path=str(system.source), json_path="forces", value=force.kernel,
-                expected="conservative forces",
-            )
+    for i, force in enumerate(system.forces):
+        energy = force.kind.potential_energy
+        if energy is None:
+            raise no_potential(system, i)
+        total += energy(pos, mass, force)
     return total
+
+
+def no_potential(system: System, index: int) -> SceneError:
+    force = system.forces[index]
+    conservative = ", ".join(f.kind.name for f in system.forces if f.kind.potential_energy)
+    with_potential = sorted({name for name, kind in _kinds().items() if kind.potential_energy})
+    return SceneError(
+        f"{system.source or '<scene>'}: forces[{index}]: a {force.kernel} force has no "
+        f"potential, so the scene's energy is undefined: got {force.kernel}; expected "
+        f"forces with a potential only ({', '.join(with_potential)}).",
+        path=str(system.source) if system.source else None, json_path=f"forces[{index}]",
+        value=force.kernel, expected=conservative or "forces with a potential")
+
+
+def _kinds():
+    from particles.forces import kinds
+
+    return kinds()
 
 
 # -- integrators, one step each, for a velocity state ------------------------------------

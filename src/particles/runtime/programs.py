@@ -4,7 +4,12 @@ The kernels are plain OpenCL files. An installed wheel carries them as
 ``particles/kernels`` (found through :mod:`importlib.resources`); an editable checkout
 finds the repository's top-level ``kernels/`` folder. That folder is passed as ``-I``
 so that every file can ``#include "common.h"`` and the force files it needs, and the
-scene's needs are expressed as ``-D`` defines.
+scene's structure is expressed as ``-D`` defines.
+
+One :class:`Runtime` per device holds the context, the queue, the programs built so far
+and the kernels made from them: the simulation and its renderers share it, so each
+kernel object is made once (making one is not free, and pyopencl warns when a program's
+kernel is retrieved twice).
 """
 
 from __future__ import annotations
@@ -19,13 +24,24 @@ from pathlib import Path
 import pyopencl as cl
 
 from particles.errors import DeviceError, KernelBuildError
+from particles.runtime.defines import Define, define_flags, format_define
 from particles.runtime.device import select_device
+from particles.runtime.traits import DeviceTraits
 from particles.tuning import tuned_defines
 
-Define = str | int | float | bool | None
+__all__ = ["PREFERRED_WORK_GROUP", "Define", "Runtime", "format_define", "kernel_dir",
+           "round_up"]
 
 #: Work-group size of the 1-D kernels (a multiple of every vendor's SIMD width).
 PREFERRED_WORK_GROUP = 128
+
+#: Folders searched after kernel_dir() for included files (tests add a kind's .cl here).
+EXTRA_INCLUDE_DIRS: list[Path] = []
+
+
+def round_up(n: int, multiple: int) -> int:
+    """The smallest multiple of ``multiple`` that is >= ``n`` (and >= ``multiple``)."""
+    return max(multiple, -(-n // multiple) * multiple)
 
 
 @cache
@@ -43,17 +59,9 @@ def kernel_dir() -> Path:
     )
 
 
-def format_define(name: str, value: Define) -> str:
-    """``-D NAME`` for flags, ``-D NAME=value`` otherwise (floats keep full precision)."""
-    if value is None or value is True:
-        return f"-D{name}"
-    if isinstance(value, float):
-        return f"-D{name}={float(value)!r}"
-    return f"-D{name}={value}"
-
-
 class Runtime:
-    """A context and in-order queue on one device, with a per-options program cache."""
+    """A context and in-order queue on one device, with a per-options program cache and
+    the kernels made from those programs."""
 
     def __init__(self, device: str | cl.Device | None = None) -> None:
         if isinstance(device, cl.Device):
@@ -65,7 +73,10 @@ class Runtime:
             self.queue = cl.CommandQueue(self.context)
         except cl.Error as exc:
             raise DeviceError(f"cannot open OpenCL device {self.device.name!r}: {exc}") from None
+        #: What the engine's choices depend on about the device (read once).
+        self.traits = DeviceTraits.of(self.device)
         self._programs: dict[tuple[str, tuple[str, ...]], cl.Program] = {}
+        self._kernels: dict[tuple[str, tuple[str, ...], str], cl.Kernel] = {}
 
     @property
     def work_group_size(self) -> int:
@@ -77,24 +88,29 @@ class Runtime:
         return f"{self.device.name.strip()} ({self.device.platform.name.strip()})"
 
     @property
+    def is_cpu(self) -> bool:
+        return self.traits.is_cpu
+
+    @property
     def has_fp64(self) -> bool:
-        return bool(self.device.double_fp_config)
+        return self.traits.fp64
 
     def options(self, defines: Mapping[str, Define]) -> tuple[str, ...]:
-        opts = [f"-I{kernel_dir()}"]
-        opts += [format_define(k, v) for k, v in sorted(defines.items()) if v is not False]
-        return tuple(opts)
+        includes = [f"-I{kernel_dir()}", *(f"-I{d}" for d in EXTRA_INCLUDE_DIRS)]
+        return (*includes, *define_flags(defines))
 
     def tuned(self, source: str, defines: Mapping[str, Define] | None = None) -> dict[str, Define]:
         """``defines`` plus this device's layout choices for ``source``: what
-        :meth:`program` builds it with."""
-        return tuned_defines(self.device, source, defines or {})
+        :meth:`program` builds it with (particles.tuning)."""
+        return tuned_defines(self.traits, source, defines or {})
 
     def program(self, source: str, defines: Mapping[str, Define] | None = None) -> cl.Program:
         """The built program for ``kernels/<source>`` with ``defines``; built at most once.
 
         The device's layout choices (:mod:`particles.tuning`) are added to ``defines``."""
-        options = self.options(self.tuned(source, defines))
+        return self._program(source, self.options(self.tuned(source, defines)))
+
+    def _program(self, source: str, options: tuple[str, ...]) -> cl.Program:
         key = (source, options)
         if key not in self._programs:
             path = kernel_dir() / source
@@ -114,6 +130,18 @@ class Runtime:
                 ) from None
             self._programs[key] = built
         return self._programs[key]
+
+    def kernel(self, source: str, defines: Mapping[str, Define] | None, name: str) -> cl.Kernel:
+        """Kernel ``name`` of ``source`` built with ``defines`` (tuned), made once."""
+        options = self.options(self.tuned(source, defines))
+        key = (source, options, name)
+        if key not in self._kernels:
+            self._kernels[key] = cl.Kernel(self._program(source, options), name)
+        return self._kernels[key]
+
+    def built_sources(self) -> set[str]:
+        """The sources built so far (tests compare them with the plan)."""
+        return {source for source, _ in self._programs}
 
 
 os.environ.setdefault("PYOPENCL_COMPILER_OUTPUT", "0")

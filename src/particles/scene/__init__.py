@@ -1,13 +1,11 @@
 """Scene description: the ``.psys`` format, its loader and the frozen objects it builds."""
 
-from particles.scene.loader import from_dict, load, loads, schema
+from particles.scene.loader import from_dict, load, loads
 from particles.scene.model import (
-    FORCE_KERNELS,
     GRAVITATIONAL_CONSTANT,
-    INTEGRATORS,
     PRECISIONS,
-    RENDER_MODES,
-    Boids,
+    RENDER_METHODS,
+    SOFTENING_LAWS,
     Emitter,
     ExplicitParticle,
     Falloff,
@@ -15,17 +13,20 @@ from particles.scene.model import (
     InitialParticles,
     Integration,
     Render,
+    Softening,
     System,
     Vec3,
 )
+from particles.scene.schema import schema
 
 __all__ = [
     "FORCE_KERNELS",
     "GRAVITATIONAL_CONSTANT",
     "INTEGRATORS",
     "PRECISIONS",
+    "RENDER_METHODS",
     "RENDER_MODES",
-    "Boids",
+    "SOFTENING_LAWS",
     "Emitter",
     "ExplicitParticle",
     "Falloff",
@@ -33,6 +34,7 @@ __all__ = [
     "InitialParticles",
     "Integration",
     "Render",
+    "Softening",
     "System",
     "Vec3",
     "from_dict",
@@ -40,3 +42,20 @@ __all__ = [
     "loads",
     "schema",
 ]
+
+
+def __getattr__(name: str):
+    # The lists of kinds come from their registries, read on first use.
+    if name == "FORCE_KERNELS":
+        from particles.forces import kinds
+
+        return tuple(kinds())
+    if name == "INTEGRATORS":
+        from particles.integrators import INTEGRATORS
+
+        return tuple(INTEGRATORS)
+    if name == "RENDER_MODES":
+        from particles.render.modes import MODES
+
+        return tuple(MODES)
+    raise AttributeError(f"module 'particles.scene' has no attribute {name!r}")

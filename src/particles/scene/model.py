@@ -1,36 +1,73 @@
 """The scene description layer: frozen, typed objects built from a ``.psys`` file.
 
-Nothing here touches OpenCL. ``particles.scene.loader`` validates a file against the
-JSON Schema, fills the original program's defaults and builds these objects; the
-runtime (``particles.simulation``) turns them into device buffers and kernels.
+Nothing here touches OpenCL. ``particles.scene.loader`` parses and validates a file and
+builds these objects; the runtime (``particles.simulation``) turns them into device
+buffers and kernels.
 
-Units follow the paper: positions in scene units, time in the integrator's
-``timestep`` units, emitter rates and lifetimes in *frames*.
+Every object checks itself when it is made, against the same JSON Schema a file is
+checked against (each has a ``to_json()``, its form in a file), so a scene built or
+changed from Python (``dataclasses.replace``) gets the same checks and the same
+one-paragraph :class:`~particles.errors.SceneError` as a loaded file; the loader re-issues
+an object's error at the object's place in the file.
+
+Units follow the paper: positions in scene units, time in the integrator's ``timestep``
+units, emitter rates and lifetimes in *frames*.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
+
+from particles.errors import SceneError
 
 #: Newton's constant as the original program used it.
 GRAVITATIONAL_CONSTANT = 6.673e-11
 
-#: Force kernels this version can simulate.
-FORCE_KERNELS = ("gravity", "normal", "nbody", "wind", "boids")
-#: Integrators this version can run.
-INTEGRATORS = ("verlet", "euler", "symplectic-euler", "leapfrog", "rk4")
 #: Precisions of the device state and force arithmetic.
 PRECISIONS = ("float32", "float64")
-#: Render modes of the paper's section 3.5.
-RENDER_MODES = ("smooth", "cloudy")
+#: Softening laws of gravity and n-body forces.
+SOFTENING_LAWS = ("paper", "plummer")
 #: Render methods: ``exact`` (tile-binned, every pixel-particle pair), ``splat`` (grid
 #: deposit and FFT convolution, approximate), ``auto`` (splat where its error is
-#: negligible for 8-bit output, else exact; see :mod:`particles.render_splat`).
+#: negligible for 8-bit output, else exact; see :mod:`particles.render.splat`).
 RENDER_METHODS = ("auto", "exact", "splat")
 
 Vec3 = tuple[float, float, float]
+
+
+def _check(obj: Any, definition: str) -> None:
+    """Check ``obj.to_json()`` against the schema's ``$defs/<definition>``."""
+    from particles.scene.validation import check_object
+
+    check_object(obj.to_json(), definition)
+
+
+def _problem(path: tuple[str | int, ...], problem: str, value: Any, expected: str) -> SceneError:
+    from particles.scene.validation import scene_error
+
+    return scene_error(None, path, problem, value=value, expected=expected)
+
+
+def _bound(value: float) -> str:
+    from particles.scene.validation import bound
+
+    return bound(value)
+
+
+def _is_real(x: Any) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def _vec3(values: Any) -> Vec3:
+    return (float(values[0]), float(values[1]), float(values[2]))
+
+
+# --------------------------------------------------------------------------- values
 
 
 @dataclass(frozen=True)
@@ -41,9 +78,28 @@ class Falloff:
     min: float = 0.0
     max: float = 10000.0
 
+    def __post_init__(self) -> None:
+        _check(self, "falloff")
+        if self.min > self.max:
+            # Reported at min: against the defaults only a too-large min can break the
+            # rule (a max below the default min of 0 is already a schema error).
+            raise _problem(("min",), f"falloff min is greater than max ({_bound(self.max)})",
+                           self.min, f"a number <= falloff max ({_bound(self.max)})")
 
-#: Softening laws of gravity and n-body forces.
-SOFTENING_LAWS = ("paper", "plummer")
+    @property
+    def integer_strength(self) -> int | None:
+        """The exponent if it is a small non-negative integer (compiled as products)."""
+        s = self.strength
+        if s == int(s) and 0 <= s <= 8:
+            return int(s)
+        return None
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Falloff:
+        return cls(**{k: float(block[k]) for k in ("strength", "min", "max") if k in block})
+
+    def to_json(self) -> dict[str, float]:
+        return {"strength": self.strength, "min": self.min, "max": self.max}
 
 
 @dataclass(frozen=True)
@@ -57,46 +113,149 @@ class Softening:
     law: str = "paper"
     epsilon: float = 0.0
 
+    def __post_init__(self) -> None:
+        _check(self, "softening")
+        if self.law != "plummer" and self.epsilon != 0.0:
+            raise _problem(("epsilon",), 'epsilon only applies to the "plummer" law',
+                           self.epsilon, 'no epsilon, or "law": "plummer"')
+
     @property
     def plummer(self) -> bool:
         return self.law == "plummer"
 
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Softening:
+        if block.get("law", "paper") != "plummer" and "epsilon" in block:
+            # An explicit epsilon without the plummer law, even 0, is a mistake.
+            raise _problem(("epsilon",), 'epsilon only applies to the "plummer" law',
+                           block["epsilon"], 'no epsilon, or "law": "plummer"')
+        return cls(**({"law": block["law"]} if "law" in block else {}),
+                   **({"epsilon": float(block["epsilon"])} if "epsilon" in block else {}))
 
-@dataclass(frozen=True)
-class Boids:
-    """Weights of the flocking force (cohesion, separation, alignment), all optional in the file."""
-
-    cohesion: float = 0.01
-    separation: float = 1.0
-    separation_radius: float = 0.1
-    alignment: float = 0.125
+    def to_json(self) -> dict[str, Any]:
+        return {"law": self.law, "epsilon": self.epsilon} if self.plummer else {"law": self.law}
 
 
-@dataclass(frozen=True)
+# --------------------------------------------------------------------------- forces
+
+#: The fields every force has; a kind's other keys live in ``Force.options``.
+FORCE_FIELDS = ("kernel", "strength", "noise", "position")
+
+
+def _force_kind(name: Any):
+    from particles.forces import kinds
+
+    registry = kinds()
+    if name not in registry:
+        raise _problem(("kernel",), "unknown kernel", name, "one of " + ", ".join(registry))
+    return registry[name]
+
+
+@dataclass(frozen=True, init=False)
 class Force:
-    """One entry of ``forces``.
+    """One entry of ``forces``: a kind (``kernel``, see :mod:`particles.forces`) and its keys.
 
-    ``position`` is the force's point (``particle.{x,y,z}`` in the file); for ``wind``
-    it is also the wind's direction vector, as in the original program; ``nbody`` and
-    ``boids`` ignore it.
+    ``strength``, ``noise`` and ``position`` (``particle.{x,y,z}`` in the file; for
+    ``wind`` also the wind's direction, as in the original program) are fields of every
+    force; each kind's other keys are attributes too (``force.mass``, ``force.falloff``,
+    ``force.separation_radius``...), filled with the kind's defaults and held in
+    ``options``. A key the kind does not take is an error, as in a file::
+
+        Force("gravity", mass=1e11, position=(1.2, 1.2, 0.5))
+        Force("normal", strength=-5, falloff=Falloff(strength=2, max=3))
+        dataclasses.replace(force, strength=2.0)
     """
 
     kernel: str
-    strength: float = 1.0
-    noise: float = 0.0
-    mass: float = 1.0
-    falloff: Falloff = field(default_factory=Falloff)
-    position: Vec3 = (0.0, 0.0, 0.0)
-    boids: Boids = field(default_factory=Boids)
-    softening: Softening = field(default_factory=Softening)
+    strength: float
+    noise: float
+    position: Vec3
+    options: tuple[tuple[str, Any], ...]
+
+    def __init__(self, kernel: str, strength: float = 1.0, noise: float = 0.0,
+                 position: Vec3 = (0.0, 0.0, 0.0), options: Any = (), **values: Any) -> None:
+        kind = _force_kind(kernel)
+        given = dict(options)
+        given.update(values)
+        taken = {k.attr: k for k in kind.option_keys}
+        for name in given:
+            if name not in taken:
+                raise _unknown_option(kind, name, given[name])
+        filled = tuple((k.attr, given.get(k.attr, k.default)) for k in kind.option_keys)
+        set_ = object.__setattr__
+        set_(self, "kernel", kernel)
+        set_(self, "strength", strength)
+        set_(self, "noise", noise)
+        if not (isinstance(position, (tuple, list)) and len(position) == 3
+                and all(_is_real(x) for x in position)):
+            raise _problem(("particle",), "wrong type", position, "a point (x, y, z)")
+        set_(self, "position", _vec3(position))
+        set_(self, "options", filled)
+        _check(self, "force")
+
+    def __getattr__(self, name: str) -> Any:
+        # Only reached for names that are not fields: the kind's own keys.
+        for key, value in self.__dict__.get("options", ()):
+            if key == name:
+                return value
+        raise AttributeError(f"a {self.__dict__.get('kernel', '?')!r} force has no {name!r}")
 
     @property
-    def integer_falloff(self) -> int | None:
-        """The falloff exponent if it is a small non-negative integer (compiled as products)."""
-        s = self.falloff.strength
-        if s == int(s) and 0 <= s <= 8:
-            return int(s)
-        return None
+    def kind(self):
+        """The :class:`~particles.forces.kind.ForceKind` of this force."""
+        return _force_kind(self.kernel)
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Force:
+        """A force from its (already schema-checked) file form."""
+        kind = _force_kind(block.get("kernel"))
+        values: dict[str, Any] = {}
+        for key in kind.keys:
+            if key.json in block:
+                try:
+                    values[key.attr] = key.from_json(block[key.json])
+                except SceneError as exc:
+                    raise exc.at(None, (key.json,)) if exc.path_elements else exc from None
+        return cls(kind.name, **values)
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"kernel": self.kernel}
+        for key in self.kind.keys:
+            out[key.json] = key.to_json(getattr(self, key.attr))
+        return out
+
+
+def _unknown_option(kind, attr: str, value: Any) -> SceneError:
+    from particles.forces import kinds
+
+    owners = [k.name for k in kinds().values()
+              if k.name != kind.name and any(key.attr == attr for key in k.keys)]
+    json_name = next((key.json for k in kinds().values() for key in k.keys if key.attr == attr),
+                     attr)
+    allowed = ", ".join(k.attr for k in kind.keys)
+    if owners:
+        where = " and ".join(f'"{o}"' for o in owners)
+        return _problem((json_name,), f'key only allowed on {where} forces, this is a '
+                        f'"{kind.name}" force', value, f"one of {allowed} (or another kernel)")
+    return _problem((json_name,), f'unknown key for a "{kind.name}" force', attr,
+                    f"one of {allowed}")
+
+
+# --------------------------------------------------------------------------- emitters
+
+#: File key -> attribute of the emitter's numeric keys (the rest is ``particle``).
+EMITTER_KEYS = {
+    "birthRate": "birth_rate",
+    "birthRateNoise": "birth_rate_noise",
+    "lifetime": "lifetime",
+    "lifetimeNoise": "lifetime_noise",
+    "initialVelocity": "initial_velocity",
+    "initialVelocityNoise": "initial_velocity_noise",
+    "emissionAngleStart": "emission_angle_start",
+    "emissionAngleEnd": "emission_angle_end",
+    "emissionAngleNoise": "emission_angle_noise",
+    "mass": "mass",
+}
 
 
 @dataclass(frozen=True)
@@ -115,10 +274,29 @@ class Emitter:
     position: Vec3 = (0.0, 0.0, 0.0)
     mass: float = 1.0
 
+    def __post_init__(self) -> None:
+        _check(self, "emitter")
+
     @property
     def mortal(self) -> bool:
         """Whether any particle of this emitter can die."""
         return self.lifetime >= 0.0 or self.lifetime_noise > 0.0
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Emitter:
+        kwargs = {attr: float(block[key]) for key, attr in EMITTER_KEYS.items() if key in block}
+        point = block.get("particle") or {}
+        return cls(**kwargs, position=(float(point.get("x", 0.0)), float(point.get("y", 0.0)),
+                                       float(point.get("z", 0.0))))
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {key: getattr(self, attr) for key, attr in EMITTER_KEYS.items()}
+        x, y, z = self.position
+        out["particle"] = {"x": x, "y": y, "z": z}
+        return out
+
+
+# --------------------------------------------------------------------------- particles
 
 
 @dataclass(frozen=True)
@@ -130,14 +308,33 @@ class ExplicitParticle:
     mass: float = 1.0
     fixed: bool = False
 
+    def __post_init__(self) -> None:
+        # NumPy scalars become floats; anything else is left for the schema to name.
+        set_ = object.__setattr__
+        for name in ("position", "velocity"):
+            value = getattr(self, name)
+            if isinstance(value, (tuple, list)) and all(_is_real(x) for x in value):
+                set_(self, name, tuple(float(x) for x in value))
+        if _is_real(self.mass):
+            set_(self, "mass", float(self.mass))
+        # Files may list millions: the cheap check first, the schema only when it fails.
+        from particles.scene.validation import plainly_valid_particle
+
+        if not plainly_valid_particle(self.to_json()):
+            _check(self, "explicitParticle")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"position": list(self.position), "velocity": list(self.velocity),
+                "mass": self.mass, "fixed": self.fixed}
+
 
 @dataclass(frozen=True)
 class InitialParticles:
     """Particles present at frame 0.
 
-    Exactly one of three forms: ``count`` random particles in the box ``[box_min, box_max]``
-    (the unit cube by default, as in the paper) with mass uniform in ``mass_range``; or
-    the explicit list ``particles``.
+    Either ``count`` random particles in the box ``[box_min, box_max]`` (the unit cube by
+    default, as in the paper) with mass uniform in ``mass_range``, or the explicit list
+    ``particles`` (then ``count`` is its length).
     """
 
     count: int = 0
@@ -146,9 +343,38 @@ class InitialParticles:
     mass_range: tuple[float, float] = (0.0, 5e7)
     particles: tuple[ExplicitParticle, ...] = ()
 
+    def __post_init__(self) -> None:
+        if self.particles:
+            if self.count not in (0, len(self.particles)):
+                raise _problem(("count",), "count differs from the number of explicit particles",
+                               self.count, f"{len(self.particles)} (the length of particles) or "
+                               "no count key")
+            object.__setattr__(self, "count", len(self.particles))
+            object.__setattr__(self, "particles", tuple(self.particles))
+        _check(self, "initialParticles")
+        for axis in range(3):
+            if self.box_min[axis] > self.box_max[axis]:
+                hi = _bound(self.box_max[axis])
+                raise _problem(("box", "min", axis),
+                               f"box min is greater than box max ({hi}) on axis {'xyz'[axis]}",
+                               self.box_min[axis], f"a number <= box max ({hi})")
+        lo_mass, hi_mass = self.mass_range
+        if lo_mass > hi_mass:
+            raise _problem(("massRange", 0), "massRange low end is greater than its high end "
+                           f"({_bound(hi_mass)})", lo_mass, f"a number <= {_bound(hi_mass)}")
+
     @property
     def total(self) -> int:
         return len(self.particles) if self.particles else self.count
+
+    def to_json(self) -> dict[str, Any]:
+        """The file form, particles left out (each explicit particle checks itself)."""
+        return {"count": self.count,
+                "box": {"min": list(self.box_min), "max": list(self.box_max)},
+                "massRange": list(self.mass_range)}
+
+
+# --------------------------------------------------------------------------- time
 
 
 @dataclass(frozen=True)
@@ -160,15 +386,29 @@ class Integration:
     substeps: int = 1
     precision: str = "float32"
 
+    def __post_init__(self) -> None:
+        _check(self, "integration")
+
     @property
     def frame_dt(self) -> float:
         """Simulated time per frame."""
         return self.timestep * self.substeps
 
+    def to_json(self) -> dict[str, Any]:
+        return {"kernel": self.kernel, "timestep": self.timestep, "substeps": self.substeps,
+                "precision": self.precision}
+
+
+# --------------------------------------------------------------------------- render
+
 
 @dataclass(frozen=True)
 class Render:
-    """The paper's section 3.5 renderer: orthographic onto xy, greyscale."""
+    """How frames are rendered: the paper's section 3.5 renderer, orthographic onto xy.
+
+    ``center``/``width`` are the view (scene units); ``camera`` is that view as a
+    :class:`particles.render.camera.Camera`.
+    """
 
     mode: str = "smooth"
     epsilon: float = 0.1
@@ -178,9 +418,26 @@ class Render:
     width: float = 3.5  # scene units across the image
     method: str = "auto"
 
+    def __post_init__(self) -> None:
+        _check(self, "render")
+
     @property
     def pixel_size(self) -> float:
         return self.width / self.resolution[0]
+
+    @property
+    def camera(self):
+        from particles.render.camera import OrthographicCamera
+
+        return OrthographicCamera(center=self.center, width=self.width)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"mode": self.mode, "epsilon": self.epsilon, "exposure": self.exposure,
+                "resolution": list(self.resolution), "center": list(self.center),
+                "width": self.width, "method": self.method}
+
+
+# --------------------------------------------------------------------------- the scene
 
 
 @dataclass(frozen=True)
@@ -195,6 +452,43 @@ class System:
     seed: int = 0
     source: Path | None = None
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "forces", tuple(self.forces))
+        object.__setattr__(self, "emitters", tuple(self.emitters))
+        for name, cls in (("initial_particles", InitialParticles), ("integration", Integration),
+                          ("render", Render)):
+            if not isinstance(getattr(self, name), cls):
+                raise _problem((_JSON_NAMES[name],), "wrong type", getattr(self, name),
+                               f"a particles.scene.{cls.__name__}")
+        for key, items, cls in (("forces", self.forces, Force),
+                                ("emitters", self.emitters, Emitter)):
+            for i, item in enumerate(items):
+                if not isinstance(item, cls):
+                    raise _problem((key, i), "wrong type", item,
+                                   f"a particles.scene.{cls.__name__}")
+        if type(self.seed) is not int:
+            if isinstance(self.seed, bool) or not hasattr(self.seed, "__index__"):
+                raise _problem(("seed",), "wrong type", self.seed, "an integer from 0 to 2**63 - 1")
+            object.__setattr__(self, "seed", int(self.seed))
+        if not 0 <= self.seed < 2**63:
+            raise _problem(("seed",), "out of range", self.seed, "an integer from 0 to 2**63 - 1")
+        self._check_force_groups()
+
+    def _check_force_groups(self) -> None:
+        """Rules among the forces of one kind (one n-body softening, one boids radius)."""
+        by_kind: dict[str, list[int]] = {}
+        for i, force in enumerate(self.forces):
+            by_kind.setdefault(force.kernel, []).append(i)
+        for indices in by_kind.values():
+            group = [self.forces[i] for i in indices]
+            found = group[0].kind.check(group)
+            if found is not None:
+                k, key, problem, expected = found
+                force = group[k]
+                value = next(key_.to_json(getattr(force, key_.attr))
+                             for key_ in force.kind.keys if key_.json == key)
+                raise _problem(("forces", indices[k], key), problem, value, expected)
+
     def forces_of(self, kernel: str) -> tuple[Force, ...]:
         return tuple(f for f in self.forces if f.kernel == kernel)
 
@@ -205,3 +499,23 @@ class System:
     @property
     def has_mortal_particles(self) -> bool:
         return any(e.mortal for e in self.emitters)
+
+    def to_json(self) -> dict[str, Any]:
+        """The scene as a ``.psys`` document (explicit particles included)."""
+        initial = self.initial_particles.to_json()
+        if self.initial_particles.particles:
+            initial = {"particles": [p.to_json() for p in self.initial_particles.particles]}
+        return {"initialParticles": initial,
+                "forces": [f.to_json() for f in self.forces],
+                "emitters": [e.to_json() for e in self.emitters],
+                "integration": self.integration.to_json(),
+                "render": self.render.to_json(),
+                "seed": self.seed}
+
+
+_JSON_NAMES = {"initial_particles": "initialParticles", "integration": "integration",
+               "render": "render"}
+
+
+def field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))

@@ -4,7 +4,7 @@
  * The paper's law, float32, all pairs (self and coincident pairs contribute 0):
  *     a_i = G * strength * sum_j m_j * dir_ij / (d_ij + 1)^2
  * Structure of arrays, the i loop split over threads (OpenMP), the j loop vectorised
- * (omp simd reduction). Built by particles.bench at benchmark time with
+ * (omp simd reduction). Built by particles.tools.bench at benchmark time with
  *     cc -O3 -march=native -fopenmp
  * and no fast-math: sqrt and division are IEEE, as in the OpenCL kernel.
  *

@@ -1,6 +1,6 @@
-"""The approximate "splat" renderer: grid deposit on the device, FFT convolution on the host.
+"""The approximate "splat" rasteriser: grid deposit on the device, FFT convolution on the host.
 
-The exact renderer (``kernels/render.cl``) costs particles x disc area; this one costs
+The exact rasteriser (``kernels/render.cl``) costs particles x disc area; this one costs
 particles (a bilinear deposit each, ``kernels/render_splat.cl``) plus two FFTs of a grid
 about the image's size, whatever the disc's radius. Its method and error bound are in
 the comment at the top of ``kernels/render_splat.cl``; in short, on a grid of spacing
@@ -34,13 +34,22 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 import pyopencl as cl
 
-from particles.runtime.programs import Define, Runtime
+from particles.errors import DeviceError
+from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.render.modes import MODES
+from particles.runtime.defines import Define
+from particles.runtime.launch import Launcher
+from particles.runtime.programs import Runtime, round_up
+from particles.runtime.traits import DeviceTraits
 from particles.scene.model import Render
+from particles.tuning import tuned_defines
 
 #: ``auto`` renders smooth discs of at least this radius in pixels by splat: with a grid
 #: step of one pixel the measured worst error is 0.25 pixel * exposure, 1/256 of a lone
@@ -64,29 +73,37 @@ DEPOSIT_ONE = 2.0**30
 #: that pixels out of every particle's reach stay exactly 0, as in the exact renderer.
 _ROUNDOFF = 1e-13
 
-_LAUNCH_MULTIPLE = 64
-
-
-def _round_up(n: int) -> int:
-    return -(-n // _LAUNCH_MULTIPLE) * _LAUNCH_MULTIPLE
+#: The largest grid the splat takes (bytes of its int64 cells): beyond it ``auto`` and
+#: ``splat`` fall back to the exact rasteriser. A fixed bound, not the device's largest
+#: buffer, so that the choice (and the plan) is the same on every device.
+MAX_GRID_BYTES = 2**30
+#: Particles per grid copy on CPUs (fewer particles get fewer copies to sum).
+PARTICLES_PER_COPY = 4096
 
 
 def radius_pixels(settings: Render) -> float:
     return settings.epsilon / settings.pixel_size
 
 
-def choose_method(settings: Render) -> tuple[str, str]:
-    """The method a renderer with ``settings`` uses (``exact`` or ``splat``), and why."""
+def choose_splat(settings: Render) -> tuple[str, str]:
+    """The rasteriser for ``settings`` (``exact`` or ``splat``), and why: ``render.method``,
+    or ``auto``'s choice (see the module docstring), exact wherever the grid would be
+    too big (:func:`unfit_reason`)."""
+    method, reason = _choose(settings)
+    if method == "splat" and (why := unfit_reason(settings)):
+        return "exact", f"{reason}, but {why}"
+    return method, reason
+
+
+def _choose(settings: Render) -> tuple[str, str]:
     if settings.method == "exact":
         return "exact", "render.method is exact"
     if settings.method == "splat":
         return "splat", "render.method is splat"
     radius = radius_pixels(settings)
-    if settings.mode == "cloudy":
-        return "exact", (
-            "auto: cloudy discs have hard edges, where the splat can be off by a whole "
-            "exposure per particle"
-        )
+    mode = MODES[settings.mode]
+    if not mode.splat_ok:
+        return "exact", f"auto: {mode.splat_reason}"
     if radius >= AUTO_MIN_RADIUS_PX:
         return "splat", (f"auto: the disc radius {radius:.3g} px is at least "
                          f"{AUTO_MIN_RADIUS_PX:g} px")
@@ -213,39 +230,69 @@ def grid_layout(settings: Render) -> tuple[int, int, int, int]:
     return k, margin, (w - 1) // k + 1 + 2 * margin, (h - 1) // k + 1 + 2 * margin
 
 
-def unfit_reason(settings: Render, device: cl.Device) -> str | None:
-    """Why the splat cannot render ``settings`` on ``device`` (its grid too big), or None."""
+def unfit_reason(settings: Render) -> str | None:
+    """Why the splat cannot render ``settings`` (its grid too big), or None."""
     _, _, gw, gh = grid_layout(settings)
-    if gw * gh >= 2**31 or gw * gh * 8 > device.max_mem_alloc_size:
-        return (f"a {gw} x {gh} splat grid does not fit {device.name.strip()}'s "
-                f"largest buffer ({device.max_mem_alloc_size} bytes)")
+    if gw * gh >= 2**31 or gw * gh * 8 > MAX_GRID_BYTES:
+        return (f"a {gw} x {gh} splat grid does not fit the splat's limit of "
+                f"{MAX_GRID_BYTES // 2**20} MiB")
     return None
 
 
-class SplatRenderer:
-    """The splat half of :class:`particles.render.Renderer` (which checks the arguments)."""
+@dataclass(frozen=True)
+class SplatLayout:
+    """How the deposit runs on a device (the same for the plan and for the run)."""
 
-    def __init__(
-        self, runtime: Runtime, settings: Render, defines: dict[str, Define], real: np.dtype
-    ) -> None:
+    atomic: bool  # 64-bit atomics into one grid (GPUs), else one grid per core
+    max_copies: int
+    float_grid: bool  # the device sums into the FFT's float64 rows (fp64 devices)
+
+    @classmethod
+    def of(cls, settings: Render, traits: DeviceTraits) -> SplatLayout:
+        _, _, gw, gh = grid_layout(settings)
+        atomic = not traits.is_cpu and traits.int64_atomics
+        by_memory = max(1, traits.max_alloc_bytes // (gw * gh * 8))
+        copies = 1 if atomic else max(1, min(traits.compute_units, by_memory))
+        return cls(atomic, copies, traits.fp64)
+
+    def copies(self, count: int) -> int:
+        return 1 if self.atomic else max(1, min(self.max_copies, -(-count // PARTICLES_PER_COPY)))
+
+
+def program_defines(shared: Mapping[str, Define], layout: SplatLayout) -> dict[str, Define]:
+    defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+    if layout.atomic:
+        defines["DEPOSIT_ATOMIC"] = True
+    if layout.float_grid:
+        defines["SPLAT_FLOAT_GRID"] = True
+    return defines
+
+
+class SplatRasteriser:
+    """The splat rasteriser over a screen buffer (the module docstring has the method)."""
+
+    method = "splat"
+
+    def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
+                 shared: Mapping[str, Define], **ignored) -> None:
         self.runtime = runtime
+        self.launcher = launcher
         self.settings = settings
-        self.defines = defines
         self.real = real
         st = settings
         self.width, self.height = st.resolution
-        s = st.pixel_size
-        self.radius_px = st.epsilon / s
+        self.radius_px = radius_pixels(st)
         self.k, self.margin, self.gw, self.gh = grid_layout(st)
         self.cells = self.gw * self.gh
+        if self.cells * 8 > runtime.device.max_mem_alloc_size:
+            raise DeviceError(f"{runtime.device_name} cannot hold a {self.gw} x {self.gh} "
+                              f"splat grid ({self.cells * 8:,} bytes in one buffer)")
         self.fft_shape = (_fft_size(self.gh), _fft_size(self.gw))
-        device = runtime.device
-        self.atomic = not (device.type & cl.device_type.CPU) and (
-            "cl_khr_int64_base_atomics" in device.extensions
-        )
-        # One grid copy per core on CPUs, bounded by the largest buffer the device takes.
-        max_copies = max(1, device.max_mem_alloc_size // (self.cells * 8))
-        self.max_copies = 1 if self.atomic else max(1, min(device.max_compute_units, max_copies))
+        layout = SplatLayout.of(st, runtime.traits)
+        self.atomic = layout.atomic
+        self.max_copies = layout.max_copies
+        self.float_grid = layout.float_grid
+        self.shared = dict(shared)
         self._grids: cl.Buffer | None = None
         self._grid_copies = 0
         # Per particle, its cell and weights (locate's output, scatter's input).
@@ -253,50 +300,65 @@ class SplatRenderer:
         self._located_slots = 0
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
-        self._kernels: dict[bool, dict[str, cl.Kernel]] = {}
+        self._kernels: dict[str, cl.Kernel] | None = None
         #: Particles per work item of ``locate`` (LANES, kernels/lanes.h), as built.
         self._locate_lanes = 1
-        # With fp64 the device sums the copies straight into the FFT's zero-padded
-        # float64 rows (kernels/render_splat.cl, SPLAT_FLOAT_GRID); else the int64 grid
-        # comes back and the host converts it (the same doubles either way).
-        self.float_grid = runtime.has_fp64
         self._float: cl.Buffer | None = None
         self._transform: np.ndarray | None = None
 
+    @classmethod
+    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define]
+                  ) -> PlanPart:
+        layout = SplatLayout.of(settings, traits)
+        _, _, gw, gh = grid_layout(settings)
+        source = "render_splat.cl"
+        defines = tuned_defines(traits, source, program_defines(shared, layout))
+        deposit = ("slots in use, one per work item, 64-bit atomic adds into one grid"
+                   if layout.atomic else
+                   f"one work item per grid copy (up to {layout.max_copies}, one per core; one "
+                   f"per {PARTICLES_PER_COPY} particles)")
+        launches = [Launch("locate", source, WRITTEN, "slots in use (cell and weights)"),
+                    Launch("scatter", source, WRITTEN, deposit)]
+        if layout.float_grid:
+            launches.append(Launch("sum_copies", source, WRITTEN,
+                                   f"{gw}x{gh} grid nodes, into the FFT's float64 rows"))
+        elif not layout.atomic:
+            launches.append(Launch("sum_copies", source, WRITTEN, f"{gw * gh:,} grid nodes",
+                                   condition=f"only with more than {PARTICLES_PER_COPY} "
+                                             "particles (more than one copy)"))
+        pitch = _fft_size(gw)
+        grid_bytes = gh * pitch * 8 if layout.float_grid else gh * gw * 8
+        what = (f"splat grid ({gh} rows of {pitch} float64, zero-padded for the FFT)"
+                if layout.float_grid else f"splat grid ({gw}x{gh} int64)")
+        transfers = (
+            Transfer(what, "device->host", grid_bytes, WRITTEN,
+                     "convolved by FFT on the host"),
+            Transfer(f"non-finite counts ({layout.max_copies} x 4 B)", "device->host",
+                     4 * layout.max_copies, WRITTEN),
+        )
+        return PlanPart((ProgramBuild(source, defines, "on the first written frame"),),
+                        tuple(launches), transfers)
+
     # -- device ---------------------------------------------------------------------
 
-    def _kernel(self, lifetime: bool, name: str) -> cl.Kernel:
-        if lifetime not in self._kernels:
-            defines = dict(self.defines)
-            if not lifetime:
-                defines.pop("HAS_LIFETIME", None)
-            for key in ("RENDER_SMOOTH", "RENDER_CLOUDY", "TILE_SIZE", "PIXEL_VEC"):
-                defines.pop(key, None)
-            if self.atomic:
-                defines["DEPOSIT_ATOMIC"] = True
-            if self.float_grid:
-                defines["SPLAT_FLOAT_GRID"] = True
+    def _kernel(self, name: str) -> cl.Kernel:
+        if self._kernels is None:
             # Built with exactly these defines, so that the launch below uses the LANES
             # the program was compiled for (the environment may change in between).
-            defines = self.runtime.tuned("render_splat.cl", defines)
+            layout = SplatLayout(self.atomic, self.max_copies, self.float_grid)
+            defines = self.runtime.tuned("render_splat.cl", program_defines(self.shared, layout))
             self._locate_lanes = int(defines.get("LANES", 1))
-            program = self.runtime.program("render_splat.cl", defines)
-            self._kernels[lifetime] = {
-                n: cl.Kernel(program, n) for n in ("locate", "scatter", "sum_copies")
-            }
-        return self._kernels[lifetime][name]
+            self._kernels = {n: self.runtime.kernel("render_splat.cl", defines, n)
+                             for n in ("locate", "scatter", "sum_copies")}
+        return self._kernels[name]
 
-
-    def deposit(
-        self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
-    ) -> tuple[np.ndarray, int]:
+    def deposit(self, screen: cl.Buffer, count: int) -> tuple[np.ndarray, int]:
         """The grid in units of 2^-30 particles, and the non-finite count: float64 rows
         zero-padded to the FFT's width ``(gh, fft_shape[1])`` where the device has fp64
         (:attr:`float_grid`), else int64 ``(gh, gw)``."""
-        queue = self.runtime.queue
-        st = self.settings
+        launcher = self.launcher
         real = self.real.type
-        copies = 1 if self.atomic else max(1, min(self.max_copies, -(-count // 4096)))
+        copies = SplatLayout(self.atomic, self.max_copies, self.float_grid).copies(count)
         if self._grids is None or copies > self._grid_copies:
             self._grid_copies = copies
             self._grids = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
@@ -305,53 +367,44 @@ class SplatRenderer:
             self._located_slots = max(count, 2 * self._located_slots)
             self._located = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
                                       8 * self._located_slots)
-        cl.enqueue_fill_buffer(queue, self._grids, np.int64(0), 0, copies * self.cells * 8)
-        cl.enqueue_fill_buffer(queue, self._nonfinite, np.uint32(0), 0, 4 * self.max_copies)
-        h = self.k * st.pixel_size
-        u_off = (self.width * 0.5 - 0.5) / self.k + self.margin
-        v_off = (self.height * 0.5 - 0.5) / self.k + self.margin
-        locate = self._kernel(lifetime, "locate")
-        locate(
-            queue, (_round_up(-(-count // self._locate_lanes)),), None,
-            pos, death, np.int32(frame), np.uint32(count),
-            real(st.center[0]), real(st.center[1]), real(1.0 / h), real(u_off), real(v_off),
-            np.int32(self.gw), np.int32(self.gh), self._located,
-        )
+        launcher.fill(self._grids, np.int64(0), copies * self.cells * 8)
+        launcher.fill(self._nonfinite, np.uint32(0), 4 * self.max_copies)
+        locate = self._kernel("locate")
+        launcher.launch("locate", locate, -(-count // self._locate_lanes),
+                        screen, np.uint32(count), real(1.0 / self.k), real(self.margin),
+                        np.int32(self.gw), np.int32(self.gh), self._located)
+        scatter_args = (self._located, np.uint32(count))
+        tail = (np.int32(self.gw), np.uint32(self.cells), self._grids, self._nonfinite)
         if self.atomic:
-            per_item, global_size, local_size = 1, _round_up(count), None
+            launcher.launch("scatter", self._kernel("scatter"), count, *scatter_args,
+                            np.uint32(1), *tail)
         else:
+            # One work-group (a core) per copy, each streaming its range of particles.
             per_item = -(-count // copies)
-            global_size, local_size = copies, (1,)  # one work-group (a core) per copy
-        self._kernel(lifetime, "scatter")(
-            queue, (global_size,), local_size,
-            self._located, np.uint32(count), np.uint32(per_item), np.int32(self.gw),
-            np.uint32(self.cells), self._grids, self._nonfinite,
-        )
+            launcher.launch_shaped("scatter", self._kernel("scatter"), (copies,), (1,),
+                                   *scatter_args, np.uint32(per_item), *tail)
+        wg = self.runtime.work_group_size
         if self.float_grid:
             pitch = self.fft_shape[1]
             if self._float is None:
                 self._float = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
                                         self.gh * pitch * 8)
                 # Columns gw..pitch stay zero: sum_copies writes only columns < gw.
-                cl.enqueue_fill_buffer(queue, self._float, np.float64(0), 0,
-                                       self.gh * pitch * 8)
-            self._kernel(lifetime, "sum_copies")(
-                queue, (_round_up(self.gw), self.gh), None,
-                self._grids, np.uint32(copies), np.uint32(self.cells), np.uint32(self.gw),
-                np.uint32(pitch), self._float,
-            )
+                launcher.fill(self._float, np.float64(0), self.gh * pitch * 8)
+            launcher.launch_shaped(
+                "sum_copies", self._kernel("sum_copies"), (round_up(self.gw, wg), self.gh),
+                (wg, 1), self._grids, np.uint32(copies), np.uint32(self.cells),
+                np.uint32(self.gw), np.uint32(pitch), self._float)
             grid = np.empty((self.gh, pitch), np.float64)
-            cl.enqueue_copy(queue, grid, self._float, is_blocking=False)
+            launcher.download(grid, self._float, blocking=False)
         else:
             if copies > 1:
-                self._kernel(lifetime, "sum_copies")(
-                    queue, (_round_up(self.cells),), None,
-                    self._grids, np.uint32(copies), np.uint32(self.cells),
-                )
+                launcher.launch("sum_copies", self._kernel("sum_copies"), self.cells,
+                                self._grids, np.uint32(copies), np.uint32(self.cells))
             grid = np.empty((self.gh, self.gw), np.int64)
-            cl.enqueue_copy(queue, grid, self._grids, is_blocking=False)
+            launcher.download(grid, self._grids, blocking=False)
         bad = np.empty(self.max_copies, np.uint32)
-        cl.enqueue_copy(queue, bad, self._nonfinite, is_blocking=True)
+        launcher.download(bad, self._nonfinite)
         return grid, int(bad.sum(dtype=np.int64))
 
     # -- host -----------------------------------------------------------------------
@@ -410,9 +463,10 @@ class SplatRenderer:
         out[out <= _ROUNDOFF * total / DEPOSIT_ONE * self._peak] = 0.0
         return out
 
-    def render(
-        self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int, lifetime: bool
-    ) -> tuple[np.ndarray, int]:
-        """The float32 image and the count of live particles with a non-finite x or y."""
-        grid, nonfinite = self.deposit(pos, count, death, frame, lifetime)
+    def blank(self) -> np.ndarray:
+        return np.zeros((self.height, self.width), np.float32)
+
+    def rasterise(self, screen: cl.Buffer, count: int) -> tuple[np.ndarray, int]:
+        """The float32 image and the count of live particles with a non-finite position."""
+        grid, nonfinite = self.deposit(screen, count)
         return self.convolve(grid), nonfinite

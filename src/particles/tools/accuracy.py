@@ -47,9 +47,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from particles.integrators import INTEGRATORS
 from particles.scene.model import (
     GRAVITATIONAL_CONSTANT,
-    INTEGRATORS,
     PRECISIONS,
     ExplicitParticle,
     Force,
@@ -81,18 +81,8 @@ TIMING_REPEATS = 3
 #: Passes over all configurations of a problem, each timing every one again (best kept).
 TIMING_PASSES = 2
 
-_REPO = Path(__file__).resolve().parents[2]
-TWO_FORCES_FILE = _REPO / "systems" / "two-forces.psys"
-#: The same scene as systems/two-forces.psys, for an installed package without the file.
-_TWO_FORCES_FALLBACK: dict[str, Any] = {
-    "initialParticles": {"count": 1048576},
-    "forces": [
-        {"kernel": "normal", "strength": 1.0, "noise": 0.0, "falloff": {"strength": 2.0},
-         "particle": {"fixed": True, "x": x, "y": x, "z": 0.5}}
-        for x in (0.3, 0.7)
-    ],
-    "integration": {"kernel": "verlet", "timestep": 0.005},
-}
+#: The name of the paper's two-forces scene among the shipped scenes.
+TWO_FORCES_NAME = "two-forces.psys"
 
 
 @dataclass(frozen=True)
@@ -397,10 +387,10 @@ class TwoForcesProblem(ReferenceProblem):
                       f"run with step {min(timesteps) / REFERENCE_REFINEMENT['two-forces']:g}")
 
     def _build(self) -> None:
-        from particles.scene import from_dict, load
+        from particles.resources import systems_dir
+        from particles.scene import load
 
-        base = (load(TWO_FORCES_FILE) if TWO_FORCES_FILE.is_file()
-                else from_dict(_TWO_FORCES_FALLBACK, "two-forces (built in)"))
+        base = load(systems_dir() / TWO_FORCES_NAME)
         self._base = dataclasses.replace(
             base, initial_particles=dataclasses.replace(base.initial_particles,
                                                         count=self.particles))
@@ -601,7 +591,7 @@ def environment(device: str | Runtime | None = None) -> dict[str, str]:
     import pyopencl as cl
 
     runtime = _open_runtime(device)
-    from particles.machine import cpu_model
+    from particles.tools.machine import cpu_model
 
     cpu = cpu_model()
     dev = runtime.device
@@ -715,12 +705,9 @@ def read_csv(path: str | os.PathLike[str]) -> list[Result]:
 
 
 def _require_matplotlib() -> None:
-    import importlib.util
+    from particles.resources import require
 
-    if importlib.util.find_spec("matplotlib") is None:
-        from particles.errors import ParticlesError
-
-        raise ParticlesError("accuracy --plot needs matplotlib: pip install matplotlib")
+    require("matplotlib", "plot", "accuracy --plot")
 
 
 def plot(results: Sequence[Result], path: str | os.PathLike[str],

@@ -106,7 +106,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, metavar="N",
                         help="timed runs per measurement, median reported (default 3)")
     parser.add_argument("--systems", metavar="DIR",
-                        help="folder holding the paper's .psys scenes (default: systems/)")
+                        help="folder holding the paper's .psys scenes (default: the scenes shipped "
+                             "with the package)")
     parser.add_argument("--out-md", metavar="PATH",
                         help="write a Markdown report (replaces the part between the "
                              "'<!-- bench:NAME -->' markers if the file has them)")
@@ -126,6 +127,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from particles.errors import SceneError
 
+    if args.chart:
+        # Before any measuring: a chart asked for without its extra is a one-line error.
+        from particles.resources import require
+
+        require("matplotlib", "plot", "bench --chart")
     if args.from_csv:
         rows, machine = [], {}
         for path in args.from_csv:
@@ -217,8 +223,8 @@ def machine_info() -> dict[str, str]:
     import numpy as np
     import pyopencl as cl
 
-    from particles.machine import cpu_model
     from particles.runtime.device import describe_devices
+    from particles.tools.machine import cpu_model
 
     cpu = cpu_model()
     platforms = sorted({f"{p.name.strip()} {p.version.strip()}" for p in cl.get_platforms()})
@@ -251,16 +257,16 @@ def bench_devices(spec: str | None):
 
 def find_systems(folder: str | None) -> Path:
     from particles.errors import SceneError
+    from particles.resources import systems_dir
 
-    candidates = [Path(folder)] if folder else [
-        Path("systems"), Path(__file__).resolve().parents[2] / "systems"]
+    candidates = [Path(folder)] if folder else [systems_dir()]
     for c in candidates:
         if all((c / f).is_file() for f in SCENE_FILES.values()):
             return c
     raise SceneError(
         f"cannot find the paper's scenes ({', '.join(SCENE_FILES.values())}) in "
-        f"{', '.join(str(c) for c in candidates)}; expected --systems DIR naming the "
-        "repository's systems/ folder.", expected="--systems DIR")
+        f"{', '.join(str(c) for c in candidates)}; expected --systems DIR naming a folder "
+        "that holds them.", expected="--systems DIR")
 
 
 def is_gpu(device) -> bool:
@@ -748,7 +754,7 @@ def build_c() -> tuple[Path | None, str]:
     cc = c_compiler()
     if cc is None:
         return None, "C reference skipped: no C compiler found (set CC)"
-    source = resources.files("particles") / "benchmark_c" / "nbody_omp.c"
+    source = resources.files("particles.tools") / "benchmark_c" / "nbody_omp.c"
     folder = Path(tempfile.mkdtemp(prefix="particles-bench-c-"))
     exe = folder / "nbody_omp"
     cmd = [cc, *C_FLAGS, "-o", str(exe), str(source), "-lm"]
@@ -808,8 +814,10 @@ def sweep(args: argparse.Namespace) -> int:
     import numpy as np
     import pyopencl as cl
 
+    from particles.params import layout as param_layout
+    from particles.params import pack, step_params
     from particles.runtime import Runtime
-    from particles.scene.model import GRAVITATIONAL_CONSTANT
+    from particles.scene.model import Force, System
     from particles.tuning import pair_layout
 
     counts = parse_counts(args.nbody_count) if args.nbody_count else None
@@ -833,9 +841,13 @@ def sweep(args: argparse.Namespace) -> int:
             ba = cl.Buffer(ctx, mf.READ_WRITE, pos.nbytes)
             wg = runtime.work_group_size
             gsize = (-(-n // wg) * wg,)
-            base = {"HAS_NBODY": True, "NBODY_STRENGTH": 1.0, "VELOCITY_FROM_PREV": True,
-                    "GRAVITATIONAL_CONSTANT": GRAVITATIONAL_CONSTANT}
-            kargs = (bp, bp, bm, bd, ba, np.uint32(n), np.int32(0), np.float32(0.005))
+            scene = System(forces=(Force("nbody"),))
+            base = {"VELOCITY_FROM_PREV": True} | param_layout(scene).pair_defines(scene)
+            bparams = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR,
+                                hostbuf=pack(scene).astype(np.float32))
+            step = step_params(np.float32, dt=0.005, dt_prev=0.005, time=0.0, step_index=0,
+                               frame=0, seed=0)
+            kargs = (bp, bp, bm, bd, ba, bparams, np.uint32(n), step)
             reference = None
             layouts = sweep_layouts(device)
             kernels = []
@@ -1037,13 +1049,13 @@ def write_markdown(path: Path, rows: list[Row], machine: dict[str, str], section
 
 def write_chart(path: Path, rows: list[Row]) -> str | None:
     """Figure 7's bar chart: log-scale frames/s per scene, one bar per device/reference."""
-    try:
-        import matplotlib
+    from particles.resources import require
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return "chart skipped: matplotlib is not installed (pip install matplotlib)"
+    require("matplotlib", "plot", "bench --chart")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     scenes = ["n-body", "simple-gravity", "two-forces"]
     labels: list[str] = []
     for r in rows:

@@ -1,0 +1,49 @@
+/* The projection step of the render pipeline: every slot's screen record (camera.h)
+ * into particle_screen, which is all the rasterisers (render.cl, render_splat.cl) read.
+ * Dead slots get w = 0 here, so no rasteriser needs to know about lifetimes.
+ *
+ * LANES particles per work item (lanes.h), like the integrators: a memory-bound pass
+ * (one real4 read and one written per particle). A group that straddles the count goes
+ * lane by lane, reading nothing past it: the host may pass buffers of exactly count
+ * slots (an upload of host positions, a death buffer).
+ */
+#include "camera.h"
+
+#pragma OPENCL FP_CONTRACT OFF
+
+#if LANES > 1
+/* One slot of a straddling group, with the operations of the vector path. */
+inline real4 project_one(__global const real4 *particle_pos,
+                         __global const int *particle_death, uint i, int frame,
+                         camera_t c)
+{
+    const real4 p = particle_pos[i];
+    const real u = (p.x - c.s0) * c.s2 + c.s3;
+    const real v = -(p.y - c.s1) * c.s2 + c.s4;
+    const int finite = LANE_FINITE(p.x) && LANE_FINITE(p.y);
+    const real w = PARTICLE_ALIVE(particle_death, i, frame) ? (finite ? c.s5 : R(-1)) : R(0);
+    return (real4)(u, v, -p.z, w);
+}
+#endif
+
+__kernel void project(__global const real4 *particle_pos,
+                      __global const int *particle_death,
+                      const uint count,
+                      const int frame,
+                      const camera_t camera,
+                      __global real4 *particle_screen)
+{
+    const uint base = get_global_id(0) * LANES;
+    if (base >= count)
+        return;
+#if LANES > 1
+    if (count - base < LANES) {
+        for (uint i = base; i < count; ++i)
+            particle_screen[i] = project_one(particle_pos, particle_death, i, frame, camera);
+        return;
+    }
+#endif
+    const lane_uint idx = base + LANE_IOTA;
+    const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
+    pstore(particle_screen, base, camera_project(pload(particle_pos, base), camera, alive));
+}

@@ -1,0 +1,124 @@
+"""What a force kind declares: its keys, its role, its kernel and its NumPy reference.
+
+Everything else about forces is derived from these declarations (see
+:mod:`particles.forces`): the force part of the JSON Schema, the loader's per-kind
+checks, the parameter packing (:mod:`particles.params`), the defines that compile a
+kind in, the plan and the parametrised tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from particles.scene.model import Force
+
+Define = str | int | float | bool | None
+
+#: A point force's acceleration on each particle: f(pos, vel, force) -> (n, 3), float64,
+#: strength included, noise off.
+PointAccel = Callable[["np.ndarray", "np.ndarray", "Force"], "np.ndarray"]
+#: A pair force's acceleration: f(pos, vel, mass, force) -> (n, 3) over every pair.
+PairAccel = Callable[["np.ndarray", "np.ndarray", "np.ndarray", "Force"], "np.ndarray"]
+#: The potential energy of the particles under one force: f(pos, mass, force) -> float.
+PotentialEnergy = Callable[["np.ndarray", "np.ndarray", "Force"], float]
+
+POINT = "point"
+PAIR = "pair"
+
+
+def _same(value: Any) -> Any:
+    return value
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a force in a ``.psys`` file.
+
+    ``json`` is its name in the file, ``attr`` the attribute of
+    :class:`particles.scene.model.Force` that holds it, ``schema`` its JSON Schema
+    (with ``"default"``), ``default`` its Python value when absent, and
+    ``from_json``/``to_json`` convert between the two forms."""
+
+    json: str
+    attr: str
+    schema: Mapping[str, Any]
+    default: Any
+    from_json: Callable[[Any], Any] = float
+    to_json: Callable[[Any], Any] = _same
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class ForceKind:
+    """One kind of force (the ``kernel`` of a ``forces[i]`` entry).
+
+    - ``role``: :data:`POINT` (each particle feels it on its own: its ``.cl`` file
+      defines ``<name>_accel(p, v, f)``, summed by ``kernels/forces.h``) or :data:`PAIR`
+      (every pair of particles, summed by ``kernels/pairwise.cl`` beforehand).
+    - ``keys``: every key the kind takes; any other is an error at its JSON path.
+    - ``params``: the kind's own numbers, packed after the common header of every point
+      force (point, strength, noise; see :mod:`particles.params`), in the order of
+      ``param_names``, which its ``.cl`` file names ``<NAME>_<PARAM>``. Pair kinds pack
+      one record for all their forces of a scene (``params`` gets them all).
+    - ``defines``: structure (integer exponents, laws) as ``-D`` defines, from the
+      scene's forces of this kind; numbers never go here.
+    - ``check``: a problem among the scene's forces of this kind together, as
+      (index in the group, file key, problem, expected), or None.
+    - ``accel``, ``potential_energy``: the NumPy references (``potential_energy`` None
+      for a force with no potential).
+    """
+
+    name: str
+    summary: str
+    role: str
+    keys: tuple[Key, ...]
+    source: str
+    accel: Callable[..., Any]
+    params: Callable[..., Sequence[float]]
+    param_names: tuple[str, ...]
+    potential_energy: PotentialEnergy | None = None
+    needs_velocity: bool = False
+    defines: Callable[[Sequence[Force]], Mapping[str, Define]] = field(
+        default=lambda forces: {})
+    check: Callable[[Sequence[Force]], tuple[int, str, str, str] | None] = field(
+        default=lambda forces: None)
+    #: Whether the force's point is a place in the scene (framing looks at it).
+    has_place: bool = False
+
+    @property
+    def is_point(self) -> bool:
+        return self.role == POINT
+
+    @property
+    def macro(self) -> str:
+        """The kind's name in ``-D`` defines: ``GRAVITY``."""
+        return self.name.upper().replace("-", "_")
+
+    def key(self, json_name: str) -> Key | None:
+        return next((k for k in self.keys if k.json == json_name), None)
+
+    @property
+    def option_keys(self) -> tuple[Key, ...]:
+        """Keys held in ``Force.options`` (all but the fields every force has)."""
+        from particles.scene.model import FORCE_FIELDS
+
+        return tuple(k for k in self.keys if k.attr not in FORCE_FIELDS)
+
+    def schema(self) -> dict[str, Any]:
+        """The JSON Schema of a force of this kind (``kernel`` included)."""
+        properties: dict[str, Any] = {"kernel": {"type": "string", "const": self.name}}
+        for k in self.keys:
+            properties[k.json] = dict(k.schema)
+        return {
+            "type": "object",
+            "description": self.summary,
+            "additionalProperties": False,
+            "required": ["kernel"],
+            "properties": properties,
+            "x-force-kind": self.name,
+        }

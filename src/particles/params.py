@@ -1,0 +1,172 @@
+"""The scene's numbers on the device: one parameter buffer, and the step parameters.
+
+Structure is decided at build time, numbers at run time. ``-D`` defines say which
+force kinds a scene has, how many of each and where their numbers lie
+(:meth:`ParamLayout.defines`); every number a user could animate (strengths, masses,
+points, falloff ranges, softening, n-body and boids weights) lives in one buffer of
+reals, filled by :func:`pack` and uploaded into a persistent device buffer. A scene
+whose numbers do not change over time uploads it once, at the start (``plan`` lists
+that upload and 0 bytes per frame).
+
+Layout of the buffer:
+
+- point forces, grouped by kind in the order each kind first appears in the scene; a
+  force's record is the header every point force has (:data:`POINT_HEADER`: its point,
+  strength, noise; named ``F_X``... in kernels/forces.h) followed by its kind's own
+  numbers (``ForceKind.params``, named ``<KIND>_<NAME>`` in the kind's ``.cl`` file);
+- then one record per pair kind present, for all its forces together
+  (``<KIND>_PARAMS`` is its offset; kernels/pairwise.cl names the fields).
+
+The integrators' per-step numbers travel as one struct argument instead
+(:func:`step_params`, ``step_params`` in kernels/common.h).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from particles.runtime.defines import Define
+from particles.scene.model import System
+
+#: The fields every point force's record starts with, in order (kernels/forces.h).
+POINT_HEADER = ("X", "Y", "Z", "STRENGTH", "NOISE")
+
+
+@dataclass(frozen=True)
+class ForceGroup:
+    """The forces of one kind: where their numbers lie in the buffer."""
+
+    kind: str
+    forces: tuple[int, ...]  # indices into System.forces
+    offset: int
+    stride: int  # reals per force (point kinds); the record's size (pair kinds)
+
+
+@dataclass(frozen=True)
+class ParamLayout:
+    """Where every number of a scene lives in its parameter buffer (fixed for a run)."""
+
+    point_groups: tuple[ForceGroup, ...]
+    pair_groups: tuple[ForceGroup, ...]
+    size: int  # reals; at least 1, as OpenCL has no empty buffers
+
+    def point_defines(self, system: System) -> dict[str, Define]:
+        """Defines of kernels/forces.h: which point kinds, how many, where."""
+        from particles.forces import kind as force_kind
+
+        out: dict[str, Define] = {}
+        if not self.point_groups:
+            return out
+        out["POINT_FORCE_KINDS"] = len(self.point_groups)
+        for i, group in enumerate(self.point_groups):
+            out[f"PF_KIND_{i}"] = group.kind
+            out[f"PF_COUNT_{i}"] = len(group.forces)
+            out[f"PF_OFFSET_{i}"] = group.offset
+            out[f"PF_STRIDE_{i}"] = group.stride
+            out.update(force_kind(group.kind).defines(
+                [system.forces[j] for j in group.forces]))
+        forces = [system.forces[j] for g in self.point_groups for j in g.forces]
+        if any(f.noise > 0 for f in forces):
+            out["FORCE_NOISE"] = True
+        if any(force_kind(g.kind).needs_velocity for g in self.point_groups):
+            out["FORCES_NEED_VELOCITY"] = True
+        return out
+
+    def pair_defines(self, system: System) -> dict[str, Define]:
+        """Defines of kernels/pairwise.cl: ``HAS_<KIND>`` and ``<KIND>_PARAMS``."""
+        from particles.forces import kind as force_kind
+
+        out: dict[str, Define] = {}
+        for group in self.pair_groups:
+            kind = force_kind(group.kind)
+            out[f"HAS_{kind.macro}"] = True
+            out[f"{kind.macro}_PARAMS"] = group.offset
+            out.update(kind.defines([system.forces[j] for j in group.forces]))
+        return out
+
+
+def layout(system: System) -> ParamLayout:
+    """The buffer layout of ``system``'s forces (see the module docstring)."""
+    from particles.forces import kind as force_kind
+
+    order: list[str] = []
+    members: dict[str, list[int]] = {}
+    for i, force in enumerate(system.forces):
+        if force.kernel not in members:
+            order.append(force.kernel)
+            members[force.kernel] = []
+        members[force.kernel].append(i)
+    offset = 0
+    point: list[ForceGroup] = []
+    for name in order:
+        kind = force_kind(name)
+        if kind.is_point:
+            stride = len(POINT_HEADER) + len(kind.param_names)
+            point.append(ForceGroup(name, tuple(members[name]), offset, stride))
+            offset += stride * len(members[name])
+    pair: list[ForceGroup] = []
+    for name in order:
+        kind = force_kind(name)
+        if not kind.is_point:
+            pair.append(ForceGroup(name, tuple(members[name]), offset, len(kind.param_names)))
+            offset += len(kind.param_names)
+    return ParamLayout(tuple(point), tuple(pair), max(1, offset))
+
+
+def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = None
+         ) -> np.ndarray:
+    """Every number of ``system``'s forces at ``time`` (frames), float64, in buffer order.
+
+    Nothing in a scene changes over time yet, so ``time`` does not change the result;
+    the caller casts to the device's precision."""
+    from particles.forces import kind as force_kind
+
+    lay = param_layout or layout(system)
+    out = np.zeros(lay.size, dtype=np.float64)
+    for group in lay.point_groups:
+        kind = force_kind(group.kind)
+        for k, j in enumerate(group.forces):
+            force = system.forces[j]
+            at = group.offset + k * group.stride
+            values = [*force.position, force.strength, force.noise, *kind.params(force)]
+            if len(values) != group.stride:
+                raise ValueError(f"{kind.name}.params gave {len(values) - len(POINT_HEADER)} "
+                                 f"numbers; its param_names name {len(kind.param_names)}")
+            out[at:at + group.stride] = values
+    for group in lay.pair_groups:
+        kind = force_kind(group.kind)
+        values = list(kind.params([system.forces[j] for j in group.forces]))
+        if len(values) != group.stride:
+            raise ValueError(f"{kind.name}.params gave {len(values)} numbers; its "
+                             f"param_names name {group.stride}")
+        out[group.offset:group.offset + group.stride] = values
+    return out
+
+
+def varies_in_time(system: System) -> bool:
+    """Whether :func:`pack` can give different numbers at different times (no: nothing in
+    a scene is animated yet), i.e. whether the buffer is uploaded again every substep."""
+    return False
+
+
+def step_dtype(real: type) -> np.dtype:
+    """The host form of kernels/common.h's ``step_params`` struct for ``real``."""
+    return np.dtype([("dt", real), ("dt_prev", real), ("time", real),
+                     ("step_index", np.uint32), ("frame", np.int32),
+                     ("seed_lo", np.uint32), ("seed_hi", np.uint32)], align=True)
+
+
+def step_params(real: type, *, dt: float, dt_prev: float, time: float, step_index: int,
+                frame: int, seed: int) -> np.ndarray:
+    """One ``step_params`` value (a 0-d structured array, passed to kernels by value)."""
+    out = np.zeros((), step_dtype(real))
+    out["dt"] = dt
+    out["dt_prev"] = dt_prev
+    out["time"] = time
+    out["step_index"] = step_index & 0xFFFFFFFF
+    out["frame"] = frame
+    out["seed_lo"] = seed & 0xFFFFFFFF
+    out["seed_hi"] = (seed >> 32) & 0xFFFFFFFF
+    return out

@@ -1,0 +1,268 @@
+"""The exact rasteriser (``render.method: exact``): every pixel centre within a disc.
+
+The model (``cloudy`` adds ``exposure`` per particle within ``epsilon`` of a pixel
+centre, ``smooth`` adds ``exposure * (epsilon - d)``) is documented in
+``kernels/render.cl``; :mod:`particles.reference.render` evaluates it directly for the
+tests. It reads the projection step's screen records (:mod:`particles.render.pipeline`).
+
+Work per frame, all on the device except two small transfers:
+
+1. ``bin_particles`` counts, per tile (16 x 16 pixels; 32 x 32 for discs over 64
+   pixels in radius), the particles whose disc reaches the tile, and the live
+   particles with a non-finite position; the host reads these few thousand counts and
+   scans them into list offsets, which go back;
+2. ``bin_particles`` again fills the per-tile particle lists;
+3. ``gather`` (one work-group per tile) sums each pixel's hits over its tile's list
+   into a 64-bit fixed-point accumulator;
+4. ``finish`` converts the accumulator to float32 once; only that image comes back.
+
+The lists are bounded (64 MiB by default). When a frame's particles touch more tile
+slots than that, they are rendered in chunks of consecutive particles, each chunk
+adding into the same device accumulator; fixed-point addition being associative, a
+chunked frame is bit for bit the unchunked one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import pyopencl as cl
+
+from particles.errors import DeviceError
+from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.render.modes import MODES
+from particles.runtime.defines import Define
+from particles.runtime.launch import Launcher
+from particles.runtime.programs import Runtime
+from particles.runtime.traits import DeviceTraits
+from particles.scene.model import Render
+from particles.tuning import tuned_defines
+
+#: Default bound on the per-tile lists: 64 MiB (8M float32 (u, v) entries).
+DEFAULT_LIST_BUDGET_BYTES = 64 * 2**20
+
+#: The fixed-point unit of one full-weight contribution, per mode (FIXED_ONE in render.cl).
+FIXED_ONE = {name: mode.fixed_one for name, mode in MODES.items()}
+
+#: Tile edges tried from the largest; a tile is one gather work-group.
+TILE_SIZES = (32, 16, 8, 4, 2, 1)
+#: Pixels of a row per gather work item (the OpenCL vector widths).
+PIXEL_VECS = (1, 2, 4, 8, 16)
+#: Discs wider than this (pixels of radius) get 32-pixel tiles: there the binning (an
+#: atomic append per particle per tile touched) costs more than the rows a bigger tile
+#: makes gather skip (measured on PoCL).
+LARGE_DISC_PX = 64.0
+#: Channels of the image (1: grey).
+CHANNELS = 1
+
+_INDEX = np.dtype(np.uint32)
+
+
+def choose_layout(settings: Render, traits: DeviceTraits, tile: int | None = None,
+                  vec: int | None = None) -> tuple[int, int]:
+    """The tile edge and the pixels per gather work item on a device with ``traits``.
+
+    CPU devices get 16 pixels per work item (explicit SIMD vectors), others 1. Tiles are
+    32 pixels for discs over LARGE_DISC_PX in radius, else 16; smaller where the
+    device's work-groups are smaller than a tile."""
+    if vec is None:
+        vec = 16 if traits.is_cpu else 1
+    if vec not in PIXEL_VECS:
+        raise ValueError(f"pixel_vector must be one of {PIXEL_VECS}, got {vec!r}")
+    if tile is not None:
+        if tile not in TILE_SIZES:
+            raise ValueError(f"tile_size must be one of {TILE_SIZES}, got {tile!r}")
+        candidates: tuple[int, ...] = (tile,)
+    elif settings.epsilon / settings.pixel_size > LARGE_DISC_PX:
+        candidates = TILE_SIZES
+    else:
+        candidates = TILE_SIZES[1:]
+    for t in candidates:
+        v = min(vec, t)
+        if (t // v) * t <= traits.max_work_group:
+            return t, v
+    raise DeviceError(f"{traits.label} cannot run a render tile of {candidates[-1]} pixels")
+
+
+def program_defines(settings: Render, shared: Mapping[str, Define], tile: int, vec: int
+                    ) -> dict[str, Define]:
+    defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+    defines[MODES[settings.mode].define] = True
+    defines["TILE_SIZE"] = tile
+    defines["PIXEL_VEC"] = vec
+    if CHANNELS != 1:
+        defines["CHANNELS"] = CHANNELS
+    return defines
+
+
+def tile_grid(settings: Render, tile: int) -> tuple[int, int]:
+    w, h = settings.resolution
+    return -(-w // tile), -(-h // tile)
+
+
+class ExactRasteriser:
+    """The exact rasteriser over a screen buffer (see the module docstring).
+
+    ``list_budget_bytes`` bounds the tile lists (a chunked render is exact, only
+    slower); ``tile_size`` forces a tile edge and ``pixel_vector`` the pixels per
+    gather work item (else :func:`choose_layout`'s); neither changes the image."""
+
+    method = "exact"
+
+    def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
+                 shared: Mapping[str, Define], *,
+                 list_budget_bytes: int = DEFAULT_LIST_BUDGET_BYTES,
+                 tile_size: int | None = None, pixel_vector: int | None = None) -> None:
+        self.runtime = runtime
+        self.launcher = launcher
+        self.settings = settings
+        self.real = real
+        self.width, self.height = settings.resolution
+        self.pixels = self.width * self.height
+        self.shared = dict(shared)
+        self.tile_size, self.pixel_vector = self._checked_layout(tile_size, pixel_vector)
+        self.tiles_x, self.tiles_y = tile_grid(settings, self.tile_size)
+        self.tiles = self.tiles_x * self.tiles_y
+        # A list entry is a particle's screen (u, v).
+        self._entry_bytes = 2 * self.real.itemsize
+        # One particle touches at most every tile once, so a list of `tiles` entries
+        # always fits a chunk of one particle: the chunk loop always makes progress.
+        # Offsets are uint32, hence the last bound.
+        max_entries = runtime.device.max_mem_alloc_size // self._entry_bytes
+        budget_entries = list_budget_bytes // self._entry_bytes
+        self.list_capacity = max(min(budget_entries, max_entries, 2**32 - 1), self.tiles)
+        ctx, mf = runtime.context, cl.mem_flags
+        self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * 8 * CHANNELS)
+        self._image = cl.Buffer(ctx, mf.WRITE_ONLY, self.pixels * 4 * CHANNELS)
+        # tile_counts has one extra slot at the end: the non-finite counter.
+        self._counts = cl.Buffer(ctx, mf.READ_WRITE, (self.tiles + 1) * _INDEX.itemsize)
+        self._cursor = cl.Buffer(ctx, mf.READ_WRITE, self.tiles * _INDEX.itemsize)
+        self._offsets = cl.Buffer(ctx, mf.READ_ONLY, self.tiles * _INDEX.itemsize)
+        self._list: cl.Buffer | None = None
+        self._list_entries = 0
+        # Particles per chunk that last fitted the budget; carried between frames so a
+        # steady scene does not re-count an oversized first chunk every frame.
+        self._chunk_hint: int | None = None
+        self.chunks_last_frame = 0
+        self._kernels = {name: runtime.kernel("render.cl", self.defines, name)
+                         for name in ("bin_particles", "gather", "finish")}
+
+    @property
+    def defines(self) -> dict[str, Define]:
+        return program_defines(self.settings, self.shared, self.tile_size, self.pixel_vector)
+
+    def _checked_layout(self, tile: int | None, vec: int | None) -> tuple[int, int]:
+        """:func:`choose_layout`, then the built gather kernel's own limit (registers can
+        make it lower than the device's), trying smaller tiles if needed."""
+        t, v = choose_layout(self.settings, self.runtime.traits, tile, vec)
+        device = self.runtime.device
+        for t2 in (t, *(x for x in TILE_SIZES if x < t)) if tile is None else (t,):
+            v2 = min(v, t2)
+            kernel = self.runtime.kernel("render.cl",
+                                         program_defines(self.settings, self.shared, t2, v2),
+                                         "gather")
+            limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                               device)
+            if (t2 // v2) * t2 <= limit:
+                return t2, v2
+        raise DeviceError(f"{self.runtime.device_name} cannot run a render tile of {t} pixels")
+
+    @classmethod
+    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define]
+                  ) -> PlanPart:
+        tile, vec = choose_layout(settings, traits)
+        tiles_x, tiles_y = tile_grid(settings, tile)
+        tiles = tiles_x * tiles_y
+        w, h = settings.resolution
+        source = "render.cl"
+        defines = tuned_defines(traits, source, program_defines(settings, shared, tile, vec))
+        chunk = "per chunk of the particles (one unless the tile lists exceed 64 MiB)"
+        launches = (
+            Launch("bin_particles", source, WRITTEN, "slots in use (count, then fill, "
+                   f"{tile}x{tile}-pixel tiles)", times=2,
+                   condition=f"{chunk}; the fill only when a disc is in view"),
+            Launch("gather", source, WRITTEN, f"{tiles} tiles of {tile}x{tile} pixels",
+                   condition=f"{chunk}; only when a disc is in view"),
+            Launch("finish", source, WRITTEN, f"{w * h:,} pixels"),
+        )
+        transfers = (
+            Transfer(f"tile counts ({tiles + 1} x 4 B)", "device->host", (tiles + 1) * 4,
+                     WRITTEN, chunk),
+            Transfer(f"tile list offsets ({tiles} x 4 B)", "host->device", tiles * 4, WRITTEN,
+                     f"{chunk}; only when a disc is in view"),
+            Transfer(f"rendered image ({w}x{h}x{CHANNELS} float32)", "device->host",
+                     w * h * 4 * CHANNELS, WRITTEN),
+        )
+        return PlanPart((ProgramBuild(source, defines, "on the first written frame"),),
+                        launches, transfers)
+
+    def blank(self) -> np.ndarray:
+        shape = (self.height, self.width) if CHANNELS == 1 else (self.height, self.width,
+                                                                 CHANNELS)
+        return np.zeros(shape, np.float32)
+
+    def rasterise(self, screen: cl.Buffer, count: int) -> tuple[np.ndarray, int]:
+        """The image of ``count`` screen records, and the non-finite count."""
+        self.chunks_last_frame = 0
+        launcher = self.launcher
+        st = self.settings
+        real = self.real.type
+        radius_px = st.epsilon / st.pixel_size
+        t, v = self.tile_size, self.pixel_vector
+        launcher.fill(self._accum, np.int64(0), self.pixels * 8 * CHANNELS)
+        bin_kernel, gather = self._kernels["bin_particles"], self._kernels["gather"]
+        nonfinite = 0
+        counts = np.empty(self.tiles + 1, _INDEX)
+        offsets = np.empty(self.tiles, _INDEX)
+        start = 0
+        chunk = min(self._chunk_hint or count, count)
+        while start < count:
+            n = min(chunk, count - start)
+            bin_args = (screen, np.uint32(start), np.uint32(n), np.int32(self.width),
+                        np.int32(self.height), np.int32(self.tiles_x), np.int32(self.tiles))
+            launcher.fill(self._counts, np.uint32(0), (self.tiles + 1) * _INDEX.itemsize)
+            launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(0),
+                            self._counts, None, None, None)
+            launcher.download(counts, self._counts)
+            total = int(counts[: self.tiles].sum(dtype=np.int64))
+            if total > self.list_capacity and n > 1:
+                # Too many entries for the budget: retry fewer particles, aiming at 90 %
+                # of the budget (the particles of a chunk need not be spread evenly).
+                chunk = max(1, min(n - 1, int(n * 0.9 * self.list_capacity / total)))
+                continue
+            nonfinite += int(counts[self.tiles])
+            self.chunks_last_frame += 1
+            if total > 0:
+                np.cumsum(counts[: self.tiles - 1], out=offsets[1:])
+                offsets[0] = 0
+                launcher.upload(self._offsets, offsets, blocking=True)
+                tile_list = self._ensure_list(total)
+                launcher.fill(self._cursor, np.uint32(0), self.tiles * _INDEX.itemsize)
+                launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(1),
+                                self._counts, self._cursor, self._offsets, tile_list)
+                launcher.launch_shaped(
+                    "gather", gather, (self.tiles_x * (t // v), self.tiles_y * t), (t // v, t),
+                    self._counts, self._cursor, self._offsets, tile_list,
+                    real(radius_px), real(1.0 / radius_px), np.int32(self.width),
+                    np.int32(self.height), np.int32(self.tiles_x), self._accum)
+            start += n
+            # Grow the chunk again when this one used under half the budget.
+            if total * 2 < self.list_capacity and n == chunk:
+                chunk = min(2 * chunk, count)
+        self._chunk_hint = chunk if chunk < count else None
+        mode = MODES[st.mode]
+        scale = st.exposure * mode.peak(st.epsilon) / mode.fixed_one
+        launcher.launch("finish", self._kernels["finish"], self.pixels, self._accum,
+                        real(scale), np.uint32(self.pixels), self._image)
+        image = self.blank()
+        launcher.download(image, self._image)
+        return image, nonfinite
+
+    def _ensure_list(self, entries: int) -> cl.Buffer:
+        """The tile-list buffer with room for ``entries``, grown geometrically."""
+        if self._list is None or entries > self._list_entries:
+            self._list_entries = min(max(entries, 2 * self._list_entries), self.list_capacity)
+            self._list = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                   self._list_entries * self._entry_bytes)
+        return self._list

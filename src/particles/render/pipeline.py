@@ -1,0 +1,239 @@
+"""The render pipeline: a camera, one projection step, then a rasteriser.
+
+:class:`Renderer` projects the particles on the device (``kernels/project.cl``: per slot
+its screen position, depth and disc radius in pixels, or a mark for a slot with
+nothing to draw) into a screen buffer, and hands that buffer to the rasteriser
+:func:`choose_method` picks for the settings: :class:`~particles.render.exact.
+ExactRasteriser` or :class:`~particles.render.splat.SplatRasteriser`. The rasterisers
+read only the screen buffer, so a new camera changes neither; each supplies its own
+entries of the frame plan (:func:`render_plan`), and the renderer runs exactly those.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl as cl
+
+from particles.errors import SceneError
+from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild
+from particles.render.exact import ExactRasteriser
+from particles.render.splat import SplatRasteriser, choose_splat
+from particles.runtime.defines import Define
+from particles.runtime.launch import Launcher
+from particles.runtime.programs import Runtime, round_up
+from particles.runtime.traits import DeviceTraits
+from particles.scene.model import Render
+from particles.tuning import tuned_defines
+
+#: Slots of the screen buffer come in multiples of this (every LANES divides it).
+SCREEN_GRANULE = 64
+
+RASTERISERS = {"exact": ExactRasteriser, "splat": SplatRasteriser}
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """One rendered frame.
+
+    ``image`` is the float32 luminance, shape ``(height, width)`` (``(height, width,
+    channels)`` for colour), row 0 at the top, before any clipping; ``nonfinite`` counts
+    the live particles whose position was not finite (they are skipped, never drawn).
+    """
+
+    image: np.ndarray
+    nonfinite: int
+
+
+@dataclass(frozen=True)
+class RenderPlan:
+    part: PlanPart
+    method: str
+    reason: str
+
+
+def choose_method(settings: Render) -> tuple[str, str]:
+    """The rasteriser for ``settings`` (``exact`` or ``splat``) and why (device-independent)."""
+    return choose_splat(settings)
+
+
+def projection_defines(settings: Render, shared: Mapping[str, Define]) -> dict[str, Define]:
+    """project.cl's defines: the scene's shared ones and the camera's projection."""
+    return dict(shared) | settings.camera.defines()
+
+
+def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Define]
+                ) -> RenderPlan:
+    """What writing a frame compiles, launches and copies, on a device with ``traits``."""
+    method, reason = choose_method(settings)
+    when = "on the first written frame"
+    project = ProgramBuild("project.cl", tuned_defines(traits, "project.cl",
+                                                       projection_defines(settings, shared)),
+                           when)
+    launch = Launch("project", "project.cl", WRITTEN,
+                    "slots in use (screen position, depth and disc radius of each)")
+    part = RASTERISERS[method].plan_part(settings, traits, shared)
+    return RenderPlan(PlanPart((project, *part.programs), (launch, *part.launches),
+                               part.transfers), method, reason)
+
+
+def _check_representable(settings: Render, real: np.dtype) -> None:
+    """Every quantity the kernels get must survive the cast to ``real`` (float32 unless
+    PRECISION_DOUBLE): a 1e-40 epsilon would become 0 there."""
+    s = settings.pixel_size
+    for name, value in (("epsilon", settings.epsilon), ("1 / epsilon", 1.0 / settings.epsilon),
+                        ("pixel size", s), ("1 / pixel size", 1.0 / s),
+                        ("disc radius in pixels", settings.epsilon / s)):
+        with np.errstate(over="ignore"):
+            as_real = real.type(value)
+        if not (math.isfinite(value) and np.isfinite(as_real) and as_real > 0):
+            raise SceneError(
+                f"render {name} {value!r} is out of range for {real.name} kernels",
+                json_path="render", value=value,
+                expected=f"a value representable in {real.name}",
+            )
+
+
+class Renderer:
+    """Renders device-resident particle positions with one scene's :class:`Render`.
+
+    ``defines`` are the simulation's shared program defines (``PRECISION_DOUBLE``,
+    ``HAS_LIFETIME``); ``launcher`` counts launches and bytes (the simulation's, so that
+    its counts include the frames it renders). ``list_budget_bytes``, ``tile_size`` and
+    ``pixel_vector`` tune the exact rasteriser (:class:`ExactRasteriser`); none changes
+    the image, bit for bit. ``method`` is ``exact`` or ``splat`` (the settings' method,
+    or what ``auto`` chose) and ``method_reason`` says why.
+    """
+
+    def __init__(self, runtime: Runtime, settings: Render,
+                 defines: Mapping[str, Define] | None = None, *,
+                 launcher: Launcher | None = None, **tuning) -> None:
+        self.runtime = runtime
+        self.settings = settings
+        self.defines: dict[str, Define] = {k: v for k, v in (defines or {}).items()
+                                           if v is not False}
+        self.real = np.dtype(np.float64 if "PRECISION_DOUBLE" in self.defines else np.float32)
+        _check_representable(settings, self.real)
+        self.launcher = launcher or Launcher(runtime)
+        self.width, self.height = settings.resolution
+        self.camera = settings.camera
+        self.method, self.method_reason = choose_method(settings)
+        shared = {k: v for k, v in self.defines.items() if k in ("PRECISION_DOUBLE",
+                                                                "HAS_LIFETIME")}
+        self.rasteriser = RASTERISERS[self.method](runtime, self.launcher, settings,
+                                                   self.real, shared, **tuning)
+        self._camera_values = self.camera.kernel_values(settings.resolution,
+                                                        settings.epsilon).astype(self.real)
+        self._screen: cl.Buffer | None = None
+        self._screen_slots = 0
+        self._upload: cl.Buffer | None = None
+        self._upload_slots = 0
+        self._project_kernels: dict[bool, cl.Kernel] = {}
+
+    # -- the projection step ------------------------------------------------------------
+
+    def _project_kernel(self, lifetime: bool) -> cl.Kernel:
+        if lifetime not in self._project_kernels:
+            shared = {"PRECISION_DOUBLE": True} if self.real == np.float64 else {}
+            if lifetime:
+                shared["HAS_LIFETIME"] = True
+            defines = self.runtime.tuned("project.cl", projection_defines(self.settings, shared))
+            self._project_lanes = int(defines.get("LANES", 1))
+            self._project_kernels[lifetime] = self.runtime.kernel("project.cl", defines,
+                                                                  "project")
+        return self._project_kernels[lifetime]
+
+    def _screen_buffer(self, count: int) -> cl.Buffer:
+        """Room for ``count`` screen records, whole lane groups, grown geometrically."""
+        slots = round_up(count, SCREEN_GRANULE)
+        if self._screen is None or slots > self._screen_slots:
+            self._screen_slots = max(slots, 2 * self._screen_slots)
+            self._screen = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                     self._screen_slots * 4 * self.real.itemsize)
+        return self._screen
+
+    def project(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
+                lifetime: bool) -> cl.Buffer:
+        """Run the projection step over ``count`` slots of ``pos``; the screen buffer."""
+        kernel = self._project_kernel(lifetime)
+        screen = self._screen_buffer(count)
+        items = -(-count // self._project_lanes)
+        self.launcher.launch("project", kernel, items, pos, death, np.uint32(count),
+                             np.int32(frame), self._camera_values, screen)
+        return screen
+
+    # -- rendering ----------------------------------------------------------------------
+
+    @property
+    def _has_lifetime(self) -> bool:
+        return "HAS_LIFETIME" in self.defines
+
+    def render(self, particle_pos: cl.Buffer, count: int,
+               particle_death: cl.Buffer | None = None, frame: int = 0) -> RenderResult:
+        """Render ``count`` slots of ``particle_pos`` (device ``real4``) to an image.
+
+        With ``HAS_LIFETIME``
+        among the defines, ``particle_death`` (device int32) is required and a slot is
+        drawn iff ``death < 0 or frame < death``."""
+        if count >= 2**32:
+            raise ValueError(f"at most 2**32 - 1 particle slots can be rendered, got {count}")
+        if count > 0:
+            if particle_pos.size < count * 4 * self.real.itemsize:
+                raise ValueError(f"particle_pos holds {particle_pos.size} bytes, fewer than "
+                                 f"{count} {self.real.name} real4 slots")
+            if self._has_lifetime:
+                if particle_death is None:
+                    raise ValueError(
+                        "HAS_LIFETIME is defined: render() needs the particle_death buffer")
+                if particle_death.size < count * 4:
+                    raise ValueError(f"particle_death holds {particle_death.size} bytes, "
+                                     f"fewer than {count} int32 slots")
+        return self._render(particle_pos, count, particle_death, frame, self._has_lifetime)
+
+    def _render(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
+                lifetime: bool) -> RenderResult:
+        if count <= 0:
+            return RenderResult(self.rasteriser.blank(), 0)
+        screen = self.project(pos, count, death if lifetime else None, frame, lifetime)
+        image, nonfinite = self.rasteriser.rasterise(screen, count)
+        return RenderResult(image, nonfinite)
+
+    def _upload_buffer(self, count: int) -> cl.Buffer:
+        slots = round_up(count, SCREEN_GRANULE)
+        if self._upload is None or slots > self._upload_slots:
+            self._upload_slots = max(slots, 2 * self._upload_slots)
+            self._upload = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                     self._upload_slots * 4 * self.real.itemsize)
+        return self._upload
+
+    def render_positions(self, positions: np.ndarray) -> np.ndarray:
+        """Upload host positions ``(n, 3)`` (or ``(n, 2)``; z is 0) and render them.
+
+        Every row is drawn (no lifetimes); returns the float32 image."""
+        return self.render_positions_result(positions).image
+
+    def render_positions_result(self, positions: np.ndarray) -> RenderResult:
+        """:meth:`render_positions` with the non-finite count."""
+        pts = np.asarray(positions)
+        if pts.ndim != 2 or pts.shape[1] not in (2, 3, 4):
+            raise ValueError(f"positions must have shape (n, 3), got {pts.shape}")
+        n = pts.shape[0]
+        if n == 0:
+            return RenderResult(self.rasteriser.blank(), 0)
+        packed = np.zeros((round_up(n, SCREEN_GRANULE), 4), self.real)
+        packed[:n, : min(pts.shape[1], 3)] = pts[:, :3]
+        buf = self._upload_buffer(n)
+        cl.enqueue_copy(self.runtime.queue, buf, packed, is_blocking=True)
+        return self._render(buf, n, None, 0, lifetime=False)
+
+    # -- what the tests and the plan read -------------------------------------------------
+
+    def __getattr__(self, name: str):
+        # The rasteriser's layout (tile_size, pixel_vector, chunks_last_frame, k ...).
+        rasteriser = self.__dict__.get("rasteriser")
+        if rasteriser is None:
+            raise AttributeError(name)
+        return getattr(rasteriser, name)

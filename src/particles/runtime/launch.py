@@ -1,0 +1,69 @@
+"""Launching kernels and moving bytes, counted, with one work-group size.
+
+Every 1-D kernel is launched with the runtime's fixed work-group size over a global size
+rounded up to a multiple of it (the kernels guard ``gid >= count``). Letting the driver
+choose the local size makes PoCL build a new work-group function for each new count:
+a run whose particle count grows would compile a variant nearly every frame. With one
+size a run builds a bounded number of variants whatever its counts
+(tests/test_first_run.py counts them).
+
+A :class:`Launcher` belongs to one simulation (its renderers use it too): it counts the
+launches of each kernel and the bytes crossing to and from the device, which is how the
+tests check that a run does exactly what its plan says.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pyopencl as cl
+
+from particles.runtime.programs import Runtime, round_up
+
+
+class Launcher:
+    """Counted launches, uploads and downloads on one runtime's queue."""
+
+    def __init__(self, runtime: Runtime) -> None:
+        self.runtime = runtime
+        self.queue = runtime.queue
+        self.work_group = runtime.work_group_size
+        #: Launches of each kernel so far, by name.
+        self.counts: Counter[str] = Counter()
+        self.bytes_up = 0
+        self.bytes_down = 0
+
+    def launch(self, name: str, kernel: cl.Kernel, items: int, *args) -> None:
+        """``items`` work items of ``kernel`` (none at all for 0: OpenCL has no empty
+        ranges), in work-groups of the fixed size."""
+        if items <= 0:
+            return
+        wg = self.work_group
+        kernel(self.queue, (round_up(items, wg),), (wg,), *args)
+        self.counts[name] += 1
+
+    def launch_shaped(self, name: str, kernel: cl.Kernel, global_size: tuple[int, ...],
+                      local_size: tuple[int, ...], *args) -> None:
+        """A launch whose shape the kernel itself fixes (a tile per work-group, one work
+        item per grid copy); its local size never follows a count either."""
+        kernel(self.queue, global_size, local_size, *args)
+        self.counts[name] += 1
+
+    def upload(self, buffer: cl.Buffer, host: np.ndarray, *, offset: int = 0,
+               blocking: bool = False) -> int:
+        """Copy ``host`` into ``buffer`` from byte ``offset``; returns the bytes sent."""
+        data = np.ascontiguousarray(host)
+        cl.enqueue_copy(self.queue, buffer, data, dst_offset=offset, is_blocking=blocking)
+        self.bytes_up += data.nbytes
+        return data.nbytes
+
+    def download(self, host: np.ndarray, buffer: cl.Buffer, *, blocking: bool = True) -> None:
+        """Copy the start of ``buffer`` into ``host``."""
+        cl.enqueue_copy(self.queue, host, buffer, is_blocking=blocking)
+        self.bytes_down += host.nbytes
+
+    def fill(self, buffer: cl.Buffer, pattern: np.generic, nbytes: int) -> None:
+        """Set ``nbytes`` of ``buffer`` to ``pattern`` on the device (nothing crosses)."""
+        if nbytes > 0:
+            cl.enqueue_fill_buffer(self.queue, buffer, pattern, 0, nbytes)

@@ -1,0 +1,57 @@
+"""What the engine's choices depend on about a device, read once.
+
+The frame plan (what is compiled, launched and copied) and the per-device layout
+choices (:mod:`particles.tuning`, the render tile, the splat's grid copies) are
+functions of these traits, so that ``particles-sim plan --device D`` says exactly what a
+run on D does. :data:`GENERIC_CPU` stands in where no OpenCL device can be opened.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class DeviceTraits:
+    name: str
+    platform: str
+    is_cpu: bool
+    is_pocl: bool
+    is_nvidia: bool
+    fp64: bool
+    int64_atomics: bool
+    compute_units: int
+    max_alloc_bytes: int
+    max_work_group: int
+
+    @classmethod
+    def of(cls, device) -> DeviceTraits:
+        """The traits of a ``pyopencl.Device`` (or traits, returned as they are)."""
+        if isinstance(device, DeviceTraits):
+            return device
+        import pyopencl as cl
+
+        platform = device.platform.name.strip()
+        return cls(
+            name=device.name.strip(),
+            platform=platform,
+            is_cpu=bool(device.type & cl.device_type.CPU),
+            is_pocl="portable computing language" in platform.lower(),
+            is_nvidia="nvidia" in (platform + " " + device.vendor).lower(),
+            fp64=bool(device.double_fp_config),
+            int64_atomics="cl_khr_int64_base_atomics" in device.extensions,
+            compute_units=int(device.max_compute_units),
+            max_alloc_bytes=int(device.max_mem_alloc_size),
+            max_work_group=int(device.max_work_group_size),
+        )
+
+    @property
+    def label(self) -> str:
+        return f"{self.name} ({self.platform})"
+
+
+#: A two-core PoCL CPU device, for plans made where no OpenCL device can be opened.
+GENERIC_CPU = DeviceTraits(name="generic CPU", platform="Portable Computing Language",
+                           is_cpu=True, is_pocl=True, is_nvidia=False, fp64=True,
+                           int64_atomics=True, compute_units=2, max_alloc_bytes=2**32,
+                           max_work_group=4096)

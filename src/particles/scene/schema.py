@@ -1,0 +1,154 @@
+"""The JSON Schema of ``.psys`` files: the packaged file plus what the registries declare.
+
+``psys.schema.json`` holds everything that is not a list of kinds. The lists come from
+their registries (``"x-enum-from"`` names one of :data:`ENUM_SOURCES`), and the
+``force`` definition is generated from :mod:`particles.forces`: one ``force-<kind>``
+definition per kind with exactly that kind's keys, chosen by ``kernel``. So a new force
+kind, integrator or render mode changes the schema without touching this file.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+from collections.abc import Callable
+from importlib import resources
+from typing import Any
+
+import jsonschema
+
+
+def _force_kernels() -> tuple[str, ...]:
+    from particles.forces import kinds
+
+    return tuple(kinds())
+
+
+def _integrators() -> tuple[str, ...]:
+    from particles.integrators import INTEGRATORS
+
+    return tuple(INTEGRATORS)
+
+
+def _render_modes() -> tuple[str, ...]:
+    from particles.render.modes import MODES
+
+    return tuple(MODES)
+
+
+def _model(name: str) -> Callable[[], tuple[str, ...]]:
+    def get() -> tuple[str, ...]:
+        from particles.scene import model
+
+        return tuple(getattr(model, name))
+
+    return get
+
+
+#: Where each ``x-enum-from`` list comes from.
+ENUM_SOURCES: dict[str, Callable[[], tuple[str, ...]]] = {
+    "FORCE_KERNELS": _force_kernels,
+    "INTEGRATORS": _integrators,
+    "RENDER_MODES": _render_modes,
+    "PRECISIONS": _model("PRECISIONS"),
+    "SOFTENING_LAWS": _model("SOFTENING_LAWS"),
+    "RENDER_METHODS": _model("RENDER_METHODS"),
+}
+
+
+def _inject(node: Any) -> None:
+    """Turn every ``"x-enum-from": "NAME"`` into ``"enum": [...]`` from its registry."""
+    if isinstance(node, dict):
+        name = node.get("x-enum-from")
+        if name is not None:
+            node["enum"] = list(ENUM_SOURCES[name]())
+        for child in node.values():
+            _inject(child)
+    elif isinstance(node, list):
+        for child in node:
+            _inject(child)
+
+
+def _all_force_keys() -> list[str]:
+    from particles.forces import kinds
+
+    keys = ["kernel"]
+    for kind in kinds().values():
+        keys += [k.json for k in kind.keys if k.json not in keys]
+    return keys
+
+
+def _force_definitions() -> dict[str, Any]:
+    from particles.forces import kinds
+
+    defs: dict[str, Any] = {
+        "force": {
+            "type": "object",
+            "x-expected": "a force object",
+            "required": ["kernel"],
+            "properties": {"kernel": {"type": "string", "x-enum-from": "FORCE_KERNELS"}},
+            "allOf": [
+                {"if": {"required": ["kernel"], "properties": {"kernel": {"const": name}}},
+                 "then": {"$ref": f"#/$defs/force-{name}"}}
+                for name in kinds()
+            ] + [
+                # Without a kernel, a key no kind takes is still reported (it may be the
+                # misspelt kernel: "kernal").
+                {"if": {"not": {"required": ["kernel"]}},
+                 "then": {"properties": {key: True for key in _all_force_keys()},
+                          "additionalProperties": False}}
+            ],
+        }
+    }
+    for name, kind in kinds().items():
+        defs[f"force-{name}"] = kind.schema()
+    return defs
+
+
+@functools.cache
+def _static_root() -> dict[str, Any]:
+    """The packaged file with its lists filled in: every definition but the forces'.
+
+    Kept apart so that checking a falloff or an emitter never needs the force registry
+    (whose modules build such objects when they are imported)."""
+    text = (resources.files("particles.scene") / "psys.schema.json").read_text(encoding="utf-8")
+    loaded: dict[str, Any] = json.loads(text)
+    _inject(loaded)
+    return loaded
+
+
+@functools.cache
+def schema_root() -> dict[str, Any]:
+    """The whole schema (cached; never modify it: :func:`schema` returns copies)."""
+    root = copy.deepcopy(_static_root())
+    forces = _force_definitions()
+    _inject(forces)
+    root["$defs"].update(forces)
+    return root
+
+
+@functools.cache
+def validator() -> jsonschema.protocols.Validator:
+    return jsonschema.Draft202012Validator(schema_root())
+
+
+@functools.cache
+def definition_validator(name: str) -> jsonschema.protocols.Validator:
+    """A validator of ``$defs/<name>`` alone (one scene object)."""
+    root = schema_root() if name == "force" or name.startswith("force-") else _static_root()
+    return jsonschema.Draft202012Validator(
+        {"$schema": root["$schema"], "$defs": root["$defs"], "$ref": f"#/$defs/{name}"})
+
+
+def schema() -> dict[str, Any]:
+    """The JSON Schema of ``.psys`` files, with every registry's list filled in."""
+    return copy.deepcopy(schema_root())
+
+
+def clear_caches() -> None:
+    """Rebuild the schema on next use (after a registry changed)."""
+    _static_root.cache_clear()
+    schema_root.cache_clear()
+    validator.cache_clear()
+    definition_validator.cache_clear()
