@@ -40,7 +40,8 @@ def test_table_has_every_scene_and_column(quick_run, capsys):
     rows, machine = bench.read_csv(quick_run / "bench.csv")
     lines = bench.table_rows(rows)
     scenes = [line[0] for line in lines]
-    for scene in ("n-body", "simple-gravity", bench.GROWN, "two-forces", bench.RENDER):
+    for scene in ("n-body", "simple-gravity", bench.GROWN, bench.FIRST_RUN, "two-forces",
+                  bench.RENDER):
         assert scene in scenes, scene
     assert all(len(line) == len(bench.TABLE_COLUMNS) for line in lines)
     assert {"cpu", "os", "pyopencl", "devices"} <= set(machine)
@@ -73,20 +74,15 @@ def test_report_chart_and_redraw_from_csv(quick_run, tmp_path, capsys):
     md = (quick_run / "bench.md").read_text()
     assert "<!-- bench:results begin -->" in md and "| scene | device |" in md
     chart = quick_run / "figure7.png"
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        assert not chart.exists()
-    else:
-        assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert chart.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the test extra has matplotlib
     # Redrawing from the CSV measures nothing and keeps the hand-written part of a report.
     report = tmp_path / "report.md"
-    report.write_text("# Notes\n\nkept\n\n<!-- bench:results begin -->\nold\n"
+    report.write_text("# Notes\n\nkept\n\n<!-- bench:results begin -->\nSTALE-RESULTS\n"
                       "<!-- bench:results end -->\n\ntail kept\n")
     assert cli_main(["bench", "--from-csv", str(quick_run / "bench.csv"),
                      "--out-md", str(report)]) == 0
     text = report.read_text()
-    assert "kept" in text and "tail kept" in text and "old" not in text
+    assert "kept" in text and "tail kept" in text and "STALE-RESULTS" not in text
     assert re.search(r"\| n-body \| .* \| 1,024 \|", text)
     assert "| n-body |" in capsys.readouterr().out
 
@@ -122,3 +118,17 @@ def test_c_reference_obeys_the_papers_law(tmp_path):
     assert (pos[0] == pos[1]).all() and np.isfinite(got).all()
     want = ref.nbody_accel(pos, mass)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-4 * np.abs(want).max())
+
+
+def test_a_chart_without_matplotlib_is_refused_before_measuring(monkeypatch, capsys):
+    """The plot extra is optional: without it, --chart is a one-line error naming the
+    extra (exit 2), before anything is measured."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    monkeypatch.setattr(bench, "measure", lambda *a: pytest.fail("measured before refusing"))
+    assert cli_main(["bench", "--quick", "--chart", "never.png"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'pip install "particles[plot]"' in err

@@ -130,12 +130,14 @@ def test_plan_command_reports_kernels_and_bytes():
 def test_devices_lists_the_default():
     result = cli("devices")
     assert result.returncode == 0, result.stderr
-    assert "*" in result.stdout
+    marked = [line for line in result.stdout.splitlines() if line.startswith("* ")]
+    assert len(marked) == 1, result.stdout  # exactly one device line carries the mark
 
 
 def test_scene_too_big_for_the_device_is_refused_before_allocating(tmp_path):
     scene = tmp_path / "huge.psys"
-    scene.write_text('{"initialParticles": {"count": 4000000000}}')
+    # A million million: the check must come before the emitter manager's host arrays.
+    scene.write_text('{"initialParticles": {"count": 1000000000000}}')
     result = cli("run", str(scene), "--frames", "1", "-o", str(tmp_path / "out"))
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "huge.psys: initialParticles.count" in result.stderr
@@ -154,3 +156,85 @@ def test_energy_log_is_csv(tmp_path):
     totals = np.array([float(r[4]) for r in rows[1:]])
     assert np.isfinite(totals).all()
     assert np.abs(totals / totals[0] - 1).max() < 1e-3  # Verlet, small steps: near-constant
+
+
+def test_version():
+    from particles import __version__
+
+    result = cli("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"particles-sim {__version__}"
+
+
+def test_plan_into_a_closed_pipe_ends_quietly():
+    """``particles-sim plan X | head -1``: no BrokenPipeError traceback."""
+    result = subprocess.run(
+        f"{sys.executable} -m particles plan {SYSTEMS / 'n-body.psys'} | head -1",
+        shell=True, capture_output=True, text=True, timeout=120)
+    assert result.stdout.startswith("scene:")
+    assert result.stderr == "", result.stderr
+
+
+def test_progress_bar_only_on_a_terminal(tmp_path):
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    scene = str(SYSTEMS / "figure-2.psys")
+    piped = cli("run", scene, "--frames", "3", "--no-output")
+    assert piped.returncode == 0 and piped.stderr == "", piped.stderr
+    main, tty = pty.openpty()
+    # A terminal of 80 columns (a fresh pty has none, and a bar of no width is not drawn).
+    fcntl.ioctl(tty, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    proc = subprocess.Popen([sys.executable, "-m", "particles", "run", scene, "--frames", "3",
+                             "--no-output"], stdout=subprocess.PIPE, stderr=tty)
+    os.close(tty)
+    shown = b""
+    try:
+        while True:
+            try:
+                chunk = os.read(main, 4096)
+            except OSError:  # the terminal's other end closed: all is read
+                break
+            if not chunk:
+                break
+            shown += chunk
+    finally:
+        os.close(main)
+        proc.wait(timeout=300)
+    assert proc.returncode == 0
+    assert b"frame" in shown, shown
+
+
+def test_overwrite_leaves_exactly_this_runs_frames(tmp_path):
+    out = tmp_path / "out"
+    scene = str(SYSTEMS / "figure-2.psys")
+    assert cli("run", scene, "--frames", "12", "-o", str(out), "-q").returncode == 0
+    (out / "notes.txt").write_text("mine")
+    result = cli("run", scene, "--frames", "5", "-o", str(out), "-q", "--overwrite")
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in out.iterdir()) == [
+        *(f"frame_{i:04d}.png" for i in range(1, 6)), "notes.txt"]
+
+
+def test_energy_log_of_a_scene_without_potential_creates_nothing(tmp_path):
+    log = tmp_path / "logs" / "energy.csv"
+    (tmp_path / "logs").mkdir()
+    out = tmp_path / "frames"
+    result = cli("run", str(SYSTEMS / "sample.psys"), "--frames", "2", "-o", str(out),
+                 "--energy-log", str(log))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "boids" in result.stderr and "potential" in result.stderr
+    assert not log.exists() and not out.exists()
+
+
+def test_energy_log_never_replaces_a_file_without_overwrite(tmp_path):
+    log = tmp_path / "energy.csv"
+    log.write_text("precious")
+    args = ("run", str(SYSTEMS / "orbits.psys"), "--frames", "2", "--no-output", "-q",
+            "--energy-log", str(log))
+    result = cli(*args)
+    assert result.returncode == 2 and "--overwrite" in result.stderr
+    assert log.read_text() == "precious"
+    assert cli(*args, "--overwrite").returncode == 0
+    assert log.read_text().startswith("frame,time")

@@ -7,13 +7,15 @@ relative per operation, a step is a few dozen operations, and pos ~ 1 here).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from particles.forces import PAIR, POINT, kinds
 from particles.reference import physics as ref
 from particles.scene.model import (
     ExplicitParticle,
-    Falloff,
     Force,
     InitialParticles,
     Integration,
@@ -76,33 +78,40 @@ def check_step(runtime, system, pos, vel, mass, seed):
 
 PRECISIONS = ["float32", "float64"]
 
-POINT_FORCES = {
-    "gravity": lambda rng: Force("gravity", strength=rng.uniform(0.5, 2), mass=3e10,
-                                 position=tuple(rng.uniform(-1, 1, 3))),
-    "gravity-plummer": lambda rng: Force("gravity", mass=1e10,
-                                         position=tuple(rng.uniform(-1, 1, 3)),
-                                         softening=Softening("plummer", 0.3)),
-    "gravity-newton": lambda rng: Force("gravity", mass=1e9,
-                                        position=tuple(rng.uniform(-1, 1, 3)),
-                                        softening=Softening("plummer", 0.0)),
-    "normal-int-falloff": lambda rng: Force("normal", strength=rng.uniform(0.5, 2),
-                                            falloff=Falloff(2.0, 0.1, 1.5),
-                                            position=tuple(rng.uniform(-1, 1, 3))),
-    "normal-real-falloff": lambda rng: Force("normal", strength=1.0,
-                                             falloff=Falloff(1.5, 0.0, 10000.0),
-                                             position=tuple(rng.uniform(-1, 1, 3))),
-    "wind": lambda rng: Force("wind", strength=0.5, falloff=Falloff(1.0, 0.0, 2.5),
-                              position=tuple(rng.uniform(-1, 1, 3))),
-}
+def variants(role: str) -> list[str]:
+    """``kind-variant`` for every sample every registered kind of ``role`` declares (the
+    registry is the list: a new kind is tested here without being named)."""
+    return [f"{kind.name}-{name}" for kind in kinds().values() if kind.role == role
+            for name in kind.samples(np.random.default_rng(0))]
+
+
+def sample(variant: str, rng: np.random.Generator) -> Force:
+    kind, name = variant.split("-", 1)
+    return kinds()[kind].samples(rng)[name]
+
+
+POINT_VARIANTS = variants(POINT)
+PAIR_VARIANTS = variants(PAIR)
 
 
 @pytest.mark.parametrize("precision", PRECISIONS)
-@pytest.mark.parametrize("kind", sorted(POINT_FORCES))
-def test_point_force_step_matches_numpy(runtime, seed, kind, precision):
+@pytest.mark.parametrize("variant", POINT_VARIANTS)
+def test_point_force_step_matches_numpy(runtime, seed, variant, precision):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, 257)
-    forces = [POINT_FORCES[kind](rng), POINT_FORCES[kind](rng)]
+    forces = [sample(variant, rng), sample(variant, rng)]
     check_step(runtime, scene(pos, vel, mass, forces, precision), pos, vel, mass, seed)
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("variant", PAIR_VARIANTS)
+def test_pair_force_step_matches_numpy(runtime, seed, variant, precision):
+    rng = np.random.default_rng(seed)
+    pos, vel, mass = random_particles(rng, 200, spread=0.3)
+    force = sample(variant, rng)
+    if force.kernel == "nbody":
+        mass = mass * 20
+    check_step(runtime, scene(pos, vel, mass, [force], precision), pos, vel, mass, seed)
 
 
 @pytest.mark.parametrize("precision", PRECISIONS)
@@ -135,7 +144,7 @@ def test_every_force_together_matches_numpy(runtime, seed):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, 130)
     mass = mass * 20
-    forces = [f(rng) for f in POINT_FORCES.values()] + [Force("nbody")]
+    forces = [sample(v, rng) for v in POINT_VARIANTS] + [Force("nbody")]
     check_step(runtime, scene(pos, vel, mass, forces, "float64"), pos, vel, mass, seed)
 
 
@@ -143,7 +152,7 @@ def test_fixed_particles_never_move(runtime, seed):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, 64)
     fixed = rng.random(64) < 0.5
-    system = scene(pos, vel, mass, [POINT_FORCES["gravity"](rng)], "float64", fixed=fixed)
+    system = scene(pos, vel, mass, [sample("gravity-paper", rng)], "float64", fixed=fixed)
     sim = Simulation(system, runtime=runtime)
     sim.step(3)
     np.testing.assert_array_equal(sim.positions[fixed], pos[fixed])
@@ -167,18 +176,19 @@ def test_plain_verlet_is_the_papers_formula_in_float32(runtime, seed):
     np.testing.assert_array_equal(sim.positions.astype(f32), want)
 
 
-@pytest.mark.parametrize("kind", ["gravity", "newton", "normal", "wind"])
-def test_particle_exactly_on_force_point_is_finite(runtime, kind):
+@pytest.mark.parametrize("variant", POINT_VARIANTS)
+def test_particle_exactly_on_force_point_is_finite(runtime, variant):
+    """A particle on a force's point never gets a NaN; where the law gives it nothing
+    (every kind but wind, whose point is a direction), it stays put."""
+    force = dataclasses.replace(sample(variant, np.random.default_rng(0)),
+                                position=(0.5, 0.5, 0.5))
     pos = np.array([[0.5, 0.5, 0.5], [0.0, 0.0, 0.0]])
-    soft = Softening("plummer", 0.0) if kind == "newton" else Softening()
-    kind = "gravity" if kind == "newton" else kind
-    keys = {"mass": 1e11, "softening": soft} if kind == "gravity" else {}
-    force = Force(kind, position=(0.5, 0.5, 0.5), **keys)
     system = scene(pos, np.zeros((2, 3)), np.ones(2), [force], "float32")
     sim = Simulation(system, runtime=runtime)
     sim.step(5)
     assert np.isfinite(sim.positions).all()
-    if kind != "wind":  # wind pushes everywhere; a point force exerts nothing on its point
+    at_point = force.kind.accel(pos[:1], np.zeros((1, 3)), force)
+    if not at_point.any():
         np.testing.assert_array_equal(sim.positions[0], pos[0])
 
 
@@ -202,11 +212,11 @@ def test_counts_around_work_group_sizes(runtime, seed, n):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, n)
     if n == 0:
-        system = System(forces=(Force("nbody"), POINT_FORCES["gravity"](rng)))
+        system = System(forces=(Force("nbody"), sample("gravity-paper", rng)))
         sim = Simulation(system, runtime=runtime)
         sim.step(2)
         assert sim.positions.shape == (0, 3)
         return
-    system = scene(pos, vel, mass * 20, [Force("nbody"), POINT_FORCES["gravity"](rng)],
+    system = scene(pos, vel, mass * 20, [Force("nbody"), sample("gravity-paper", rng)],
                    "float64")
     check_step(runtime, system, pos, vel, mass * 20, seed)

@@ -48,9 +48,7 @@ def refresh() -> None:
     """Forget the registry and everything derived from it (after a kind module was added
     at run time, as tests do)."""
     kinds.cache_clear()
-    from particles.scene import schema
-
-    schema.clear_caches()
+    importlib.import_module("particles.scene.schema").clear_caches()
 
 
 def kind(name: str) -> ForceKind:

@@ -47,6 +47,13 @@ def check(forces) -> tuple[int, str, str, str] | None:
     return None
 
 
+def samples(rng) -> dict:
+    from particles.scene.model import Force
+
+    return {"weights": Force("boids", cohesion=rng.uniform(0.2, 0.8), separation=2.0,
+                             separation_radius=0.1, alignment=rng.uniform(0.1, 0.5))}
+
+
 KIND = ForceKind(
     name="boids",
     summary="flocking: cohesion, separation and alignment over the other particles",
@@ -69,4 +76,5 @@ KIND = ForceKind(
     param_names=("COHESION", "SEPARATION", "ALIGNMENT", "RADIUS"),
     needs_velocity=True,
     check=check,
+    samples=samples,
 )

@@ -33,6 +33,22 @@ def params(force) -> list[float]:
             force.softening.epsilon**2]
 
 
+def samples(rng) -> dict:
+    """A well under each law: the paper's, Plummer-softened and Newtonian."""
+    from particles.scene.model import Force, Softening
+
+    def point():
+        return tuple(rng.uniform(-1, 1, 3))
+
+    return {
+        "paper": Force("gravity", strength=rng.uniform(0.5, 2), mass=3e10, position=point()),
+        "plummer": Force("gravity", mass=1e10, position=point(),
+                         softening=Softening("plummer", 0.3)),
+        "newton": Force("gravity", mass=1e9, position=point(),
+                        softening=Softening("plummer", 0.0)),
+    }
+
+
 KIND = ForceKind(
     name="gravity",
     summary="a well at the force's point pulling every particle (the paper's law, or "
@@ -47,4 +63,5 @@ KIND = ForceKind(
     params=params,
     param_names=("GM", "PLUMMER", "EPS2"),
     has_place=True,
+    samples=samples,
 )

@@ -71,6 +71,8 @@ class ForceKind:
       (index in the group, file key, problem, expected), or None.
     - ``accel``, ``potential_energy``: the NumPy references (``potential_energy`` None
       for a force with no potential).
+    - ``samples``: forces of the kind with random numbers, one per variant (law,
+      falloff...), on which the tests compare the kernel with ``accel``.
     """
 
     name: str
@@ -89,6 +91,10 @@ class ForceKind:
         default=lambda forces: None)
     #: Whether the force's point is a place in the scene (framing looks at it).
     has_place: bool = False
+    #: Representative forces of this kind with random numbers, by variant name, for the
+    #: parametrised tests (every law, falloff and option the kind has): f(rng) -> dict.
+    samples: Callable[[np.random.Generator], dict[str, Force]] = field(
+        default=lambda rng: {})
 
     @property
     def is_point(self) -> bool:

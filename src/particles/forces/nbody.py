@@ -64,6 +64,14 @@ def check(forces) -> tuple[int, str, str, str] | None:
     return None
 
 
+def samples(rng) -> dict:
+    from particles.scene.model import Force, Softening
+
+    return {"paper": Force("nbody", strength=rng.uniform(0.5, 2)),
+            "plummer": Force("nbody", softening=Softening("plummer", 0.05)),
+            "newton": Force("nbody", softening=Softening("plummer", 0.0))}
+
+
 KIND = ForceKind(
     name="nbody",
     summary="every particle pulled by every other one's mass (all pairs)",
@@ -76,4 +84,5 @@ KIND = ForceKind(
     param_names=("GS", "EPS2"),
     defines=defines,
     check=check,
+    samples=samples,
 )

@@ -42,6 +42,18 @@ def defines(forces) -> dict:
     return {}
 
 
+def samples(rng) -> dict:
+    """An integer falloff exponent inside a distance range, and a general exponent."""
+    from particles.scene.model import Falloff, Force
+
+    return {
+        "int-falloff": Force("normal", strength=rng.uniform(0.5, 2), falloff=Falloff(2.0, 0.1, 1.5),
+                             position=tuple(rng.uniform(-1, 1, 3))),
+        "real-falloff": Force("normal", falloff=Falloff(1.5, 0.0, 10000.0),
+                              position=tuple(rng.uniform(-1, 1, 3))),
+    }
+
+
 KIND = ForceKind(
     name="normal",
     summary="a push away from the force's point, weakened by a distance falloff",
@@ -54,4 +66,5 @@ KIND = ForceKind(
     param_names=("FALLOFF", "MIN", "MAX"),
     defines=defines,
     has_place=True,
+    samples=samples,
 )

@@ -34,6 +34,13 @@ def defines(forces) -> dict:
     return {}
 
 
+def samples(rng) -> dict:
+    from particles.scene.model import Falloff, Force
+
+    return {"falloff": Force("wind", strength=0.5, falloff=Falloff(1.0, 0.0, 2.5),
+                             position=tuple(rng.uniform(-1, 1, 3)))}
+
+
 KIND = ForceKind(
     name="wind",
     summary="a push along the force's point taken as a direction vector (the original's "
@@ -45,4 +52,5 @@ KIND = ForceKind(
     params=params,
     param_names=("FALLOFF", "MIN", "MAX"),
     defines=defines,
+    samples=samples,
 )

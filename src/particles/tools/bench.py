@@ -51,6 +51,9 @@ SCENE_FILES = {"n-body": "n-body.psys", "simple-gravity": "simple-gravity.psys",
                "two-forces": "two-forces.psys"}
 GROWN = "simple-gravity grown"
 RENDER = "two-forces render"
+FIRST_RUN = "simple-gravity first run"
+#: Frames of the first-run measurement (the README's quick start runs 120).
+FIRST_RUN_FRAMES = 120
 #: Flops counted per pair interaction (the usual n-body convention).
 FLOPS_PER_INTERACTION = 20
 #: Bytes a two-forces step must move per particle and per byte of real: pos and prev,
@@ -310,6 +313,8 @@ def measure(args: argparse.Namespace, machine: dict[str, str]) -> list[Row]:
                                 with_numpy=not args.no_numpy and first, quick=args.quick)
             counts_run.add(n)
         rows += bench_simple_gravity(runtime, scenes["simple-gravity"], size, args.no_png)
+        rows.append(bench_first_run(device, systems / SCENE_FILES["simple-gravity"],
+                                    20 if args.quick else FIRST_RUN_FRAMES))
         rows += bench_two_forces(runtime, scenes["two-forces"], size, args.no_png,
                                  with_numpy=not args.no_numpy and not any(
                                      r.scene == "two-forces" and r.kind == "numpy"
@@ -460,6 +465,51 @@ def bench_simple_gravity(runtime, system, size: Sizes, no_png: bool) -> list[Row
                      f"{up_per_frame:,.0f} B uploaded a frame, as at the start "
                      f"({up_start:,.0f} B): the newborns only")
     return [start, grown]
+
+
+def device_spec(device) -> str:
+    """The ``platform:device`` index of ``device``, for a child process's --device."""
+    from particles.runtime.device import all_devices
+
+    for pi, di, _, d in all_devices():
+        if d == device:
+            return f"{pi}:{di}"
+    return device.name.strip()
+
+
+def bench_first_run(device, scene: Path, frames: int) -> Row:
+    """The README's quick start as a user first meets it: ``particles-sim run`` of
+    ``frames`` frames with PNG output in a fresh process, with every kernel cache empty
+    (PoCL's, pyopencl's and NVIDIA's, each pointed at a new folder), then again with
+    the caches it left (warm). A run must build a bounded number of kernel variants
+    whatever its particle count (particles.runtime.launch): the PoCL cache's count of
+    work-group functions is reported."""
+    from particles.runtime.traits import DeviceTraits
+
+    name = f"{device.name.strip()} ({device.platform.name.strip()})"
+    with tempfile.TemporaryDirectory(prefix="particles-first-run-") as tmp:
+        root = Path(tmp)
+        env = os.environ | {"POCL_CACHE_DIR": str(root / "pocl"),
+                            "XDG_CACHE_HOME": str(root / "xdg"),
+                            "CUDA_CACHE_PATH": str(root / "cuda")}
+        times = []
+        for run in ("cold", "warm"):
+            cmd = [sys.executable, "-m", "particles", "run", str(scene), "--frames",
+                   str(frames), "-o", str(root / run), "-q", "--device", device_spec(device)]
+            began = time.perf_counter()
+            result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+            times.append(time.perf_counter() - began)
+            if result.returncode != 0:
+                return Row(FIRST_RUN, "firstrun", name, 0,
+                           note=f"skipped: the run failed ({result.stderr.strip()[:120]})")
+        variants = len(list((root / "pocl").rglob("*.so")))
+    cold, warm = times
+    built = (f"{variants} kernel variants built (PoCL's cache)"
+             if DeviceTraits.of(device).is_pocl else "variants not counted off PoCL")
+    note = (f"{frames} frames with PNG, whole process: cold caches {cold:.2f} s, warm "
+            f"{warm:.2f} s ({cold / warm:.1f}x); {built}")
+    return Row(FIRST_RUN, "firstrun", name, 0, fps=frames / cold, rate=frames / warm,
+               note=note)
 
 
 def bench_two_forces(runtime, system, size: Sizes, no_png: bool,
@@ -934,9 +984,15 @@ def table_rows(rows: list[Row]) -> list[list[str]]:
         return None
 
     lines = []
-    order = ["n-body", "simple-gravity", GROWN, "two-forces", RENDER]
+    order = ["n-body", "simple-gravity", GROWN, FIRST_RUN, "two-forces", RENDER]
     for scene in order:
-        for r in [r for r in rows if r.scene == scene and r.kind in ("opencl", "render")]:
+        for r in [r for r in rows if r.scene == scene and r.kind in ("opencl", "render",
+                                                                     "firstrun")]:
+            if r.kind == "firstrun":
+                lines.append([scene, r.device, "", _fps(r.fps), "", "", "", "",
+                              f"warm run {_fps(r.rate)} fps" if r.rate else "",
+                              _ratio(r.fps, r.rate), "", r.note])
+                continue
             paper = PAPER_FPS.get(scene)
             paper_text = f"{paper[0]:g} / {paper[1]:g}" if paper else ""
             by_count = scene in ("n-body", "two-forces")
