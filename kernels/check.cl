@@ -1,13 +1,11 @@
-/* Looks for a broken state before a frame is written: counts live particles whose
- * position is not finite (flags[0]) or whose largest coordinate exceeds `limit`
- * (flags[1]; beyond it d^2 overflows and every force silently becomes zero).
+/* Looks for a broken state (state_check.h): counts live particles whose position is not
+ * finite (flags[0]) or has exploded past `limit` (flags[1]). Simulation.check() and a run
+ * that writes nothing use this; before a written frame, project.cl does the same check
+ * on its own pass over the positions.
  *
- * LANES particles per work item (lanes.h), tested with comparisons only (isfinite and
- * fabs are out-of-line calls on PoCL; LANE_FINITE), and NaN fails every comparison.
- * The rare group holding a broken particle recounts its lanes one by one and adds to
- * the flags; a healthy state makes no atomic operation.
+ * LANES particles per work item (lanes.h); buffers hold whole groups.
  */
-#include "lanes.h"
+#include "state_check.h"
 
 __kernel void check_state(__global const real4 *particle_pos,
                           __global const int *particle_death,
@@ -21,19 +19,6 @@ __kernel void check_state(__global const real4 *particle_pos,
         return;
     const lane_uint idx = base + LANE_IOTA;
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
-    const pvec p = pload(particle_pos, base);
-    const lane_mask finite = LANE_MASK(LANE_FINITE(p.x) & LANE_FINITE(p.y) & LANE_FINITE(p.z));
-    const lane_mask within = LANE_MASK((p.x <= limit) & (p.x >= -limit) & (p.y <= limit) &
-                                       (p.y >= -limit) & (p.z <= limit) & (p.z >= -limit));
-    if (!lanes_any(alive & ~(finite & within)))
-        return;
-    for (uint i = base; i < base + LANES && i < count; ++i) {
-        if (!PARTICLE_ALIVE(particle_death, i, frame))
-            continue;
-        const real4 q = particle_pos[i];
-        if (!(isfinite(q.x) && isfinite(q.y) && isfinite(q.z)))
-            atomic_inc(&flags[0]);
-        else if (fmax(fabs(q.x), fmax(fabs(q.y), fabs(q.z))) > limit)
-            atomic_inc(&flags[1]);
-    }
+    check_lanes(pload(particle_pos, base), alive, base, count, frame, limit, particle_pos,
+                particle_death, flags);
 }

@@ -2,12 +2,17 @@
  * into particle_screen, which is all the rasterisers (render.cl, render_splat.cl) read.
  * Dead slots get w = 0 here, so no rasteriser needs to know about lifetimes.
  *
+ * The same pass over the positions checks the state (state_check.h: non-finite or
+ * exploded live particles counted into flags), which every written frame needs before
+ * it may be drawn: one read of the positions instead of two.
+ *
  * LANES particles per work item (lanes.h), like the integrators: a memory-bound pass
  * (one real4 read and one written per particle). A group that straddles the count goes
  * lane by lane, reading nothing past it: the host may pass buffers of exactly count
  * slots (an upload of host positions, a death buffer).
  */
 #include "camera.h"
+#include "state_check.h"
 
 #pragma OPENCL FP_CONTRACT OFF
 
@@ -15,13 +20,16 @@
 /* One slot of a straddling group, with the operations of the vector path. */
 inline real4 project_one(__global const real4 *particle_pos,
                          __global const int *particle_death, uint i, int frame,
-                         camera_t c)
+                         camera_t c, real limit, __global int *flags)
 {
     const real4 p = particle_pos[i];
+    const int alive = PARTICLE_ALIVE(particle_death, i, frame);
+    if (alive)
+        check_one(p, limit, flags);
     const real u = (p.x - c.s0) * c.s2 + c.s3;
     const real v = -(p.y - c.s1) * c.s2 + c.s4;
     const int finite = LANE_FINITE(p.x) && LANE_FINITE(p.y);
-    const real w = PARTICLE_ALIVE(particle_death, i, frame) ? (finite ? c.s5 : R(-1)) : R(0);
+    const real w = alive ? (finite ? c.s5 : R(-1)) : R(0);
     return (real4)(u, v, -p.z, w);
 }
 #endif
@@ -31,6 +39,8 @@ __kernel void project(__global const real4 *particle_pos,
                       const uint count,
                       const int frame,
                       const camera_t camera,
+                      const real limit,
+                      __global int *flags,
                       __global real4 *particle_screen)
 {
     const uint base = get_global_id(0) * LANES;
@@ -39,11 +49,14 @@ __kernel void project(__global const real4 *particle_pos,
 #if LANES > 1
     if (count - base < LANES) {
         for (uint i = base; i < count; ++i)
-            particle_screen[i] = project_one(particle_pos, particle_death, i, frame, camera);
+            particle_screen[i] = project_one(particle_pos, particle_death, i, frame, camera,
+                                             limit, flags);
         return;
     }
 #endif
     const lane_uint idx = base + LANE_IOTA;
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
-    pstore(particle_screen, base, camera_project(pload(particle_pos, base), camera, alive));
+    const pvec p = pload(particle_pos, base);
+    check_lanes(p, alive, base, count, frame, limit, particle_pos, particle_death, flags);
+    pstore(particle_screen, base, camera_project(p, camera, alive));
 }

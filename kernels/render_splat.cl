@@ -1,6 +1,6 @@
 /* The approximate "splat" renderer's device half: particles deposited on a grid.
  *
- * Method (the host half is particles/render_splat.py). The image of render.cl is
+ * Method (the host half is particles/render/splat.py). The image of render.cl is
  *     I(p) = exposure * sum_i K(p - x_i),  K(r) = (epsilon - |r|)+ (smooth) or [|r| < epsilon]
  * (cloudy), sampled at the pixel centres p. The splat renderer instead
  *   1. deposits every live particle with finite x, y onto a regular grid of spacing

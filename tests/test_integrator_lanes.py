@@ -93,12 +93,15 @@ def test_every_width_gives_the_bits_of_one_lane(runtime, monkeypatch, seed, kern
                               f"{'velocities' if k % 2 else 'positions'}")
 
 
+@pytest.mark.parametrize("via", ["check", "render"])
 @pytest.mark.parametrize("lanes", (1, *WIDTHS))
 @pytest.mark.parametrize("n", [1, 63, 200])
 def test_check_counts_every_broken_particle_at_every_width(runtime, monkeypatch, seed, lanes,
-                                                           n):
-    """kernels/check.cl takes LANES particles per work item too: each non-finite or
-    exploded live particle is counted once, wherever it sits in its group."""
+                                                           n, via):
+    """kernels/check.cl (Simulation.check) and the projection of a written frame
+    (project.cl, Simulation.render) take LANES particles per work item too: each
+    non-finite or exploded live particle is counted once, wherever it sits in its group,
+    and a broken state draws nothing."""
     import pyopencl as cl
 
     from particles.errors import SimulationError
@@ -120,7 +123,7 @@ def test_check_counts_every_broken_particle_at_every_width(runtime, monkeypatch,
     cl.enqueue_copy(sim.runtime.queue, sim.state.particle_pos, state)
     nonfinite, exploded = int((kinds < 3).sum()), int((kinds == 3).sum())
     with pytest.raises(SimulationError) as err:
-        sim.check()
+        sim.check() if via == "check" else sim.render()
     text = str(err.value)
     assert (f"{nonfinite:,} particle(s) with non-finite" in text) == bool(nonfinite), text
     assert (f"{exploded:,} particle(s) beyond" in text) == bool(exploded), text

@@ -160,8 +160,10 @@ def _run_and_compare(runtime, system: System, frames: int) -> None:
                              ("device->host", sim.bytes_down - down0)):
         planned = plan.bytes_per_frame(direction, True) - plan.bytes_per_frame(direction, False)
         assert moved == planned, direction
-    assert _built(fresh) == _expected(fresh, plan, {"at start", "on the first check",
-                                                    "on the first written frame"})
+    assert _built(fresh) == _expected(fresh, plan, {"at start", "on the first written frame"})
+    # Simulation.check() (and a run that writes nothing) builds check.cl, as planned.
+    sim.check()
+    assert _built(fresh) == _expected(fresh, plan, {p.when for p in plan.programs})
 
 
 @pytest.mark.parametrize("name", sorted(SCENES))

@@ -23,6 +23,8 @@ from particles.scene.model import System
 
 #: When a launch or a transfer happens.
 START, FRAME, SUBSTEP, WRITTEN = "start", "frame", "substep", "written frame"
+#: When check.cl is built: written frames check the state on the projection's pass.
+CHECK_ONLY = "on a check without a frame"
 
 
 @dataclass(frozen=True)
@@ -280,10 +282,9 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
                                    stage.pair_at, cached=stage.reuses_pairs))
         launches.append(Launch(stage.kernel, integrator.source, SUBSTEP, "slots in use",
                                rk_stage=stage.rk_stage))
-    programs.append(build("check.cl", dict(shared), "on the first check"))
-    launches.append(Launch("check_state", "check.cl", WRITTEN,
-                           "slots in use (non-finite or exploded positions)"))
-    transfers.append(Transfer("state check flags", "device->host", 8, WRITTEN))
+    # Written frames check the state on the projection's pass (render.pipeline); this
+    # program serves Simulation.check() and the end of a run that writes nothing.
+    programs.append(build("check.cl", dict(shared), CHECK_ONLY))
     render = render_plan(system.render, traits, shared)
     programs += render.part.programs
     launches += render.part.launches

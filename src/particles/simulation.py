@@ -422,14 +422,20 @@ class Simulation:
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
         self.launcher.fill(self._flags, np.int32(0), 8)
-        limit = self.real(EXPLOSION_LIMIT[self.plan.real_bytes])
         self.launcher.launch("check_state", self._kernel("check.cl", "check_state"),
                              self._lane_items("check.cl"), self.state.particle_pos,
                              self.state.particle_death, np.uint32(self.count),
-                             np.int32(self._shown_frame), limit, self._flags)
+                             np.int32(self._shown_frame), self.real(self._limit), self._flags)
         flags = np.zeros(2, np.int32)
         self.launcher.download(flags, self._flags)
-        nonfinite, exploded = (int(v) for v in flags)
+        self._raise_if_broken(int(flags[0]), int(flags[1]))
+
+    @property
+    def _limit(self) -> float:
+        return EXPLOSION_LIMIT[self.plan.real_bytes]
+
+    def _raise_if_broken(self, nonfinite: int, exploded: int) -> None:
+        limit = self._limit
         if nonfinite or exploded:
             what = []
             if nonfinite:
@@ -540,21 +546,25 @@ class Simulation:
         return self._renderer
 
     def build_output_programs(self) -> None:
-        """Build the check and render programs now rather than at the first written frame."""
-        self._kernel("check.cl", "check_state")
+        """Build the render programs now rather than at the first written frame."""
         renderer = self.renderer
         renderer._project_kernel("HAS_LIFETIME" in renderer.defines)
 
     def render(self) -> np.ndarray:
         """The current frame as (h, w) float32 luminance, before clipping.
 
-        Raises :class:`SimulationError` (and renders nothing) when a live particle is not
-        finite or has exploded.
+        Raises :class:`SimulationError` (and draws nothing) when a live particle is not
+        finite or has exploded: the projection step checks the state on its pass over
+        the positions, and the rasteriser runs only on a healthy one.
         """
-        self.check()
-        result = self.renderer.render(self.state.particle_pos, self.count,
-                                      self.state.particle_death, self._shown_frame)
-        return result.image
+        renderer = self.renderer
+        if not self.count:
+            return renderer.rasterise(None, 0).image
+        screen = renderer.project(self.state.particle_pos, self.count, self.state.particle_death,
+                                  self._shown_frame, "HAS_LIFETIME" in renderer.defines,
+                                  self._limit)
+        self._raise_if_broken(*renderer.state_flags())
+        return renderer.rasterise(screen, self.count).image
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
             progress: bool = False, overwrite: bool = False,

@@ -19,7 +19,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import SceneError
-from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild
+from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.exact import ExactRasteriser
 from particles.render.splat import SplatRasteriser, choose_splat
 from particles.runtime.defines import Define
@@ -74,10 +74,12 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
                                                        projection_defines(settings, shared)),
                            when)
     launch = Launch("project", "project.cl", WRITTEN,
-                    "slots in use (screen position, depth and disc radius of each)")
+                    "slots in use (screen position, depth and disc radius of each; the "
+                    "state check on the same pass)")
     part = RASTERISERS[method].plan_part(settings, traits, shared)
+    flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
     return RenderPlan(PlanPart((project, *part.programs), (launch, *part.launches),
-                               part.transfers), method, reason)
+                               (flags, *part.transfers)), method, reason)
 
 
 def _check_representable(settings: Render, real: np.dtype) -> None:
@@ -132,6 +134,7 @@ class Renderer:
         self._upload: cl.Buffer | None = None
         self._upload_slots = 0
         self._project_kernels: dict[bool, cl.Kernel] = {}
+        self._flags: cl.Buffer | None = None
 
     # -- the projection step ------------------------------------------------------------
 
@@ -156,14 +159,37 @@ class Renderer:
         return self._screen
 
     def project(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
-                lifetime: bool) -> cl.Buffer:
-        """Run the projection step over ``count`` slots of ``pos``; the screen buffer."""
+                lifetime: bool, limit: float = math.inf) -> cl.Buffer:
+        """Run the projection step over ``count`` slots of ``pos``; the screen buffer.
+
+        The same pass checks the state: live particles with a non-finite position or a
+        coordinate beyond ``limit`` are counted (:meth:`state_flags`)."""
         kernel = self._project_kernel(lifetime)
         screen = self._screen_buffer(count)
+        if self._flags is None:
+            self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
+        self.launcher.fill(self._flags, np.int32(0), 8)
         items = -(-count // self._project_lanes)
+        with np.errstate(over="ignore"):
+            bound = self.real.type(limit)
         self.launcher.launch("project", kernel, items, pos, death, np.uint32(count),
-                             np.int32(frame), self._camera_values, screen)
+                             np.int32(frame), self._camera_values, bound, self._flags, screen)
         return screen
+
+    def state_flags(self) -> tuple[int, int]:
+        """The last projection's counts of live particles with a non-finite position and
+        of those beyond its limit (8 bytes come back)."""
+        flags = np.zeros(2, np.int32)
+        if self._flags is not None:
+            self.launcher.download(flags, self._flags)
+        return int(flags[0]), int(flags[1])
+
+    def rasterise(self, screen: cl.Buffer, count: int) -> RenderResult:
+        """The rasteriser's image of ``count`` screen records."""
+        if count <= 0:
+            return RenderResult(self.rasteriser.blank(), 0)
+        image, nonfinite = self.rasteriser.rasterise(screen, count)
+        return RenderResult(image, nonfinite)
 
     # -- rendering ----------------------------------------------------------------------
 
@@ -198,8 +224,7 @@ class Renderer:
         if count <= 0:
             return RenderResult(self.rasteriser.blank(), 0)
         screen = self.project(pos, count, death if lifetime else None, frame, lifetime)
-        image, nonfinite = self.rasteriser.rasterise(screen, count)
-        return RenderResult(image, nonfinite)
+        return self.rasterise(screen, count)
 
     def _upload_buffer(self, count: int) -> cl.Buffer:
         slots = round_up(count, SCREEN_GRANULE)
