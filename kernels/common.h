@@ -64,9 +64,9 @@ inline uint hash_u32(uint x)
 
 /* The random streams' key: both halves of the 64-bit seed, mixed (seeds 5 and
  * 2^32 + 5 give different streams). */
-inline uint stream_seed(step_params s)
+inline uint stream_seed(uint seed_lo, uint seed_hi)
 {
-    return s.seed_lo ^ hash_u32(s.seed_hi ^ 0x9e3779b9U);
+    return seed_lo ^ hash_u32(seed_hi ^ 0x9e3779b9U);
 }
 
 #endif

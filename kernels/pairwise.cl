@@ -64,27 +64,26 @@
 #define BOIDS_ALIGNMENT 2
 #define BOIDS_RADIUS 3     /* the separation radius */
 
-/* The laws' numbers as the kernels use them, read once per work item. */
-typedef struct {
-    real nbody_gs, nbody_eps2;
-    real cohesion, separation, alignment, radius;
-} pair_law;
-
-inline pair_law read_law(__constant const real *force_params)
-{
-    pair_law law = {R(0), R(0), R(0), R(0), R(0), R(0)};
+/* The laws' numbers as the kernels use them, read once per work item into scalars
+ * (not a struct: Oclgrind cannot run the intrinsics clang emits for struct arguments). */
 #ifdef HAS_NBODY
-    law.nbody_gs = force_params[NBODY_PARAMS + NBODY_GS];
-    law.nbody_eps2 = force_params[NBODY_PARAMS + NBODY_EPS2];
+#define NBODY_LAW                                                               \
+    const real nbody_gs = force_params[NBODY_PARAMS + NBODY_GS];               \
+    const real nbody_eps2 = force_params[NBODY_PARAMS + NBODY_EPS2];
+#else
+#define NBODY_LAW const real nbody_gs = R(0), nbody_eps2 = R(0);
 #endif
 #ifdef HAS_BOIDS
-    law.cohesion = force_params[BOIDS_PARAMS + BOIDS_COHESION];
-    law.separation = force_params[BOIDS_PARAMS + BOIDS_SEPARATION];
-    law.alignment = force_params[BOIDS_PARAMS + BOIDS_ALIGNMENT];
-    law.radius = force_params[BOIDS_PARAMS + BOIDS_RADIUS];
+#define BOIDS_LAW                                                               \
+    const real boids_cohesion = force_params[BOIDS_PARAMS + BOIDS_COHESION];   \
+    const real boids_separation = force_params[BOIDS_PARAMS + BOIDS_SEPARATION]; \
+    const real boids_alignment = force_params[BOIDS_PARAMS + BOIDS_ALIGNMENT]; \
+    const real boids_radius = force_params[BOIDS_PARAMS + BOIDS_RADIUS];
+#else
+#define BOIDS_LAW                                                               \
+    const real boids_cohesion = R(0), boids_separation = R(0), boids_alignment = R(0), \
+               boids_radius = R(0);
 #endif
-    return law;
-}
 
 /* Every layout below takes the same arguments, in the order the host passes them. */
 #define PAIR_FORCES_ARGS                                                          \
@@ -93,11 +92,15 @@ inline pair_law read_law(__constant const real *force_params)
     __global real4 *particle_pair_accel, __constant const real *force_params,    \
     const uint count, const step_params step
 
+/* The laws' weights, as pair_result takes them. */
+#define PAIR_WEIGHTS nbody_gs, boids_cohesion, boids_alignment, boids_separation
+
 /* Opens every layout's kernel: the step's numbers and the laws'. */
 #define PAIR_PROLOGUE                                                             \
     const int frame = step.frame;                                                \
     const real dt_prev = step.dt_prev;                                           \
-    const pair_law law = read_law(force_params);
+    NBODY_LAW                                                                    \
+    BOIDS_LAW
 
 #if PAIR_VARIANT == 0
 
@@ -126,7 +129,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         const real d = length(r);
 #ifdef HAS_NBODY
 #ifdef NBODY_PLUMMER
-        const real s2 = d * d + law.nbody_eps2;
+        const real s2 = d * d + nbody_eps2;
         if (s2 > R(0))
             a_grav += r * (particle_mass[j] / (s2 * sqrt(s2)));
 #else
@@ -139,22 +142,22 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
             centroid += pj;
             mean_v += VELOCITY(j, pj);
             others += 1;
-            if (d < law.radius)
+            if (d < boids_radius)
                 push -= r;
         }
 #endif
     }
     real4 a = (real4)(R(0));
 #ifdef HAS_NBODY
-    a += a_grav * law.nbody_gs;
+    a += a_grav * nbody_gs;
 #endif
 #ifdef HAS_BOIDS
     if (others > 0) {
         const real inv = R(1) / (real)others;
-        a += (centroid * inv - pi) * law.cohesion;
-        a += (mean_v * inv - vi) * law.alignment;
+        a += (centroid * inv - pi) * boids_cohesion;
+        a += (mean_v * inv - vi) * boids_alignment;
     }
-    a += push * law.separation;
+    a += push * boids_separation;
 #endif
     a.w = R(0);
     particle_pair_accel[gid] = a;
@@ -178,7 +181,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #ifdef NBODY_PLUMMER
 #define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
     do {                                                                                \
-        const T s2_ = (d2) + law.nbody_eps2;                                             \
+        const T s2_ = (d2) + nbody_eps2;                                             \
         const T w_ = (s2_ > R(0)) ? (m) / (s2_ * SQRT(s2_)) : (T)(R(0));                \
         ax += (rx) * w_; ay += (ry) * w_; az += (rz) * w_;                              \
     } while (0)
@@ -203,12 +206,13 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #endif
 
 /* The acceleration of particle i from the sums over all live j (see the top). */
-inline real4 pair_result(pair_law law, real4 pi, real4 a_grav, real4 sum_p, real4 sum_v,
-                         real4 push, real4 vi, int alive_j, int i_alive)
+inline real4 pair_result(real nbody_gs, real boids_cohesion, real boids_alignment,
+                         real boids_separation, real4 pi, real4 a_grav, real4 sum_p,
+                         real4 sum_v, real4 push, real4 vi, int alive_j, int i_alive)
 {
     real4 a = (real4)(R(0));
 #ifdef HAS_NBODY
-    a += a_grav * law.nbody_gs;
+    a += a_grav * nbody_gs;
 #endif
 #ifdef HAS_BOIDS
     const int others = alive_j - i_alive;
@@ -218,10 +222,10 @@ inline real4 pair_result(pair_law law, real4 pi, real4 a_grav, real4 sum_p, real
     }
     if (others > 0) {
         const real inv = R(1) / (real)others;
-        a += (sum_p * inv - pi) * law.cohesion;
-        a += (sum_v * inv - vi) * law.alignment;
+        a += (sum_p * inv - pi) * boids_cohesion;
+        a += (sum_v * inv - vi) * boids_alignment;
     }
-    a += push * law.separation;
+    a += push * boids_separation;
 #endif
     a.w = R(0);
     return a;
@@ -330,7 +334,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #endif
 #ifdef HAS_BOIDS
             const realv zero = (realv)(R(0));
-            const realv rr = (realv)(law.radius);
+            const realv rr = (realv)(boids_radius);
             /* d < radius, compared squared (both sides non-negative). */
             px[k] -= (d2 < rr * rr) ? rx : zero;
             py[k] -= (d2 < rr * rr) ? ry : zero;
@@ -365,10 +369,10 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         vi = VELOCITY(i, particle_pos[i]);
         alive_all = alive_j;
         i_alive = PARTICLE_ALIVE(particle_death, i, frame) ? 1 : 0;
-        particle_pair_accel[i] = pair_result(law, pi, a_grav, sum_p, sum_v, push, vi,
+        particle_pair_accel[i] = pair_result(PAIR_WEIGHTS, pi, a_grav, sum_p, sum_v, push, vi,
                                              alive_all, i_alive);
 #else
-        particle_pair_accel[i] = pair_result(law, pi, a_grav, push, push, push, vi,
+        particle_pair_accel[i] = pair_result(PAIR_WEIGHTS, pi, a_grav, push, push, push, vi,
                                              alive_all, i_alive);
 #endif
     }
@@ -429,7 +433,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         }
         barrier(CLK_LOCAL_MEM_FENCE);
 #ifdef HAS_BOIDS
-        const real rr = law.radius * law.radius;
+        const real rr = boids_radius * boids_radius;
 #endif
         PAIR_UNROLL_BY(PAIR_UNROLL)
         for (uint t = 0; t < PAIR_TILE; ++t) {
@@ -455,11 +459,11 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
     const real4 a_grav = (real4)(ax, ay, az, R(0));
 #ifdef HAS_BOIDS
     const int i_alive = PARTICLE_ALIVE(particle_death, gid, frame) ? 1 : 0;
-    particle_pair_accel[gid] = pair_result(law, pi, a_grav, sum_p, sum_v, push,
+    particle_pair_accel[gid] = pair_result(PAIR_WEIGHTS, pi, a_grav, sum_p, sum_v, push,
                                            VELOCITY(gid, pi), alive_j, i_alive);
 #else
     const real4 z = (real4)(R(0));
-    particle_pair_accel[gid] = pair_result(law, pi, a_grav, z, z, z, z, 0, 0);
+    particle_pair_accel[gid] = pair_result(PAIR_WEIGHTS, pi, a_grav, z, z, z, z, 0, 0);
 #endif
 }
 

@@ -182,8 +182,10 @@ __kernel void locate(__global const real4 *particle_screen,
  * 6.6 - 8.2 ms without, 5.5 - 5.9 with 32; 16 and 64 about the same). __builtin_prefetch
  * takes a generic pointer: the address goes through an integer (one address space on a
  * CPU). A hint only: the sums are unchanged. */
-#if !defined(DEPOSIT_ATOMIC) && !defined(SPLAT_PREFETCH)
-#define SPLAT_PREFETCH 32
+/* SPLAT_PREFETCH (the distance; particles.tuning sets 32 for PoCL's CPU device, where it
+ * was measured, and nothing elsewhere: Oclgrind, for one, has no prefetch). */
+#if defined(DEPOSIT_ATOMIC) && defined(SPLAT_PREFETCH)
+#undef SPLAT_PREFETCH
 #endif
 
 /* Adds the located particles [gid * per_item, min((gid + 1) * per_item, count)) into the

@@ -45,7 +45,7 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
     const real dt = step.dt;                                                     \
     const int frame = step.frame;                                                \
     const uint step_index = step.step_index;                                     \
-    const uint seed = stream_seed(step);                                         \
+    const uint seed = stream_seed(step.seed_lo, step.seed_hi);                   \
     const lane_uint idx = base + LANE_IOTA;                                      \
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame); \
     const lane_mask moving = lanes_moving(alive, base, particle_fixed);          \

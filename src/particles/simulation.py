@@ -10,15 +10,15 @@ module dispatches them through a table of handlers (:attr:`Simulation._handlers`
 from __future__ import annotations
 
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pyopencl as cl
 
-from particles import diagnostics
+from particles import births, diagnostics, preflight
+from particles.births import Spawner
 from particles.emitters import EmitterManager
-from particles.errors import PrecisionWarning, SceneError, SimulationError
+from particles.errors import SceneError, SimulationError
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
 from particles.params import layout as param_layout
@@ -29,27 +29,8 @@ from particles.runtime.launch import Launcher
 from particles.scene.model import System
 from particles.state import ParticleState
 
-#: Part of the device's global memory the particle state may take (the rest is for the
-#: renderer, the driver and other programs).
-MEMORY_FRACTION = 0.8
-#: Host bytes per initial particle while it is generated (float64 position, velocity,
-#: mass and their device-precision copies).
-HOST_BYTES_PER_INITIAL_PARTICLE = 160
-#: Host bytes per slot the emitter manager keeps (its death-frame mirror).
-HOST_BYTES_PER_SLOT = 4
-#: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
-FLOAT32_SPACING = 1e-4
-#: ... and as a fraction of the largest initial displacement per step.
-FLOAT32_STEP_FRACTION = 1e-2
 #: A coordinate beyond this has exploded: its square overflows (float32) or nearly so.
 EXPLOSION_LIMIT = {4: 1e18, 8: 1e150}
-
-
-def _host_memory() -> float:
-    try:
-        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):  # not POSIX: do not guess a limit
-        return float("inf")
 
 
 class Simulation:
@@ -89,7 +70,7 @@ class Simulation:
 
         # Checked before anything is allocated, on the device or on the host.
         total = system.initial_particles.total
-        self._check_memory(EmitterManager.initial_capacity(system.emitters, total))
+        self.preflight_memory(EmitterManager.initial_capacity(system.emitters, total))
         initial_seq, emitter_seq = np.random.SeedSequence(self.seed).spawn(2)
         self.emitters = EmitterManager(system.emitters, np.random.default_rng(emitter_seq),
                                        total)
@@ -104,8 +85,7 @@ class Simulation:
         self._params = cl.Buffer(self.runtime.context, cl.mem_flags.READ_ONLY,
                                  self._params_layout.size * self.state.real_bytes)
         self._renderer = None
-        self._staging_capacity = 0
-        self._staging_bufs: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
+        self._spawner = Spawner(self)
         self._scratch: cl.Buffer | None = None
         self._flags: cl.Buffer | None = None
         self._timestep = float(system.integration.timestep)
@@ -121,7 +101,7 @@ class Simulation:
             if program.when == "at start":
                 self.runtime.program(program.source, program.defines)
         self._upload_params(0.0)
-        self._warn_precision(init)
+        preflight.warn_precision(self.plan, init, self._timestep)
         self._upload_initial(init)
         for launch in self.plan.launches:
             if launch.per == START and (second_order_start or launch.kernel != "verlet_start"):
@@ -158,71 +138,18 @@ class Simulation:
         source = source or self.integrator.source
         return -(-self.count // int(self._defines[source].get("LANES", 1)))
 
-    def _check_memory(self, capacity: int) -> None:
-        """Refuse a scene whose slots would not fit, before anything is allocated."""
-        per_particle = self.plan.bytes_per_particle
-        need = capacity * per_particle
-        device = self.runtime.device
-        largest = capacity * 4 * self.plan.real_bytes
-        # The initial particles are generated on the host in float64 first.
-        host_need = (self.system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
-                     + capacity * HOST_BYTES_PER_SLOT)
-        host_limit = MEMORY_FRACTION * _host_memory()
-        if (need > MEMORY_FRACTION * device.global_mem_size
-                or largest > device.max_mem_alloc_size or host_need > host_limit):
-            max_n = int(min(MEMORY_FRACTION * device.global_mem_size / per_particle,
-                            device.max_mem_alloc_size / (4 * self.plan.real_bytes),
-                            host_limit / (HOST_BYTES_PER_INITIAL_PARTICLE + HOST_BYTES_PER_SLOT)))
-            spec = self.system.initial_particles
-            grow = capacity > spec.total + 2048 and self.system.emitters
-            json_path = "emitters" if grow else (
-                "initialParticles.particles" if spec.particles else "initialParticles.count")
-            raise SceneError(
-                f"{self.system.source or '<scene>'}: {json_path}: the scene needs {capacity:,} "
-                f"particle slots ({need / 2**30:.2f} GiB), more than fits on "
-                f"{self.runtime.device_name}; expected at most about {max_n:,} particles.",
-                path=str(self.system.source), json_path=json_path, value=capacity,
-                expected=f"at most {max_n} particles",
-            )
+    def preflight_memory(self, capacity: int) -> None:
+        """Refuse ``capacity`` slots that would not fit (before allocating them)."""
+        preflight.check_memory(self.plan, self.runtime.device, self.runtime.device_name,
+                               capacity)
 
-    def _warn_precision(self, init: InitialState) -> None:
-        """Warn where float32 cannot resolve the scene's motion near its coordinates.
+    def kernel(self, source: str, name: str) -> cl.Kernel:
+        """Kernel ``name`` of one of the plan's programs, built with its defines."""
+        return self._kernel(source, name)
 
-        That is where the float32 spacing there exceeds FLOAT32_SPACING, or exceeds
-        FLOAT32_STEP_FRACTION of the largest initial displacement per step (v * dt).
-        """
-        if self.plan.real_bytes != 4:
-            return
-        points = [init.position.reshape(-1, 3)]
-        points += [np.array([e.position]) for e in self.system.emitters]
-        points += [np.array([f.position]) for f in self.system.forces if f.kind.has_place]
-        far = max(float(np.abs(p).max(initial=0.0)) for p in points)
-        spacing = float(np.spacing(np.float32(far)))
-        speeds = [float(np.linalg.norm(init.velocity, axis=1).max(initial=0.0))]
-        speeds += [abs(e.initial_velocity) + e.initial_velocity_noise for e in self.system.emitters]
-        step = max(speeds) * self._timestep
-        if spacing > FLOAT32_SPACING or (step > 0 and spacing > FLOAT32_STEP_FRACTION * step):
-            warnings.warn(
-                f"{self.system.source or '<scene>'}: the scene reaches {far:.3g} from the "
-                f"origin, where float32 positions are {spacing:.2g} apart (steps move about "
-                f"{step:.2g}), so its motion is lost to rounding; recentre the scene near the "
-                f"origin or set "
-                f'"integration": {{"precision": "float64"}}.',
-                PrecisionWarning, stacklevel=3,
-            )
-
-    def _motion(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """The second half of the state for newborns: previous position or velocity.
-
-        Verlet's previous position is ``p - v*dt``; ``verlet_start`` (initial particles)
-        or :meth:`_point_accel` (emitted ones) then add ``a*dt^2/2``.
-        """
-        out = np.zeros((len(position), 4), dtype=self.real)
-        if self.state.motion == "particle_prev_pos":
-            out[:, :3] = position - velocity * self._timestep
-        else:
-            out[:, :3] = velocity
-        return out
+    def invalidate_pairs(self) -> None:
+        """The pairwise forces no longer match the positions (particles were born)."""
+        self._pairs_current = False
 
     def _upload_initial(self, init: InitialState) -> None:
         n = len(init.mass)
@@ -232,7 +159,7 @@ class Simulation:
         pos = np.zeros((n, 4), dtype=self.real)
         pos[:, :3] = init.position
         up(s.particle_pos, pos)
-        up(s.particle_motion, self._motion(init.position, init.velocity))
+        up(s.particle_motion, births.motion_of(self, init.position, init.velocity))
         up(s.particle_mass, init.mass.astype(self.real))
         if s.particle_death is not None:
             up(s.particle_death, np.full(n, -1, np.int32))
@@ -243,15 +170,6 @@ class Simulation:
         """The scene's numbers at ``time`` (frames) into the persistent parameter buffer."""
         values = pack(self.system, time, self._params_layout).astype(self.real)
         self.launcher.upload(self._params, values, blocking=True)
-
-    def _point_accel(self, position: np.ndarray) -> np.ndarray:
-        """Point forces at host positions (float64 reference), for newborns' Verlet start."""
-        a = np.zeros_like(position)
-        still = np.zeros_like(position)
-        for force in self.system.forces:
-            if force.kind.is_point:
-                a += force.kind.accel(position, still, force)
-        return a
 
     # -- time --------------------------------------------------------------------------
 
@@ -295,41 +213,7 @@ class Simulation:
         self._handlers.get(launch.kernel, self._integrator_kernel)(launch)
 
     def _spawn(self, launch: Launch) -> None:
-        births = self.emitters.births(self.frame)
-        slots = self.emitters.slots
-        if slots.capacity > self.state.capacity:
-            self._check_memory(slots.capacity)
-            self.state.grow(slots.capacity, min(self.count, self.state.capacity))
-        n = len(births)
-        if not n:
-            return
-        self._pairs_current = False
-        pos_mass = np.empty((n, 4), dtype=self.real)
-        pos_mass[:, :3] = births.position
-        pos_mass[:, 3] = births.mass
-        motion = self._motion(births.position, births.velocity)
-        if self.state.motion == "particle_prev_pos":
-            # Second-order start from the point forces (pairwise ones are left out).
-            motion[:, :3] += 0.5 * self._timestep**2 * self._point_accel(births.position)
-        slot_death = np.stack([births.slots, births.death], axis=1).astype(np.int32)
-        staging = self._staging(n)
-        for buf, host in zip(staging, (pos_mass, motion, slot_death), strict=True):
-            self.launcher.upload(buf, host)
-        s = self.state
-        self.launcher.launch("spawn", self._kernel("spawn.cl", "spawn"), n, s.particle_pos,
-                             s.particle_motion, s.particle_mass, s.particle_death, *staging,
-                             np.uint32(n))
-
-    def _staging(self, n: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
-        """Upload buffers for ``n`` newborns, grown geometrically and reused across frames."""
-        if n > self._staging_capacity:
-            self._staging_capacity = max(n, 2 * self._staging_capacity)
-            ctx, ro = self.runtime.context, cl.mem_flags.READ_ONLY
-            row = 4 * self.plan.real_bytes
-            self._staging_bufs = (cl.Buffer(ctx, ro, self._staging_capacity * row),
-                                  cl.Buffer(ctx, ro, self._staging_capacity * row),
-                                  cl.Buffer(ctx, ro, self._staging_capacity * 8))
-        return self._staging_bufs
+        self._spawner.spawn()
 
     def _pair_forces_launch(self, launch: Launch) -> None:
         if not (launch.cached and self._pairs_current):

@@ -97,7 +97,10 @@ class Runtime:
 
     def options(self, defines: Mapping[str, Define]) -> tuple[str, ...]:
         includes = [f"-I{kernel_dir()}", *(f"-I{d}" for d in EXTRA_INCLUDE_DIRS)]
-        return (*includes, *define_flags(defines))
+        # Compiler warnings (PoCL prints "36 warnings generated." on a user's first run,
+        # about vector ABIs it handles) are for developers: PARTICLES_KERNEL_WARNINGS=1.
+        quiet = () if os.environ.get("PARTICLES_KERNEL_WARNINGS") else ("-w",)
+        return (*includes, *quiet, *define_flags(defines))
 
     def tuned(self, source: str, defines: Mapping[str, Define] | None = None) -> dict[str, Define]:
         """``defines`` plus this device's layout choices for ``source``: what

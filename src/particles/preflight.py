@@ -1,0 +1,93 @@
+"""Checks a scene must pass on a device before anything is allocated or simulated.
+
+- :func:`check_memory`: the particle slots a scene needs at the start (or after
+  growing) fit the device and the host, refused with a :class:`SceneError` naming the
+  key that drives them;
+- :func:`warn_precision`: a :class:`PrecisionWarning` where float32 cannot resolve the
+  scene's motion near its coordinates.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import numpy as np
+
+from particles.errors import PrecisionWarning, SceneError
+from particles.initial import InitialState
+from particles.plan import FramePlan
+
+#: Part of the device's global memory the particle state may take (the rest is for the
+#: renderer, the driver and other programs).
+MEMORY_FRACTION = 0.8
+#: Host bytes per initial particle while it is generated (float64 position, velocity,
+#: mass and their device-precision copies).
+HOST_BYTES_PER_INITIAL_PARTICLE = 160
+#: Host bytes per slot the emitter manager keeps (its death-frame mirror).
+HOST_BYTES_PER_SLOT = 4
+#: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
+FLOAT32_SPACING = 1e-4
+#: ... and as a fraction of the largest initial displacement per step.
+FLOAT32_STEP_FRACTION = 1e-2
+
+
+def host_memory() -> float:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not POSIX: do not guess a limit
+        return float("inf")
+
+
+def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> None:
+    """Refuse ``capacity`` slots of ``plan``'s scene if they would not fit ``device``
+    (a ``pyopencl.Device``) or this host."""
+    system = plan.system
+    per_particle = plan.bytes_per_particle
+    need = capacity * per_particle
+    largest = capacity * 4 * plan.real_bytes
+    host_need = (system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
+                 + capacity * HOST_BYTES_PER_SLOT)
+    host_limit = MEMORY_FRACTION * host_memory()
+    if (need <= MEMORY_FRACTION * device.global_mem_size and largest <= device.max_mem_alloc_size
+            and host_need <= host_limit):
+        return
+    max_n = int(min(MEMORY_FRACTION * device.global_mem_size / per_particle,
+                    device.max_mem_alloc_size / (4 * plan.real_bytes),
+                    host_limit / (HOST_BYTES_PER_INITIAL_PARTICLE + HOST_BYTES_PER_SLOT)))
+    spec = system.initial_particles
+    grow = capacity > spec.total + 2048 and system.emitters
+    json_path = "emitters" if grow else (
+        "initialParticles.particles" if spec.particles else "initialParticles.count")
+    raise SceneError(
+        f"{system.source or '<scene>'}: {json_path}: the scene needs {capacity:,} particle "
+        f"slots ({need / 2**30:.2f} GiB), more than fits on {device_name}; expected at most "
+        f"about {max_n:,} particles.",
+        path=str(system.source), json_path=json_path, value=capacity,
+        expected=f"at most {max_n} particles",
+    )
+
+
+def warn_precision(plan: FramePlan, init: InitialState, timestep: float) -> None:
+    """Warn where float32 cannot resolve the scene's motion near its coordinates: where
+    the float32 spacing there exceeds FLOAT32_SPACING, or FLOAT32_STEP_FRACTION of the
+    largest initial displacement per step (v * dt)."""
+    if plan.real_bytes != 4:
+        return
+    system = plan.system
+    points = [init.position.reshape(-1, 3)]
+    points += [np.array([e.position]) for e in system.emitters]
+    points += [np.array([f.position]) for f in system.forces if f.kind.has_place]
+    far = max(float(np.abs(p).max(initial=0.0)) for p in points)
+    spacing = float(np.spacing(np.float32(far)))
+    speeds = [float(np.linalg.norm(init.velocity, axis=1).max(initial=0.0))]
+    speeds += [abs(e.initial_velocity) + e.initial_velocity_noise for e in system.emitters]
+    step = max(speeds) * timestep
+    if spacing > FLOAT32_SPACING or (step > 0 and spacing > FLOAT32_STEP_FRACTION * step):
+        warnings.warn(
+            f"{system.source or '<scene>'}: the scene reaches {far:.3g} from the origin, "
+            f"where float32 positions are {spacing:.2g} apart (steps move about {step:.2g}), "
+            f"so its motion is lost to rounding; recentre the scene near the origin or set "
+            f'"integration": {{"precision": "float64"}}.',
+            PrecisionWarning, stacklevel=4,
+        )
