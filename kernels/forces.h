@@ -12,11 +12,13 @@
  *
  * A record starts with the fields every point force has (F_X ... F_NOISE, in the order
  * of particles/params.py POINT_HEADER); the kind's own numbers follow from F_PARAMS, each
- * named in its .cl file. <kind>_accel(p, v, f) gets the positions p and velocities v of
- * this work item's particles (v: the integrator's estimate, zero unless a kind of the
- * scene needs it, FORCES_NEED_VELOCITY) and its record f, and returns the acceleration
- * with the force's strength applied; noise (FORCE_NOISE) scales it by (1 + noise * u),
- * u uniform in [-1, 1) from a counter-based hash, per particle, step and force.
+ * named in its .cl file. <kind>_accel(p, v, f, time, seed) gets the positions p and
+ * velocities v of this work item's particles (v: the integrator's estimate, zero unless
+ * a kind of the scene needs it, FORCES_NEED_VELOCITY), its record f, the simulated time
+ * at the start of the step and the scene's random-stream key (for fields that evolve or
+ * are seeded), and returns the acceleration with the force's strength applied; noise
+ * (FORCE_NOISE) scales it by (1 + noise * u), u uniform in [-1, 1) from a counter-based
+ * hash, per particle, step and force.
  *
  * Pairwise forces (n-body, boids) are summed beforehand by pairwise.cl into
  * particle_pair_accel (HAS_PAIR_FORCES).
@@ -109,12 +111,13 @@
 #define PF_ACCUMULATE(i)                                                                   \
     for (int k = 0; k < PF_COUNT_##i; ++k) {                                              \
         __constant const real *f = force_params + PF_OFFSET_##i + k * PF_STRIDE_##i;      \
-        a = padd(a, pscale(PF_CAT(PF_KIND_##i, _accel)(p, v, f), NOISE_FACTOR(f)));        \
+        a = padd(a, pscale(PF_CAT(PF_KIND_##i, _accel)(p, v, f, time, seed),               \
+                           NOISE_FACTOR(f)));                                              \
     }
 
 inline pvec total_accel(pvec p, pvec v, __constant const real *force_params,
                         __global const real4 *particle_pair_accel,
-                        uint base, lane_uint idx, uint step_index, uint seed)
+                        uint base, lane_uint idx, uint step_index, uint seed, real time)
 {
     pvec a = pzero();
 #if POINT_FORCE_KINDS > 0

@@ -52,8 +52,9 @@ def test_every_point_kind_has_its_kernel_file_and_every_file_its_kind():
 def test_point_kind_kernel_names_what_the_module_packs(name):
     kind = kinds()[name]
     text = (KERNELS / kind.source).read_text()
-    assert re.search(rf"inline pvec {name}_accel\(pvec p, pvec v, __constant const real \*f\)",
-                     text), f"{kind.source} must define {name}_accel(p, v, f)"
+    signature = (rf"inline pvec {name}_accel\(pvec p, pvec v, __constant const real \*f,"
+                 r"\s*real time,\s*uint seed\)")
+    assert re.search(signature, text), f"{kind.source}: no {name}_accel(p, v, f, time, seed)"
     assert _param_defines(text, kind.macro, "F_PARAMS") == list(kind.param_names)
     for force in kind.samples(np.random.default_rng(1)).values():
         assert len(kind.params(force)) == len(kind.param_names)
@@ -160,7 +161,7 @@ SPRING_KERNEL = '''
 #define SPRING_TEST_STIFFNESS (F_PARAMS + 0)
 #define SPRING_TEST_DAMPING (F_PARAMS + 1)
 
-inline pvec spring_test_accel(pvec p, pvec v, __constant const real *f)
+inline pvec spring_test_accel(pvec p, pvec v, __constant const real *f, real time, uint seed)
 {
     const real k = f[SPRING_TEST_STIFFNESS], c = f[SPRING_TEST_DAMPING];
     const lane ax = -k * (p.x - f[F_X]) - c * v.x;

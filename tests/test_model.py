@@ -12,7 +12,7 @@ import pytest
 import particles
 from conftest import SYSTEMS
 from particles.errors import SceneError
-from particles.params import step_dtype, step_params
+from particles.params import step_bytes, step_dtype, step_params
 from particles.scene import Emitter, Falloff, Force, InitialParticles, Integration, Render, System
 
 
@@ -101,6 +101,9 @@ def test_step_parameters_reach_the_kernel_field_by_field(runtime):
         step = step_params(real, dt=0.25, dt_prev=0.5, time=12.5, step_index=2**32 + 7,
                            frame=-3 & 0x7FFFFFFF, seed=(5 << 32) | 9)
         assert step.dtype == step_dtype(real)
+        assert step.tobytes() == step_bytes(real, dt=0.25, dt_prev=0.5, time=12.5,
+                                            step_index=2**32 + 7, frame=-3 & 0x7FFFFFFF,
+                                            seed=(5 << 32) | 9)
         reals = np.zeros(3, real)
         ints = np.zeros(4, np.uint32)
         rb = cl.Buffer(runtime.context, cl.mem_flags.WRITE_ONLY, reals.nbytes)

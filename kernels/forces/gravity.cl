@@ -14,7 +14,8 @@
 #define GRAVITY_PLUMMER (F_PARAMS + 1) /* 1 for the plummer law, else 0 */
 #define GRAVITY_EPS2 (F_PARAMS + 2)    /* eps^2 */
 
-inline pvec gravity_accel(pvec p, pvec v, __constant const real *f)
+inline pvec gravity_accel(pvec p, pvec v, __constant const real *f, real time,
+                          uint seed)
 {
     const lane rx = f[F_X] - p.x, ry = f[F_Y] - p.y, rz = f[F_Z] - p.z;
     const real gm = f[F_STRENGTH] * f[GRAVITY_GM];

@@ -33,7 +33,8 @@ inline lane normal_falloff(lane x, __constant const real *f)
 #endif
 }
 
-inline pvec normal_accel(pvec p, pvec v, __constant const real *f)
+inline pvec normal_accel(pvec p, pvec v, __constant const real *f, real time,
+                         uint seed)
 {
     const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
     const lane d = LANE_SQRT(rx * rx + ry * ry + rz * rz);

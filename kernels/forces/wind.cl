@@ -7,7 +7,8 @@
 #define WIND_MIN (F_PARAMS + 1)     /* falloff.min */
 #define WIND_MAX (F_PARAMS + 2)     /* falloff.max */
 
-inline pvec wind_accel(pvec p, pvec v, __constant const real *f)
+inline pvec wind_accel(pvec p, pvec v, __constant const real *f, real time,
+                       uint seed)
 {
     const lane dx = f[F_X] - p.x, dy = f[F_Y] - p.y, dz = f[F_Z] - p.z;
     const lane d = LANE_SQRT(dx * dx + dy * dy + dz * dz);

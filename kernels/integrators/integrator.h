@@ -55,11 +55,13 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
 /* The acceleration at positions p, velocities v of this work item's particles, from
  * every force. Velocities are evaluated only where a force of the scene reads them. */
 #ifdef FORCES_NEED_VELOCITY
-#define ACCEL_AT(p, v) \
-    total_accel((p), (v), force_params, particle_pair_accel, base, idx, step_index, seed)
+#define ACCEL_AT(p, v)                                                                     \
+    total_accel((p), (v), force_params, particle_pair_accel, base, idx, step_index, seed,   \
+                step.time)
 #else
-#define ACCEL_AT(p, v) \
-    total_accel((p), pzero(), force_params, particle_pair_accel, base, idx, step_index, seed)
+#define ACCEL_AT(p, v)                                                                     \
+    total_accel((p), pzero(), force_params, particle_pair_accel, base, idx, step_index, seed, \
+                step.time)
 #endif
 
 #endif

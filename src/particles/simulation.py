@@ -22,7 +22,7 @@ from particles.errors import SceneError, SimulationError
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
 from particles.params import layout as param_layout
-from particles.params import pack, step_params, varies_in_time
+from particles.params import pack, step_bytes, varies_in_time
 from particles.plan import FRAME, START, SUBSTEP, FramePlan, Launch, plan_frame, shared_defines
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
@@ -97,6 +97,8 @@ class Simulation:
         self._pairs_current = False
         #: The plan's launches, by the kernel they launch (default: an integrator stage).
         self._handlers = {"spawn": self._spawn, "pair_forces": self._pair_forces_launch}
+        self._per_frame = [lc for lc in self.plan.launches if lc.per == FRAME]
+        self._per_substep = [lc for lc in self.plan.launches if lc.per == SUBSTEP]
         for program in self.plan.programs:
             if program.when == "at start":
                 self.runtime.program(program.source, program.defines)
@@ -194,11 +196,11 @@ class Simulation:
         """Simulated time so far (the sum of the steps taken)."""
         return self._time
 
-    def _step(self, frame: int | None = None) -> np.ndarray:
-        """The ``step_params`` argument of this step's kernels."""
-        return step_params(self.real, dt=float(self.dt), dt_prev=float(self.dt_prev),
-                           time=self._time, step_index=self._step_index,
-                           frame=self.frame if frame is None else frame, seed=self.seed)
+    def _step(self, frame: int | None = None) -> bytes:
+        """The ``step_params`` argument of this step's kernels (kernels/common.h)."""
+        return step_bytes(self.real, dt=float(self.dt), dt_prev=float(self.dt_prev),
+                          time=self._time, step_index=self._step_index,
+                          frame=self.frame if frame is None else frame, seed=self.seed)
 
     # -- the frame loop's pieces -----------------------------------------------------
 
@@ -254,8 +256,7 @@ class Simulation:
             raise TypeError(f"step() takes a whole number of frames, not {frames!r}")
         if frames < 0:
             raise ValueError(f"step() takes a number of frames >= 0, not {frames}")
-        per_frame = [lc for lc in self.plan.launches if lc.per == FRAME]
-        per_substep = [lc for lc in self.plan.launches if lc.per == SUBSTEP]
+        per_frame, per_substep = self._per_frame, self._per_substep
         substeps = self.system.integration.substeps
         for _ in range(frames):
             for lc in per_frame:

@@ -58,7 +58,8 @@ class ForceKind:
     """One kind of force (the ``kernel`` of a ``forces[i]`` entry).
 
     - ``role``: :data:`POINT` (each particle feels it on its own: its ``.cl`` file
-      defines ``<name>_accel(p, v, f)``, summed by ``kernels/forces.h``) or :data:`PAIR`
+      defines ``<name>_accel(p, v, f, time, seed)``, summed by ``kernels/forces.h``) or
+      :data:`PAIR`
       (every pair of particles, summed by ``kernels/pairwise.cl`` beforehand).
     - ``keys``: every key the kind takes; any other is an error at its JSON path.
     - ``params``: the kind's own numbers, packed after the common header of every point
