@@ -35,6 +35,8 @@ def test_wheel_contains_kernels_and_schema(wheel):
     for name in kernels:
         assert f"particles/{name}" in names
     assert "particles/scene/psys.schema.json" in names
+    scenes = {p.name for p in SYSTEMS.glob("*.psys")}
+    assert scenes and all(f"particles/systems/{name}" in names for name in scenes)
 
 
 def test_installed_wheel_runs_a_scene_outside_the_repository(wheel, tmp_path):
@@ -55,3 +57,19 @@ def test_installed_wheel_runs_a_scene_outside_the_repository(wheel, tmp_path):
     assert result.stdout.splitlines()[0].startswith(str(site)), "the wheel's copy must run"
     assert sorted(p.name for p in (work / "frames").iterdir()) == [
         "frame_0001.png", "frame_0002.png", "frame_0003.png"]
+
+
+def test_installed_tools_find_the_shipped_scenes_from_any_folder(wheel, tmp_path):
+    """bench and accuracy read the example scenes from the package, not from ./systems."""
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target",
+                    str(site), str(wheel)], check=True, timeout=300)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = os.environ | {"PYTHONPATH": str(site)}
+    code = ("import sys; from particles.cli import main; "
+            "sys.exit(main(['bench', '--quick', '--no-c', '--no-numpy', '--no-png']))")
+    result = subprocess.run([sys.executable, "-c", code], cwd=work, env=env,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert "| two-forces |" in result.stdout

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from particles.forces import keys
-from particles.forces.kind import PAIR, ForceKind, Key
+from particles.forces.kind import PAIR, ForceKind, Key, first_difference
 
 
 def accel(pos: np.ndarray, vel: np.ndarray, mass: np.ndarray, force) -> np.ndarray:
@@ -39,12 +39,11 @@ def params(forces) -> list[float]:
 
 def check(forces) -> tuple[int, str, str, str] | None:
     """Several boids forces add their weights and share one separation radius."""
-    first = forces[0].separation_radius
-    for k, force in enumerate(forces):
-        if force.separation_radius != first:
-            return (k, "separationRadius", "boids forces with different separationRadius",
-                    f"the separationRadius of the first boids force ({first})")
-    return None
+    k = first_difference(forces, "separation_radius")
+    if k is None:
+        return None
+    return (k, "separationRadius", "boids forces with different separationRadius",
+            f"the separationRadius of the first boids force ({forces[0].separation_radius})")
 
 
 def samples(rng) -> dict:

@@ -129,3 +129,10 @@ class ForceKind:
             "properties": properties,
             "x-force-kind": self.name,
         }
+
+
+def first_difference(forces: Sequence[Force], attr: str) -> int | None:
+    """The index of the first force whose ``attr`` differs from the first one's, or None
+    (for the kinds whose forces must share a value: a law, a radius)."""
+    first = getattr(forces[0], attr)
+    return next((k for k, f in enumerate(forces) if getattr(f, attr) != first), None)

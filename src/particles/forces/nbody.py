@@ -15,7 +15,7 @@ import numpy as np
 
 from particles.forces import keys
 from particles.forces._laws import pull, well_potential
-from particles.forces.kind import PAIR, ForceKind
+from particles.forces.kind import PAIR, ForceKind, first_difference
 from particles.scene.model import GRAVITATIONAL_CONSTANT
 
 #: Rows of the pair matrix evaluated at once (bounds the temporaries).
@@ -56,12 +56,12 @@ def defines(forces) -> dict:
 
 def check(forces) -> tuple[int, str, str, str] | None:
     """Every nbody force of a scene obeys one law: one softening for all."""
-    first = forces[0].softening
-    for k, force in enumerate(forces):
-        if force.softening != first:
-            return (k, "softening", "nbody forces with different softening (they share one law)",
-                    f"the softening of the first nbody force ({json.dumps(first.to_json())})")
-    return None
+    k = first_difference(forces, "softening")
+    if k is None:
+        return None
+    first = json.dumps(forces[0].softening.to_json())
+    return (k, "softening", "nbody forces with different softening (they share one law)",
+            f"the softening of the first nbody force ({first})")
 
 
 def samples(rng) -> dict:

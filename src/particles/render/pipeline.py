@@ -23,7 +23,7 @@ from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.exact import ExactRasteriser
 from particles.render.splat import SplatRasteriser, choose_splat
 from particles.runtime.defines import Define
-from particles.runtime.launch import Launcher
+from particles.runtime.launch import GrowingBuffer, Launcher
 from particles.runtime.programs import Runtime, round_up
 from particles.runtime.traits import DeviceTraits
 from particles.scene.model import Render
@@ -129,10 +129,10 @@ class Renderer:
                                                    self.real, shared, **tuning)
         self._camera_values = self.camera.kernel_values(settings.resolution,
                                                         settings.epsilon).astype(self.real)
-        self._screen: cl.Buffer | None = None
-        self._screen_slots = 0
-        self._upload: cl.Buffer | None = None
-        self._upload_slots = 0
+        # Screen records and host uploads: real4 slots, whole lane groups.
+        record = 4 * self.real.itemsize
+        self._screen = GrowingBuffer(runtime.context, record, SCREEN_GRANULE)
+        self._upload = GrowingBuffer(runtime.context, record, SCREEN_GRANULE)
         self._project_kernels: dict[bool, cl.Kernel] = {}
         self._flags: cl.Buffer | None = None
 
@@ -149,14 +149,6 @@ class Renderer:
                                                                   "project")
         return self._project_kernels[lifetime]
 
-    def _screen_buffer(self, count: int) -> cl.Buffer:
-        """Room for ``count`` screen records, whole lane groups, grown geometrically."""
-        slots = round_up(count, SCREEN_GRANULE)
-        if self._screen is None or slots > self._screen_slots:
-            self._screen_slots = max(slots, 2 * self._screen_slots)
-            self._screen = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
-                                     self._screen_slots * 4 * self.real.itemsize)
-        return self._screen
 
     def project(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
                 lifetime: bool, limit: float = math.inf) -> cl.Buffer:
@@ -165,7 +157,7 @@ class Renderer:
         The same pass checks the state: live particles with a non-finite position or a
         coordinate beyond ``limit`` are counted (:meth:`state_flags`)."""
         kernel = self._project_kernel(lifetime)
-        screen = self._screen_buffer(count)
+        screen = self._screen.get(count)
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
         self.launcher.fill(self._flags, np.int32(0), 8)
@@ -226,14 +218,6 @@ class Renderer:
         screen = self.project(pos, count, death if lifetime else None, frame, lifetime)
         return self.rasterise(screen, count)
 
-    def _upload_buffer(self, count: int) -> cl.Buffer:
-        slots = round_up(count, SCREEN_GRANULE)
-        if self._upload is None or slots > self._upload_slots:
-            self._upload_slots = max(slots, 2 * self._upload_slots)
-            self._upload = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
-                                     self._upload_slots * 4 * self.real.itemsize)
-        return self._upload
-
     def render_positions(self, positions: np.ndarray) -> np.ndarray:
         """Upload host positions ``(n, 3)`` (or ``(n, 2)``; z is 0) and render them.
 
@@ -250,7 +234,7 @@ class Renderer:
             return RenderResult(self.rasteriser.blank(), 0)
         packed = np.zeros((round_up(n, SCREEN_GRANULE), 4), self.real)
         packed[:n, : min(pts.shape[1], 3)] = pts[:, :3]
-        buf = self._upload_buffer(n)
+        buf = self._upload.get(n)
         cl.enqueue_copy(self.runtime.queue, buf, packed, is_blocking=True)
         return self._render(buf, n, None, 0, lifetime=False)
 

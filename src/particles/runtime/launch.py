@@ -67,3 +67,25 @@ class Launcher:
         """Set ``nbytes`` of ``buffer`` to ``pattern`` on the device (nothing crosses)."""
         if nbytes > 0:
             cl.enqueue_fill_buffer(self.queue, buffer, pattern, 0, nbytes)
+
+
+class GrowingBuffer:
+    """A device buffer of ``item_bytes`` per item that grows geometrically (never per
+    frame) to hold at least the items asked for, rounded up to ``granule`` items."""
+
+    def __init__(self, context: cl.Context, item_bytes: int, granule: int = 1,
+                 flags: int = cl.mem_flags.READ_WRITE) -> None:
+        self.context = context
+        self.item_bytes = item_bytes
+        self.granule = granule
+        self.flags = flags
+        self.items = 0
+        self.buffer: cl.Buffer | None = None
+
+    def get(self, items: int) -> cl.Buffer:
+        """The buffer, grown first if it holds fewer than ``items``."""
+        wanted = round_up(items, self.granule)
+        if self.buffer is None or wanted > self.items:
+            self.items = max(wanted, 2 * self.items)
+            self.buffer = cl.Buffer(self.context, self.flags, self.items * self.item_bytes)
+        return self.buffer
