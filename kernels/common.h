@@ -24,6 +24,14 @@ typedef float4 real4;
 /* Literals are doubles in C; casting keeps float kernels in float. */
 #define R(x) ((real)(x))
 
+/* The spacing of reals just above 1: distances this many times smaller than the lengths
+ * they came from are rounding, not geometry. */
+#ifdef PRECISION_DOUBLE
+#define REAL_EPSILON DBL_EPSILON
+#else
+#define REAL_EPSILON FLT_EPSILON
+#endif
+
 /* The numbers of one integration step, passed by value to every kernel of a step
  * (particles/params.py, step_dtype, is the host's copy of this layout). */
 typedef struct {

@@ -37,8 +37,69 @@
 #define F_Z 2
 #define F_STRENGTH 3
 #define F_NOISE 4
+#define F_AX 5             /* the unit axis */
+#define F_AY 6
+#define F_AZ 7
+#define F_FALLOFF 8        /* falloff.strength */
+#define F_FALLOFF_MIN 9
+#define F_FALLOFF_MAX 10
+#define F_FALLOFF_SHAPE 11 /* 0 sphere, 1 tube, 2 plane */
 /* The kind's own numbers start here. */
-#define F_PARAMS 5
+#define F_PARAMS 12
+
+/* -- the falloff every point force shares -------------------------------------------
+ *
+ *     F = 1 / (d + 1)^falloff.strength   where falloff.min <= d <= falloff.max, else 0
+ *
+ * d by falloff.shape: |r| (sphere: the distance to the force's point), |r - (r.a)a|
+ * (tube: to its axis), |r.a| (plane: to the plane through the point normal to the
+ * axis); r = p - c. Structure comes from the host, per kind: <KIND>_FALLOFF_POW, the
+ * exponent when all the kind's forces share a small integer one (multiplications), else
+ * -1 (powr at run time); <KIND>_FALLOFF_SHAPES, the shapes its forces use (bit 0 sphere,
+ * 1 tube, 2 plane), so that a scene of spheres compiles no other. A kind calls
+ *     FALLOFF_DISTANCE(KIND, rx, ry, rz, len, f)   d (len: |r|, which it has already)
+ *     FALLOFF_OVER(KIND, d, den, f)                 F / den, 0 outside the range or
+ *                                                   where den is 0
+ * so that a law with its own division (dir = r / |r|) shares it with the falloff's:
+ * one division per force and particle. */
+inline lane falloff_distance(lane rx, lane ry, lane rz, lane len, __constant const real *f,
+                             const int shapes)
+{
+    if (shapes == 1)
+        return len;
+    const lane along = rx * f[F_AX] + ry * f[F_AY] + rz * f[F_AZ];
+    const real shape = f[F_FALLOFF_SHAPE];
+    lane d = len;
+    if ((shapes & 2) && shape == R(1)) {
+        const lane qx = rx - along * f[F_AX], qy = ry - along * f[F_AY],
+                   qz = rz - along * f[F_AZ];
+        d = LANE_SQRT(qx * qx + qy * qy + qz * qz);
+    }
+    if ((shapes & 4) && shape == R(2))
+        d = LANE_SELECT(along, -along, along < R(0));
+    return d;
+}
+
+inline lane falloff_over(lane d, lane den, __constant const real *f, const int pow)
+{
+    lane fall = (lane)(R(1));
+    if (pow >= 0) {
+#pragma unroll
+        for (int k = 0; k < 8; ++k)
+            if (k < pow)
+                fall *= d + R(1);
+    } else {
+        fall = powr(d + R(1), (lane)(f[F_FALLOFF]));
+    }
+    const lane_mask inside =
+        LANE_MASK((d >= f[F_FALLOFF_MIN]) & (d <= f[F_FALLOFF_MAX]) & (den > R(0)));
+    return LANE_SELECT((lane)(R(0)), R(1) / LANE_SELECT((lane)(R(1)), den * fall, inside),
+                       inside);
+}
+
+#define FALLOFF_DISTANCE(KIND, rx, ry, rz, len, f) \
+    falloff_distance((rx), (ry), (rz), (len), (f), KIND##_FALLOFF_SHAPES)
+#define FALLOFF_OVER(KIND, d, den, f) falloff_over((d), (den), (f), KIND##_FALLOFF_POW)
 
 #ifndef POINT_FORCE_KINDS
 #define POINT_FORCE_KINDS 0

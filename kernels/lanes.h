@@ -122,6 +122,30 @@ inline lane LANE_SQRT(lane v)
 #define LANE_SQRT(x) sqrt(x)
 #endif
 
+/* Conversions lane by lane, inline: for LANES > 1 clang's __builtin_convertvector (the
+ * lane-wise fptosi / sitofp / uitofp casts; PoCL 3.0 calls convert_* out of line), for
+ * LANES = 1 plain casts (GPUs, whatever their compiler). LANE_AS_UINT reinterprets. */
+#if LANES == 1
+#define LANE_TO_INT(v) ((int)(v))
+#define LANE_INT_TO_REAL(v) ((real)(v))
+#define LANE_UINT_TO_REAL(v) ((real)(v))
+#define LANE_AS_UINT(v) ((uint)(v))
+#else
+#define LANE_TO_INT(v) __builtin_convertvector((v), lane_int)
+#define LANE_INT_TO_REAL(v) __builtin_convertvector((v), lane)
+#define LANE_UINT_TO_REAL(v) __builtin_convertvector((v), lane)
+#define LANE_AS_UINT(v) LANE_CAT(as_uint, LANES)(v)
+#endif
+
+/* floor(x) as an int, lane by lane (x within +-2^31; callers clamp): the truncation,
+ * less one where it rounded up (a negative x with a fraction). */
+#if LANES == 1
+#define LANE_FLOOR_INT(x) ((int)floor(x))
+#else
+#define LANE_FLOOR_INT(x) (LANE_TO_INT(x) + __builtin_convertvector(             \
+                               LANE_INT_TO_REAL(LANE_TO_INT(x)) > (x), lane_int))
+#endif
+
 /* Whether x is finite, lane by lane, without isfinite() (an out-of-line call on PoCL):
  * x - x is 0 exactly for finite x; inf - inf and NaN give NaN, which fails ==. */
 #define LANE_FINITE(x) ((x) - (x) == R(0))

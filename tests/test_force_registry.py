@@ -39,6 +39,21 @@ def _param_defines(text: str, macro: str, base: str) -> list[str]:
     return [name for _, name in by_index]
 
 
+def test_every_point_kind_takes_the_keys_of_every_point_force():
+    from particles.forces.keys import POINT_KEYS
+
+    for kind in kinds().values():
+        if kind.role == POINT:
+            assert [k.json for k in kind.keys if any(k is p for p in POINT_KEYS)] == [
+                p.json for p in POINT_KEYS], kind.name
+
+
+@pytest.mark.parametrize("name", sorted(k.name for k in kinds().values() if k.role == POINT))
+def test_every_point_kind_applies_the_shared_falloff(name):
+    text = (KERNELS / kinds()[name].source).read_text()
+    assert f"FALLOFF_OVER({kinds()[name].macro}," in text
+
+
 def test_every_point_kind_has_its_kernel_file_and_every_file_its_kind():
     point = {k.name for k in kinds().values() if k.role == POINT}
     files = {p.stem for p in (KERNELS / "forces").glob("*.cl")}
@@ -110,17 +125,19 @@ def test_an_unknown_kind_built_in_python_is_refused():
 SPRING_MODULE = '''
 """spring_test: a damped spring to the force's point (a test-only kind).
 
-    a = strength * (-stiffness * (p - c) - damping * v)
+    a = strength * (-stiffness * (p - c) - damping * v) * F
 """
 import numpy as np
 
 from particles.forces import keys
+from particles.forces._laws import falloff
 from particles.forces.kind import POINT, ForceKind, Key
 
 
 def accel(pos, vel, force):
     r = pos - np.asarray(force.position, dtype=np.float64)
-    return force.strength * (-force.stiffness * r - force.damping * vel)
+    fall = falloff(r, force)[:, None]
+    return force.strength * (-force.stiffness * r - force.damping * vel) * fall
 
 
 def potential_energy(pos, mass, force):
@@ -135,15 +152,18 @@ def params(force):
 def samples(rng):
     from particles.scene.model import Force
 
+    from particles.scene.model import Falloff
+
     return {"damped": Force("spring_test", stiffness=rng.uniform(1, 3),
-                            damping=rng.uniform(0.5, 1), position=tuple(rng.uniform(-1, 1, 3)))}
+                            damping=rng.uniform(0.5, 1), position=tuple(rng.uniform(-1, 1, 3)),
+                            falloff=Falloff(1.0, 0.0, 1.5, "tube"), axis=(0.0, 1.0, 0.0))}
 
 
 KIND = ForceKind(
     name="spring_test",
     summary="a damped spring to the force's point",
     role=POINT,
-    keys=(keys.STRENGTH, keys.NOISE, keys.PARTICLE,
+    keys=(*keys.POINT_KEYS,
           Key("stiffness", "stiffness", {"type": "number", "default": 1}, 1.0),
           Key("damping", "damping", {"type": "number", "minimum": 0, "default": 0}, 0.0)),
     source="forces/spring_test.cl",
@@ -164,10 +184,12 @@ SPRING_KERNEL = '''
 inline pvec spring_test_accel(pvec p, pvec v, __constant const real *f, real time, uint seed)
 {
     const real k = f[SPRING_TEST_STIFFNESS], c = f[SPRING_TEST_DAMPING];
-    const lane ax = -k * (p.x - f[F_X]) - c * v.x;
-    const lane ay = -k * (p.y - f[F_Y]) - c * v.y;
-    const lane az = -k * (p.z - f[F_Z]) - c * v.z;
-    return pscale(pvec_of(ax, ay, az, (lane)(R(0))), f[F_STRENGTH]);
+    const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
+    const lane len = LANE_SQRT(rx * rx + ry * ry + rz * rz);
+    const lane fall = FALLOFF_OVER(SPRING_TEST, FALLOFF_DISTANCE(SPRING_TEST, rx, ry, rz, len, f),
+                                   (lane)(R(1)), f) * f[F_STRENGTH];
+    return pvec_of((-k * rx - c * v.x) * fall, (-k * ry - c * v.y) * fall,
+                   (-k * rz - c * v.z) * fall, (lane)(R(0)));
 }
 '''
 
@@ -208,6 +230,7 @@ def test_a_kind_is_its_module_and_its_cl_file(runtime, spring_kind, seed, precis
     defines = plan_frame(system).source_defines("integrators/verlet.cl")
     assert defines["PF_KIND_0"] == "spring_test" and defines["FORCES_NEED_VELOCITY"]
     assert len(pack(system)) == layout(system).size == len(POINT_HEADER) + 2
+    assert defines["SPRING_TEST_FALLOFF_POW"] == 0 and defines["SPRING_TEST_FALLOFF_SHAPES"] == 1
     # And it runs as its reference says (position Verlet; v = (p - p_prev) / dt_prev).
     rng = np.random.default_rng(seed)
     n, dt = 100, 0.05

@@ -81,13 +81,16 @@ def test_numbers_are_not_defines():
 def test_a_static_scene_uploads_its_parameters_once():
     plan = plan_frame(SCENES["wells only"])
     start = [t for t in plan.transfers if t.per == "start" and "force parameters" in t.what]
-    assert len(start) == 1 and start[0].bytes == 2 * 8 * 4  # two records of 8 float32
+    # A well's record is the 12-real header and 3 of its own, a normal force's the header.
+    assert len(start) == 1 and start[0].bytes == (15 + 12) * 4
     assert not [t for t in plan.transfers if t.per != "start" and "parameters" in t.what]
 
 
 def test_real_falloff_exponent_keeps_powr():
     scene = System(forces=(Force("normal", falloff=Falloff(strength=1.5)),))
-    assert "NORMAL_FALLOFF_POW" not in all_defines(plan_frame(scene))
+    defines = plan_frame(scene).source_defines("integrators/verlet.cl")
+    assert defines["NORMAL_FALLOFF_POW"] == -1  # powr at run time
+    assert defines["NORMAL_FALLOFF_SHAPES"] == 1  # spheres only: no tube or plane code
 
 
 def test_nbody_scene_adds_the_pair_kernel_and_no_emitter_work():

@@ -5,10 +5,11 @@
  * or, with "softening": {"law": "plummer", "epsilon": eps}, Plummer's softened
  * Newtonian gravity (Newtonian for eps = 0):
  *     a = strength * G * mass * r / (d^2 + eps^2)^(3/2)
- * d the distance to the well, r the vector toward it, dir = r / d. A particle exactly
- * on the well feels nothing under either law, never a NaN: lanes with nothing to
- * divide by divide by 1 and are then set to 0. When d^2 overflows, both laws give 0,
- * which is also the limit of the exact law.
+ * d the distance to the well, r the vector toward it, dir = r / d, times the falloff F
+ * every point force has (forces.h; 1 by default). A particle exactly on the well feels
+ * nothing under either law, never a NaN: lanes with nothing to divide by divide by 1
+ * and are then set to 0. When d^2 overflows, both laws give 0, which is also the limit
+ * of the exact law.
  */
 #define GRAVITY_GM (F_PARAMS + 0)      /* G * mass */
 #define GRAVITY_PLUMMER (F_PARAMS + 1) /* 1 for the plummer law, else 0 */
@@ -32,5 +33,8 @@ inline pvec gravity_accel(pvec p, pvec v, __constant const real *f, real time,
         const lane inv_d = R(1) / LANE_SELECT((lane)(R(1)), d, ok);
         s = LANE_SELECT((lane)(R(0)), inv_d * (gm / (d1 * d1)), ok);
     }
+    /* The falloff's distances do not depend on r's sign (r points toward the well). */
+    s *= FALLOFF_OVER(GRAVITY, FALLOFF_DISTANCE(GRAVITY, rx, ry, rz, LANE_SQRT(d2), f),
+                      (lane)(R(1)), f);
     return pvec_of(rx * s, ry * s, rz * s, (lane)(R(0)));
 }

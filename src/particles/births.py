@@ -36,8 +36,11 @@ def point_accel(sim: Simulation, position: np.ndarray) -> np.ndarray:
     a = np.zeros_like(position)
     still = np.zeros_like(position)
     for force in sim.system.forces:
-        if force.kind.is_point:
-            a += force.kind.accel(position, still, force)
+        kind = force.kind
+        if kind.needs_time:
+            a += kind.accel(position, still, force, time=sim.time, seed=sim.seed)
+        elif kind.is_point:
+            a += kind.accel(position, still, force)
     return a
 
 

@@ -44,5 +44,5 @@ def fixed_live(sim: Simulation) -> np.ndarray:
 def check_energy_defined(system) -> None:
     """Raise the :class:`SceneError` :func:`energy_terms` would, before any work."""
     for i, force in enumerate(system.forces):
-        if force.kind.potential_energy is None:
+        if not physics.force_has_potential(force):
             raise physics.no_potential(system, i)

@@ -12,8 +12,9 @@ Layout of the buffer:
 
 - point forces, grouped by kind in the order each kind first appears in the scene; a
   force's record is the header every point force has (:data:`POINT_HEADER`: its point,
-  strength, noise; named ``F_X``... in kernels/forces.h) followed by its kind's own
-  numbers (``ForceKind.params``, named ``<KIND>_<NAME>`` in the kind's ``.cl`` file);
+  strength, noise, unit axis and falloff; named ``F_X``... in kernels/forces.h) followed
+  by its kind's own numbers (``ForceKind.params``, named ``<KIND>_<NAME>`` in the kind's
+  ``.cl`` file);
 - then one record per pair kind present, for all its forces together
   (``<KIND>_PARAMS`` is its offset; kernels/pairwise.cl names the fields).
 
@@ -32,7 +33,19 @@ from particles.runtime.defines import Define
 from particles.scene.model import System
 
 #: The fields every point force's record starts with, in order (kernels/forces.h).
-POINT_HEADER = ("X", "Y", "Z", "STRENGTH", "NOISE")
+POINT_HEADER = ("X", "Y", "Z", "STRENGTH", "NOISE", "AX", "AY", "AZ", "FALLOFF",
+                "FALLOFF_MIN", "FALLOFF_MAX", "FALLOFF_SHAPE")
+#: FALLOFF_SHAPE's numbers, and the bits of <KIND>_FALLOFF_SHAPES.
+FALLOFF_SHAPE_CODES = {"sphere": 0, "tube": 1, "plane": 2}
+
+
+def point_header(force) -> list[float]:
+    """The header of a point force's record (see POINT_HEADER)."""
+    axis = np.asarray(force.axis, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis)
+    fall = force.falloff
+    return [*force.position, force.strength, force.noise, *axis, fall.strength, fall.min,
+            fall.max, float(FALLOFF_SHAPE_CODES[fall.shape])]
 
 
 @dataclass(frozen=True)
@@ -62,12 +75,22 @@ class ParamLayout:
             return out
         out["POINT_FORCE_KINDS"] = len(self.point_groups)
         for i, group in enumerate(self.point_groups):
+            kind = force_kind(group.kind)
+            forces = [system.forces[j] for j in group.forces]
             out[f"PF_KIND_{i}"] = group.kind
             out[f"PF_COUNT_{i}"] = len(group.forces)
             out[f"PF_OFFSET_{i}"] = group.offset
             out[f"PF_STRIDE_{i}"] = group.stride
-            out.update(force_kind(group.kind).defines(
-                [system.forces[j] for j in group.forces]))
+            # The falloff's structure, shared by every kind (forces.h): a common small
+            # integer exponent becomes multiplications (-1: powr at run time), and only
+            # the distance shapes the forces use are compiled in (a bit each).
+            exponents = {f.falloff.integer_strength for f in forces}
+            out[f"{kind.macro}_FALLOFF_POW"] = (exponents.pop() if len(exponents) == 1
+                                                and None not in exponents else -1)
+            out[f"{kind.macro}_FALLOFF_SHAPES"] = sum(
+                1 << code for name, code in FALLOFF_SHAPE_CODES.items()
+                if any(f.falloff.shape == name for f in forces))
+            out.update(kind.defines(forces))
         forces = [system.forces[j] for g in self.point_groups for j in g.forces]
         if any(f.noise > 0 for f in forces):
             out["FORCE_NOISE"] = True
@@ -131,7 +154,7 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
         for k, j in enumerate(group.forces):
             force = system.forces[j]
             at = group.offset + k * group.stride
-            values = [*force.position, force.strength, force.noise, *kind.params(force)]
+            values = [*point_header(force), *kind.params(force)]
             if len(values) != group.stride:
                 raise ValueError(f"{kind.name}.params gave {len(values) - len(POINT_HEADER)} "
                                  f"numbers; its param_names name {len(kind.param_names)}")

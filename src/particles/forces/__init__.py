@@ -16,6 +16,7 @@ import re
 from functools import cache
 from types import MappingProxyType
 
+from particles.forces import keys
 from particles.forces.kind import PAIR, POINT, ForceKind, Key
 
 __all__ = ["PAIR", "POINT", "ForceKind", "Key", "kind", "kinds", "kinds_with_key", "refresh"]
@@ -40,6 +41,11 @@ def kinds() -> MappingProxyType[str, ForceKind]:
             raise TypeError(f"force kind name {declared.name!r} is not a lower-case identifier")
         if declared.name in found:
             raise TypeError(f"force kind {declared.name!r} is declared twice")
+        if declared.is_point and not all(any(k is p for k in declared.keys)
+                                         for p in keys.POINT_KEYS):
+            # Every point force's record starts with their numbers (params.POINT_HEADER).
+            raise TypeError(f"point force kind {declared.name!r} must take every key of "
+                            "particles.forces.keys.POINT_KEYS")
         found[declared.name] = declared
     return MappingProxyType(dict(sorted(found.items())))
 

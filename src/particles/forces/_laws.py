@@ -37,3 +37,36 @@ def falloff_potential(d: np.ndarray, strength: float, lo: float, hi: float) -> n
     """Per unit strength: ``-d/dd phi = 1/(d+1)^k`` inside [lo, hi], constant outside."""
     x = np.clip(d, lo, hi) + 1.0
     return -np.log(x) if strength == 1 else x ** (1.0 - strength) / (strength - 1.0)
+
+
+def unit_axis(force) -> np.ndarray:
+    axis = np.asarray(force.axis, dtype=np.float64)
+    return axis / np.linalg.norm(axis)
+
+
+def falloff_distance(r: np.ndarray, force) -> np.ndarray:
+    """d of the falloff (kernels/forces.h): |r|, the distance to the axis, or to the plane."""
+    shape = force.falloff.shape
+    if shape == "sphere":
+        return np.sqrt((r * r).sum(axis=-1))
+    a = unit_axis(force)
+    along = r @ a
+    if shape == "plane":
+        return np.abs(along)
+    perp = r - along[..., None] * a
+    return np.sqrt((perp * perp).sum(axis=-1))
+
+
+def falloff(r: np.ndarray, force) -> np.ndarray:
+    """F = 1 / (d + 1)^strength where min <= d <= max, else 0, for offsets r = p - c."""
+    fall = force.falloff
+    d = falloff_distance(r, force)
+    inside = (d >= fall.min) & (d <= fall.max)
+    return np.where(inside, 1.0 / (d + 1.0) ** fall.strength, 0.0)
+
+
+def trivial_falloff(force) -> bool:
+    """Whether the falloff changes nothing within reach (the default, a sphere of
+    exponent 0 from 0): the potentials below assume it."""
+    fall = force.falloff
+    return fall.strength == 0 and fall.min == 0 and fall.shape == "sphere"

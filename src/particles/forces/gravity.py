@@ -1,10 +1,10 @@
 """``gravity``: a well at a fixed point (kernels/forces/gravity.cl).
 
-    a = strength * G * mass * dir / (d + 1)^2                     (the paper's law)
-    a = strength * G * mass * r / (d^2 + eps^2)^(3/2)             (softening "plummer")
+    a = strength * G * mass * dir / (d + 1)^2 * F                 (the paper's law)
+    a = strength * G * mass * r / (d^2 + eps^2)^(3/2) * F         (softening "plummer")
 
-d the distance to the well, r the vector toward it, dir = r / d; a particle on the
-well feels nothing.
+d the distance to the well, r the vector toward it, dir = r / d, F the falloff every
+point force has (1 by default); a particle on the well feels nothing.
 """
 
 from __future__ import annotations
@@ -12,17 +12,21 @@ from __future__ import annotations
 import numpy as np
 
 from particles.forces import keys
-from particles.forces._laws import pull, well_potential
+from particles.forces._laws import falloff, pull, trivial_falloff, well_potential
 from particles.forces.kind import POINT, ForceKind, Key
 from particles.scene.model import GRAVITATIONAL_CONSTANT
 
 
 def accel(pos: np.ndarray, vel: np.ndarray, force) -> np.ndarray:
     r = np.asarray(force.position, dtype=np.float64) - pos
-    return pull(r, force.softening) * (force.strength * GRAVITATIONAL_CONSTANT * force.mass)
+    gm = force.strength * GRAVITATIONAL_CONSTANT * force.mass
+    return pull(r, force.softening) * gm * falloff(-r, force)[:, None]
 
 
-def potential_energy(pos: np.ndarray, mass: np.ndarray, force) -> float:
+def potential_energy(pos: np.ndarray, mass: np.ndarray, force) -> float | None:
+    """The well's potential (None where a falloff makes it something else)."""
+    if not trivial_falloff(force):
+        return None
     d = np.sqrt(((pos - np.asarray(force.position)) ** 2).sum(axis=1))
     gm = force.strength * GRAVITATIONAL_CONSTANT * force.mass
     return gm * float(np.sum(mass * well_potential(d, force.softening)))
@@ -54,9 +58,9 @@ KIND = ForceKind(
     summary="a well at the force's point pulling every particle (the paper's law, or "
             "Plummer-softened Newtonian gravity)",
     role=POINT,
-    keys=(keys.STRENGTH, keys.NOISE,
+    keys=(*keys.POINT_KEYS,
           Key("mass", "mass", {"type": "number", "default": 1}, 1.0, doc="the well's mass"),
-          keys.PARTICLE, keys.SOFTENING),
+          keys.SOFTENING),
     source="forces/gravity.cl",
     accel=accel,
     potential_energy=potential_energy,

@@ -45,9 +45,29 @@ IGNORED_PARTICLE = Key("particle", "position", {"$ref": "#/$defs/point"}, (0.0, 
 FALLOFF = Key("falloff", "falloff", {"$ref": "#/$defs/falloff"}, Falloff(),
               from_json=lambda block: Falloff.from_json(block or {}),
               to_json=lambda falloff: falloff.to_json(),
-              doc="F = 1 / (d + 1)^strength where min <= d <= max, else 0")
+              doc="F = 1 / (d + 1)^strength where min <= d <= max, else 0; d per shape")
 
 SOFTENING = Key("softening", "softening", {"$ref": "#/$defs/softening"}, Softening(),
                 from_json=lambda block: Softening.from_json(block or {}),
                 to_json=lambda softening: softening.to_json(),
                 doc='"paper": 1/(d+1)^2; "plummer": r/(d^2+epsilon^2)^(3/2)')
+
+
+def _vec3_from_json(values) -> Vec3:
+    return (float(values[0]), float(values[1]), float(values[2]))
+
+
+def _nonzero(vector) -> tuple[str, str] | None:
+    if all(float(x) == 0.0 for x in vector):
+        return ("a zero axis has no direction", "a nonzero vector [x, y, z]")
+    return None
+
+
+#: The force's axis â (normalised when packed): vortex's swirl axis, and the axis of the
+#: tube and plane falloff shapes of every point force.
+AXIS = Key("axis", "axis", {"$ref": "#/$defs/axis", "default": [0, 0, 1]}, (0.0, 0.0, 1.0),
+           from_json=_vec3_from_json, to_json=list, check=_nonzero,
+           doc="the force's axis (normalised): vortex's, and the tube and plane falloffs'")
+
+#: Every point force has these (the header of its record in the parameter buffer).
+POINT_KEYS = (STRENGTH, NOISE, PARTICLE, AXIS, FALLOFF)

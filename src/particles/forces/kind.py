@@ -51,6 +51,8 @@ class Key:
     from_json: Callable[[Any], Any] = float
     to_json: Callable[[Any], Any] = _same
     doc: str = ""
+    #: A rule the schema cannot say: f(value) -> (problem, expected), or None when fine.
+    check: Callable[[Any], tuple[str, str] | None] | None = None
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,9 @@ class ForceKind:
     param_names: tuple[str, ...]
     potential_energy: PotentialEnergy | None = None
     needs_velocity: bool = False
+    #: Whether the acceleration depends on the time and the seed (``accel`` then takes
+    #: ``time=`` and ``seed=`` keywords too).
+    needs_time: bool = False
     defines: Callable[[Sequence[Force]], Mapping[str, Define]] = field(
         default=lambda forces: {})
     check: Callable[[Sequence[Force]], tuple[int, str, str, str] | None] = field(

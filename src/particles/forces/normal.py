@@ -1,7 +1,10 @@
 """``normal``: a push away from the force's point (kernels/forces/normal.cl; the paper's
 figure 4).
 
-    a = strength * dir_away / (d + 1)^falloff.strength,   0 outside [falloff.min, falloff.max]
+    a = strength * dir_away * F
+
+F the falloff every point force has: 1 / (d + 1)^falloff.strength inside
+[falloff.min, falloff.max], else 0.
 """
 
 from __future__ import annotations
@@ -9,20 +12,20 @@ from __future__ import annotations
 import numpy as np
 
 from particles.forces import keys
-from particles.forces._laws import falloff_potential, unit_or_zero
+from particles.forces._laws import falloff, falloff_potential, unit_or_zero
 from particles.forces.kind import POINT, ForceKind
 
 
 def accel(pos: np.ndarray, vel: np.ndarray, force) -> np.ndarray:
     r = pos - np.asarray(force.position, dtype=np.float64)
     d = np.sqrt((r * r).sum(axis=1))
-    fall = force.falloff
-    scale = force.strength / (d + 1.0) ** fall.strength
-    inside = (d >= fall.min) & (d <= fall.max)
-    return unit_or_zero(r, d) * np.where(inside, scale, 0.0)[:, None]
+    return unit_or_zero(r, d) * (force.strength * falloff(r, force))[:, None]
 
 
-def potential_energy(pos: np.ndarray, mass: np.ndarray, force) -> float:
+def potential_energy(pos: np.ndarray, mass: np.ndarray, force) -> float | None:
+    """Its potential for a spherical falloff (None for a tube or a plane)."""
+    if force.falloff.shape != "sphere":
+        return None
     d = np.sqrt(((pos - np.asarray(force.position)) ** 2).sum(axis=1))
     fall = force.falloff
     phi = force.strength * falloff_potential(d, fall.strength, fall.min, fall.max)
@@ -30,27 +33,25 @@ def potential_energy(pos: np.ndarray, mass: np.ndarray, force) -> float:
 
 
 def params(force) -> list[float]:
-    return [force.falloff.strength, force.falloff.min, force.falloff.max]
-
-
-def defines(forces) -> dict:
-    """The falloff exponent as multiplications when every normal force shares one small
-    non-negative integer (else powr at run time)."""
-    exponents = {f.falloff.integer_strength for f in forces}
-    if len(exponents) == 1 and None not in exponents:
-        return {"NORMAL_FALLOFF_POW": exponents.pop()}
-    return {}
+    return []
 
 
 def samples(rng) -> dict:
-    """An integer falloff exponent inside a distance range, and a general exponent."""
+    """An integer falloff exponent inside a distance range, a general exponent, and the
+    tube and plane shapes."""
     from particles.scene.model import Falloff, Force
 
+    def point():
+        return tuple(rng.uniform(-1, 1, 3))
+
     return {
-        "int-falloff": Force("normal", strength=rng.uniform(0.5, 2), falloff=Falloff(2.0, 0.1, 1.5),
-                             position=tuple(rng.uniform(-1, 1, 3))),
-        "real-falloff": Force("normal", falloff=Falloff(1.5, 0.0, 10000.0),
-                              position=tuple(rng.uniform(-1, 1, 3))),
+        "int-falloff": Force("normal", strength=rng.uniform(0.5, 2),
+                             falloff=Falloff(2.0, 0.1, 1.5), position=point()),
+        "real-falloff": Force("normal", falloff=Falloff(1.5, 0.0, 10000.0), position=point()),
+        "tube": Force("normal", falloff=Falloff(1.0, 0.0, 1.2, "tube"), position=point(),
+                      axis=tuple(rng.normal(size=3))),
+        "plane": Force("normal", falloff=Falloff(2.0, 0.05, 0.8, "plane"), position=point(),
+                       axis=tuple(rng.normal(size=3))),
     }
 
 
@@ -58,13 +59,12 @@ KIND = ForceKind(
     name="normal",
     summary="a push away from the force's point, weakened by a distance falloff",
     role=POINT,
-    keys=(keys.STRENGTH, keys.NOISE, keys.FALLOFF, keys.PARTICLE),
+    keys=keys.POINT_KEYS,
     source="forces/normal.cl",
     accel=accel,
     potential_energy=potential_energy,
     params=params,
-    param_names=("FALLOFF", "MIN", "MAX"),
-    defines=defines,
+    param_names=(),
     has_place=True,
     samples=samples,
 )

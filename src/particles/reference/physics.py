@@ -39,14 +39,18 @@ def boids_accel(pos: np.ndarray, prev: np.ndarray, dt_prev: float, force: Force)
     return force.kind.accel(pos, (pos - prev) / dt_prev, np.ones(len(pos)), force)
 
 
-def total_accel(system: System, pos: np.ndarray, vel: np.ndarray,
-                mass: np.ndarray) -> np.ndarray:
+def total_accel(system: System, pos: np.ndarray, vel: np.ndarray, mass: np.ndarray,
+                time: float = 0.0, seed: int | None = None) -> np.ndarray:
     """The acceleration every force of ``system`` puts on each particle (noise off);
-    ``vel`` is the velocity the integrator gives velocity-dependent forces."""
+    ``vel`` is the velocity the integrator gives velocity-dependent forces, ``time`` and
+    ``seed`` (default: the scene's) what time-dependent and seeded fields see."""
     a = np.zeros_like(pos, dtype=np.float64)
     for force in system.forces:
         kind = force.kind
-        if kind.is_point:
+        if kind.needs_time:
+            a += kind.accel(pos, vel, force, time=time,
+                            seed=system.seed if seed is None else seed)
+        elif kind.is_point:
             a += kind.accel(pos, vel, force)
         else:
             a += kind.accel(pos, vel, mass, force)
@@ -61,9 +65,16 @@ def verlet_step(pos: np.ndarray, prev: np.ndarray, accel: np.ndarray, dt: float,
     return nxt, pos
 
 
+def force_has_potential(force: Force) -> bool:
+    """Whether this force has a potential (its kind's, and none of its options, such as a
+    falloff, makes it something else: the kind's function gives None then)."""
+    energy = force.kind.potential_energy
+    return energy is not None and energy(np.zeros((0, 3)), np.zeros(0), force) is not None
+
+
 def has_potential(system: System) -> bool:
     """Whether every force of the scene has a potential (its energy is defined)."""
-    return all(f.kind.potential_energy is not None for f in system.forces)
+    return all(force_has_potential(f) for f in system.forces)
 
 
 def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray) -> float:
@@ -75,20 +86,24 @@ def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray) -> float
     total = 0.0
     for i, force in enumerate(system.forces):
         energy = force.kind.potential_energy
-        if energy is None:
+        value = None if energy is None else energy(pos, mass, force)
+        if value is None:
             raise no_potential(system, i)
-        total += energy(pos, mass, force)
+        total += value
     return total
 
 
 def no_potential(system: System, index: int) -> SceneError:
     force = system.forces[index]
-    conservative = ", ".join(f.kind.name for f in system.forces if f.kind.potential_energy)
+    conservative = ", ".join(f.kind.name for f in system.forces if force_has_potential(f))
     with_potential = sorted({name for name, kind in _kinds().items() if kind.potential_energy})
+    why = ("has no potential" if force.kind.potential_energy is None
+           else "has no potential with this falloff")
     return SceneError(
-        f"{system.source or '<scene>'}: forces[{index}]: a {force.kernel} force has no "
-        f"potential, so the scene's energy is undefined: got {force.kernel}; expected "
-        f"forces with a potential only ({', '.join(with_potential)}).",
+        f"{system.source or '<scene>'}: forces[{index}]: a {force.kernel} force {why}, so "
+        f"the scene's energy is undefined: got {force.kernel}; expected forces with a "
+        f"potential only ({', '.join(with_potential)}; gravity with the default falloff, "
+        f"normal with a spherical one).",
         path=str(system.source) if system.source else None, json_path=f"forces[{index}]",
         value=force.kernel, expected=conservative or "forces with a potential")
 

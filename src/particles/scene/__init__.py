@@ -2,6 +2,7 @@
 
 from particles.scene.loader import from_dict, load, loads
 from particles.scene.model import (
+    FALLOFF_SHAPES,
     GRAVITATIONAL_CONSTANT,
     PRECISIONS,
     RENDER_METHODS,
@@ -20,6 +21,7 @@ from particles.scene.model import (
 from particles.scene.schema import schema
 
 __all__ = [
+    "FALLOFF_SHAPES",
     "FORCE_KERNELS",
     "GRAVITATIONAL_CONSTANT",
     "INTEGRATORS",

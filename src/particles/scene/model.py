@@ -32,6 +32,9 @@ GRAVITATIONAL_CONSTANT = 6.673e-11
 PRECISIONS = ("float32", "float64")
 #: Softening laws of gravity and n-body forces.
 SOFTENING_LAWS = ("paper", "plummer")
+#: What a point force's falloff measures: the distance to its point, to its axis, or to
+#: the plane through its point normal to its axis.
+FALLOFF_SHAPES = ("sphere", "tube", "plane")
 #: Render methods: ``exact`` (tile-binned, every pixel-particle pair), ``splat`` (grid
 #: deposit and FFT convolution, approximate), ``auto`` (splat where its error is
 #: negligible for 8-bit output, else exact; see :mod:`particles.render.splat`).
@@ -72,11 +75,14 @@ def _vec3(values: Any) -> Vec3:
 
 @dataclass(frozen=True)
 class Falloff:
-    """Distance falloff of a point force: ``1 / (d + 1) ** strength`` inside ``[min, max]``."""
+    """Falloff of a point force: ``F = 1 / (d + 1) ** strength`` where ``min <= d <= max``,
+    else 0; ``d`` per ``shape``: the distance to the force's point (``sphere``), to its
+    axis (``tube``) or to the plane through its point normal to its axis (``plane``)."""
 
     strength: float = 0.0
     min: float = 0.0
     max: float = 10000.0
+    shape: str = "sphere"
 
     def __post_init__(self) -> None:
         _check(self, "falloff")
@@ -96,10 +102,15 @@ class Falloff:
 
     @classmethod
     def from_json(cls, block: Mapping[str, Any]) -> Falloff:
-        return cls(**{k: float(block[k]) for k in ("strength", "min", "max") if k in block})
+        kwargs: dict[str, Any] = {k: float(block[k]) for k in ("strength", "min", "max")
+                                  if k in block}
+        if "shape" in block:
+            kwargs["shape"] = block["shape"]
+        return cls(**kwargs)
 
-    def to_json(self) -> dict[str, float]:
-        return {"strength": self.strength, "min": self.min, "max": self.max}
+    def to_json(self) -> dict[str, Any]:
+        return {"strength": self.strength, "min": self.min, "max": self.max,
+                "shape": self.shape}
 
 
 @dataclass(frozen=True)
@@ -192,6 +203,12 @@ class Force:
         set_(self, "position", _vec3(position))
         set_(self, "options", filled)
         _check(self, "force")
+        for key in kind.option_keys:  # rules the schema cannot say (a nonzero axis)
+            if key.check is not None:
+                problem = key.check(getattr(self, key.attr))
+                if problem is not None:
+                    raise _problem((key.json,), problem[0], key.to_json(getattr(self, key.attr)),
+                                   problem[1])
 
     def __getattr__(self, name: str) -> Any:
         # Only reached for names that are not fields: the kind's own keys.

@@ -53,6 +53,7 @@ ENUM_SOURCES: dict[str, Callable[[], tuple[str, ...]]] = {
     "RENDER_MODES": _render_modes,
     "PRECISIONS": _model("PRECISIONS"),
     "SOFTENING_LAWS": _model("SOFTENING_LAWS"),
+    "FALLOFF_SHAPES": _model("FALLOFF_SHAPES"),
     "RENDER_METHODS": _model("RENDER_METHODS"),
 }
 
