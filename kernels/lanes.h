@@ -285,6 +285,24 @@ inline int lanes_any(lane_mask m)
 #endif
 }
 
+/* The lanes where m does not hold (scalar masks are 1 or 0, vector ones -1 or 0). */
+#if LANES == 1
+#define lane_not(m) ((lane_mask)(!(m)))
+#else
+#define lane_not(m) (~(m))
+#endif
+
+/* Each lane of m as an int, 0 or not, into out[LANES] (for the rare per-lane work). */
+inline void lanes_to_ints(lane_mask m, int *out)
+{
+#if LANES == 1
+    out[0] = m != 0;
+#else
+    const lane_int as_int = __builtin_convertvector(m, lane_int);
+    LANE_CAT(vstore, LANES)(as_int, 0, out);
+#endif
+}
+
 /* Lanes below the count holding a live particle. */
 inline lane_mask lanes_alive(lane_uint idx, uint count, uint base,
                              __global const int *particle_death, int frame)

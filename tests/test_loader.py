@@ -562,7 +562,7 @@ BROKEN: list[tuple[str, str, str, tuple[str, ...]]] = [
         "unknown kernel",
         scene(forces=[GOOD_FORCE, {"kernel": "magnet"}]),
         "forces[1].kernel",
-        ('unknown kernel: got "magnet"', "boids, gravity, nbody, normal, wind"),
+        ('unknown kernel: got "magnet"', ", ".join(sorted(FORCE_KERNELS))),
     ),
     (
         "missing kernel",
@@ -574,7 +574,8 @@ BROKEN: list[tuple[str, str, str, tuple[str, ...]]] = [
         "unknown top-level key",
         scene(initialParticles={}, gravity=1),
         "gravity",
-        ('unknown key: got "gravity"', "initialParticles, forces, emitters, integration, render"),
+        ('unknown key: got "gravity"',
+         "initialParticles, forces, emitters, colliders, integration, render"),
     ),
     (
         "unknown nested key",
@@ -859,6 +860,9 @@ def test_schema_defaults_of_every_force_kind_match_the_model(kind: str) -> None:
         value = getattr(force, attr)
         if key == "particle":  # the point object: every coordinate defaults to 0
             assert value == (0.0, 0.0, 0.0)
+            continue
+        if "$ref" in sub and "default" in sub:  # a vector (the axis)
+            assert tuple(sub["default"]) == value, key
             continue
         if "$ref" in sub:  # an object: its own definition's defaults, tested above
             assert value == type(value)(), key

@@ -12,6 +12,9 @@ __kernel void integrate(INTEGRATOR_ARGS)
     const pvec p = pload(particle_pos, base);
     const pvec v = pload(particle_vel, base);
     const pvec a = ACCEL_AT(p, v);
-    pstore_where(particle_pos, base, moving, pmoved(p, pscale(v, dt)), p);
-    pstore_where(particle_vel, base, moving, padd(v, pscale(a, dt)), v);
+    pvec p_next = pmoved(p, pscale(v, dt));
+    pvec v_next = padd(v, pscale(a, dt));
+    COLLIDE(p, p_next, v_next);
+    pstore_where(particle_pos, base, moving, p_next, p);
+    pstore_where(particle_vel, base, moving, v_next, v);
 }

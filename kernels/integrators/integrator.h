@@ -23,9 +23,10 @@
 
 #define INTEGRATOR_ARGS                                                              \
     __global real4 *particle_pos, __global real4 *particle_motion,                  \
-    __global const int *particle_death, __global const uchar *particle_fixed,       \
+    __global int *particle_death, __global const uchar *particle_fixed,             \
     __global const real4 *particle_pair_accel, __constant const real *force_params, \
-    const uint count, const step_params step
+    const uint count, const step_params step, __global uint *kill_count,            \
+    __global uint *kill_list
 
 /* Live lanes (lanes_alive, lanes.h) not fixed in place. */
 inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *particle_fixed)
@@ -62,6 +63,29 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
 #define ACCEL_AT(p, v)                                                                     \
     total_accel((p), pzero(), force_params, particle_pair_accel, base, idx, step_index, seed, \
                 step.time)
+#endif
+
+/* The end of a step through the scene's colliders (colliders.h): COLLIDE(p0, p1, v) moves
+ * p1 and v where a path p0 -> p1 met one, records kills, and gives the lanes it moved
+ * (position Verlet sets their previous position from the new velocity). Without
+ * colliders it is nothing at all. */
+#ifdef COLLIDERS
+#include "colliders.h"
+inline lane_mask collide_step(pvec p0, pvec *p1, pvec *v, lane_mask active, uint base,
+                              uint count, int frame, __global int *particle_death,
+                              __global uint *kill_count, __global uint *kill_list,
+                              __constant const real *force_params)
+{
+    lane_mask killed = (lane_mask)(0);
+    const lane_mask touched = collide_all(p0, p1, v, active, &killed, force_params);
+    kill_lanes(killed & active, base, count, frame, particle_death, kill_count, kill_list);
+    return touched;
+}
+#define COLLIDE(p0, p1, v)                                                                 \
+    collide_step((p0), &(p1), &(v), moving, base, count, frame, particle_death, kill_count, \
+                 kill_list, force_params)
+#else
+#define COLLIDE(p0, p1, v) ((lane_mask)(0))
 #endif
 
 #endif

@@ -15,8 +15,10 @@ __kernel void kick_drift(INTEGRATOR_ARGS)
     __global real4 *particle_vel = particle_motion;
     const pvec p = pload(particle_pos, base);
     const pvec v = pload(particle_vel, base);
-    const pvec v_half = padd(v, pscale(ACCEL_AT(p, v), dt * R(0.5)));
-    pstore_where(particle_pos, base, moving, pmoved(p, pscale(v_half, dt)), p);
+    pvec v_half = padd(v, pscale(ACCEL_AT(p, v), dt * R(0.5)));
+    pvec p_next = pmoved(p, pscale(v_half, dt));
+    COLLIDE(p, p_next, v_half);
+    pstore_where(particle_pos, base, moving, p_next, p);
     pstore_where(particle_vel, base, moving, v_half, v);
 }
 

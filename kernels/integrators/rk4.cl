@@ -49,7 +49,10 @@ __kernel void rk4_stage(INTEGRATOR_ARGS,
         pstore_where(particle_stage_vel, base, alive, next_vs, old_vs);
     } else {
         const real sixth = dt / R(6);
-        pstore_where(particle_pos, base, moving, pmoved(x, pscale(padd(dx, vs), sixth)), x);
-        pstore_where(particle_vel, base, moving, padd(v, pscale(padd(dv, a), sixth)), v);
+        pvec x_next = pmoved(x, pscale(padd(dx, vs), sixth));
+        pvec v_next = padd(v, pscale(padd(dv, a), sixth));
+        COLLIDE(x, x_next, v_next);
+        pstore_where(particle_pos, base, moving, x_next, x);
+        pstore_where(particle_vel, base, moving, v_next, v);
     }
 }

@@ -12,7 +12,9 @@ __kernel void integrate(INTEGRATOR_ARGS)
     __global real4 *particle_vel = particle_motion;
     const pvec p = pload(particle_pos, base);
     const pvec v = pload(particle_vel, base);
-    const pvec v_next = padd(v, pscale(ACCEL_AT(p, v), dt));
-    pstore_where(particle_pos, base, moving, pmoved(p, pscale(v_next, dt)), p);
+    pvec v_next = padd(v, pscale(ACCEL_AT(p, v), dt));
+    pvec p_next = pmoved(p, pscale(v_next, dt));
+    COLLIDE(p, p_next, v_next);
+    pstore_where(particle_pos, base, moving, p_next, p);
     pstore_where(particle_vel, base, moving, v_next, v);
 }

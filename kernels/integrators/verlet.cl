@@ -33,7 +33,16 @@ __kernel void integrate(INTEGRATOR_ARGS)
     /* Summed left to right, as the paper's formula reads: (p + (p - q)) + a dt^2. */
     pvec next = padd(padd(p, pscale(psub(p, q), ratio)), pscale(a, h2));
     next.w = p.w;
-    pstore_where(particle_prev_pos, base, moving, p, q);
+#ifdef COLLIDERS
+    /* Where a collider moved the end, the previous position follows the new velocity:
+     * p_prev = p_next - v dt (the bounce reflects it too). */
+    pvec vel = pscale(psub(next, p), R(1) / dt);
+    const lane_mask hit = COLLIDE(p, next, vel);
+    const pvec prev = pselect(p, psub(next, pscale(vel, dt)), hit);
+#else
+    const pvec prev = p;
+#endif
+    pstore_where(particle_prev_pos, base, moving, prev, q);
     pstore_where(particle_pos, base, moving, next, p);
 }
 

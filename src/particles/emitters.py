@@ -83,6 +83,14 @@ class SlotAllocator:
                 heapq.heappush(self._dying, (death, slot))
         return slots
 
+    def kill(self, slots: np.ndarray, frame: int) -> None:
+        """Slots whose particles died on the device at ``frame`` (a kill collider): dead
+        from that frame, free from the next frame's births."""
+        for slot in np.unique(np.asarray(slots, dtype=np.int64)).tolist():
+            if self.slot_death[slot] < 0 or self.slot_death[slot] > frame:
+                self.slot_death[slot] = frame
+                heapq.heappush(self._dying, (frame, slot))
+
     def _grow(self, needed: int) -> None:
         new_capacity = round_up(max(needed, math.ceil(self.capacity * GROWTH)))
         grown = np.full(new_capacity, -1, dtype=np.int32)

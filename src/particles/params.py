@@ -65,6 +65,7 @@ class ParamLayout:
     point_groups: tuple[ForceGroup, ...]
     pair_groups: tuple[ForceGroup, ...]
     size: int  # reals; at least 1, as OpenCL has no empty buffers
+    collider_offset: int = 0  # where the colliders' records start (particles.colliders)
 
     def point_defines(self, system: System) -> dict[str, Define]:
         """Defines of kernels/forces.h: which point kinds, how many, where."""
@@ -97,6 +98,14 @@ class ParamLayout:
         if any(force_kind(g.kind).needs_velocity for g in self.point_groups):
             out["FORCES_NEED_VELOCITY"] = True
         return out
+
+    def collider_defines(self, system: System) -> dict[str, Define]:
+        """Defines of kernels/colliders.h (through the integrators): none without colliders."""
+        if not system.colliders:
+            return {}
+        from particles import colliders
+
+        return colliders.defines(system.colliders) | {"COLLIDER_PARAMS": self.collider_offset}
 
     def pair_defines(self, system: System) -> dict[str, Define]:
         """Defines of kernels/pairwise.cl: ``HAS_<KIND>`` and ``<KIND>_PARAMS``."""
@@ -136,7 +145,11 @@ def layout(system: System) -> ParamLayout:
         if not kind.is_point:
             pair.append(ForceGroup(name, tuple(members[name]), offset, len(kind.param_names)))
             offset += len(kind.param_names)
-    return ParamLayout(tuple(point), tuple(pair), max(1, offset))
+    from particles.colliders import RECORD
+
+    collider_offset = offset
+    offset += RECORD * len(system.colliders)
+    return ParamLayout(tuple(point), tuple(pair), max(1, offset), collider_offset)
 
 
 def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = None
@@ -166,6 +179,13 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
             raise ValueError(f"{kind.name}.params gave {len(values)} numbers; its "
                              f"param_names name {group.stride}")
         out[group.offset:group.offset + group.stride] = values
+    if system.colliders:
+        from particles.colliders import RECORD
+        from particles.colliders import pack as pack_collider
+
+        for i, collider in enumerate(system.colliders):
+            at = lay.collider_offset + i * RECORD
+            out[at:at + RECORD] = pack_collider(collider)
     return out
 
 

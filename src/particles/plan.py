@@ -230,7 +230,7 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     def build(source: str, defines: dict[str, Define], when: str = "at start") -> ProgramBuild:
         return ProgramBuild(source, tuned_defines(traits, source, defines), when)
 
-    step_defines = dict(shared) | point_defines
+    step_defines = dict(shared) | point_defines | params.collider_defines(system)
     if pair_defines:
         step_defines["HAS_PAIR_FORCES"] = True
     if system.has_fixed_particles:
@@ -266,6 +266,10 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
             f"newborn particles ({per_particle} B each: position+mass, {motion}, slot+death;"
             f" {births:g} per frame)", "host->device", births * per_particle, FRAME,
             "frames with births"))
+    if any(c.action == "kill" for c in system.colliders):
+        transfers.append(Transfer(
+            "collider kills (4 B, and 4 B per particle a kill collider took: their slots)",
+            "device->host", 4, FRAME, "plus 4 B per killed particle"))
     if pair_defines:
         velocity = {"VELOCITY_FROM_PREV": True} if verlet else {}
         programs.append(build("pairwise.cl", dict(shared) | pair_defines | velocity))

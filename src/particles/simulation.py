@@ -98,6 +98,11 @@ class Simulation:
         #: The plan's launches, by the kernel they launch (default: an integrator stage).
         self._handlers = {"spawn": self._spawn, "pair_forces": self._pair_forces_launch}
         self._per_frame = [lc for lc in self.plan.launches if lc.per == FRAME]
+        #: Kill colliders' count of the frame's deaths (device-side deaths, read back).
+        self._kill_count: cl.Buffer | None = None
+        if self.state.particle_kill_list is not None:
+            self._kill_count = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 4)
+            self.launcher.fill(self._kill_count, np.uint32(0), 4)
         self._per_substep = [lc for lc in self.plan.launches if lc.per == SUBSTEP]
         for program in self.plan.programs:
             if program.when == "at start":
@@ -237,7 +242,8 @@ class Simulation:
         """The arguments every integrator kernel starts with (INTEGRATOR_ARGS)."""
         s = self.state
         return [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
-                s.particle_pair_accel, self._params, np.uint32(self.count), self._step(frame)]
+                s.particle_pair_accel, self._params, np.uint32(self.count), self._step(frame),
+                self._kill_count, s.particle_kill_list]
 
     def _integrator_kernel(self, launch: Launch) -> None:
         s = self.state
@@ -269,7 +275,22 @@ class Simulation:
                 self.dt_prev = self.dt
                 self._time += float(self.dt)  # the step the device took, in its precision
                 self._step_index += 1
+            if self._kill_count is not None:
+                self._collect_kills()
             self.frame += 1
+
+    def _collect_kills(self) -> None:
+        """The slots kill colliders took this frame: freed on the host for reuse."""
+        count = np.zeros(1, np.uint32)
+        self.launcher.download(count, self._kill_count)
+        n = int(count[0])
+        if not n:
+            return
+        slots = np.empty(n, np.uint32)
+        self.launcher.download(slots, self.state.particle_kill_list)
+        self.emitters.slots.kill(slots, self.frame)
+        self.launcher.fill(self._kill_count, np.uint32(0), 4)
+        self._pairs_current = False
 
     def reverse(self) -> None:
         """Reverse time: negate every velocity (Verlet: make the next position the previous).

@@ -32,7 +32,7 @@ class Attribute:
     """One per-particle device array."""
 
     name: str
-    #: "real" (the scene's precision), "int32" or "uint8".
+    #: "real" (the scene's precision), "int32", "uint32" or "uint8".
     element: str
     #: Elements per particle (4: a real4).
     width: int
@@ -40,11 +40,12 @@ class Attribute:
     needed: Callable[[System], bool]
 
     def item_bytes(self, real_bytes: int) -> int:
-        size = {"real": real_bytes, "int32": 4, "uint8": 1}[self.element]
+        size = {"real": real_bytes, "int32": 4, "uint32": 4, "uint8": 1}[self.element]
         return size * self.width
 
     def dtype(self, real: type) -> np.dtype:
-        return np.dtype({"real": real, "int32": np.int32, "uint8": np.uint8}[self.element])
+        return np.dtype({"real": real, "int32": np.int32, "uint32": np.uint32,
+                         "uint8": np.uint8}[self.element])
 
 
 _RK = ("particle_stage_pos", "the next rk4 stage's evaluation point"), (
@@ -68,6 +69,9 @@ ATTRIBUTES: tuple[Attribute, ...] = (
               _has_pair_forces),
     *(Attribute(name, "real", 4, doc, lambda s: _integrator(s).needs_rk_buffers)
       for name, doc in _RK),
+    Attribute("particle_kill_list", "uint32", 1,
+              "the slots kill colliders took this frame (read back by the host)",
+              lambda s: any(c.action == "kill" for c in s.colliders)),
 )
 
 

@@ -24,6 +24,7 @@ from typing import Any
 
 from particles.errors import TOP_LEVEL, SceneError
 from particles.scene.model import (
+    Collider,
     Emitter,
     ExplicitParticle,
     Force,
@@ -227,6 +228,9 @@ def _build(data: Mapping[str, Any], source: str) -> System:
     emitters = tuple(_built(source, ("emitters", i), lambda b=block: Emitter.from_json(b),
                             data)
                      for i, block in enumerate(data.get("emitters", [])))
+    colliders = tuple(_built(source, ("colliders", i), lambda b=block: Collider.from_json(b),
+                             data)
+                      for i, block in enumerate(data.get("colliders", [])))
     block = data.get("integration", {})
     integration = _built(source, ("integration",), lambda: Integration(
         **{k: str(block[k]) for k in ("kernel", "precision") if k in block},
@@ -236,7 +240,8 @@ def _build(data: Mapping[str, Any], source: str) -> System:
     render = _build_render(data.get("render", {}), _frame_points(initial, forces, emitters),
                            source)
     return _built(source, (), lambda: System(
-        initial_particles=initial, forces=forces, emitters=emitters, integration=integration,
+        initial_particles=initial, forces=forces, emitters=emitters, colliders=colliders,
+        integration=integration,
         render=render, **({"seed": int(data["seed"])} if "seed" in data else {})), data)
 
 

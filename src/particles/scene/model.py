@@ -313,6 +313,94 @@ class Emitter:
         return out
 
 
+# --------------------------------------------------------------------------- colliders
+
+
+def _is_vec3(value: Any) -> bool:
+    return isinstance(value, (tuple, list)) and len(value) == 3 and all(_is_real(x) for x in value)
+
+
+@dataclass(frozen=True)
+class Collider:
+    """One entry of ``colliders`` (see :mod:`particles.colliders`): a ``plane`` (``point``,
+    ``normal``), a ``sphere`` (``center``, ``radius``, ``inside``, default False) or a
+    ``box`` (``min``, ``max``, ``inside``, default True), with ``bounce`` (restitution,
+    0 to 1), ``friction`` (0 to 1) and ``action`` (``bounce``, ``stick`` or ``kill``).
+    A shape takes only its own keys."""
+
+    shape: str
+    point: Vec3 = (0.0, 0.0, 0.0)
+    normal: Vec3 = (0.0, 1.0, 0.0)
+    center: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = 1.0
+    min: Vec3 = (-1.0, -1.0, -1.0)
+    max: Vec3 = (1.0, 1.0, 1.0)
+    inside: bool | None = None  # None: the shape's default
+    bounce: float = 0.5
+    friction: float = 0.0
+    action: str = "bounce"
+
+    def __post_init__(self) -> None:
+        from particles.colliders import SHAPES
+
+        set_ = object.__setattr__
+        for name in ("point", "normal", "center", "min", "max"):
+            value = getattr(self, name)
+            if _is_vec3(value):
+                set_(self, name, _vec3(value))
+        if self.shape in SHAPES:
+            defaults = Collider.__dataclass_fields__
+            taken = set(SHAPES[self.shape].keys) | {"inside"}
+            for name in ("point", "normal", "center", "radius", "min", "max", "inside"):
+                unused = name not in taken or (name == "inside"
+                                               and SHAPES[self.shape].default_inside is None)
+                if unused and getattr(self, name) != defaults[name].default:
+                    raise _problem((name,), f"key not used by {self.shape} colliders",
+                                   getattr(self, name), "one of the keys "
+                                   + ", ".join(["shape", *sorted(taken), "bounce",
+                                                "friction", "action"]))
+            if self.inside is None and SHAPES[self.shape].default_inside is not None:
+                set_(self, "inside", SHAPES[self.shape].default_inside)
+        _check(self, "collider")
+        if self.shape == "plane" and all(x == 0 for x in self.normal):
+            raise _problem(("normal",), "a zero normal has no direction", list(self.normal),
+                           "a nonzero vector [x, y, z]")
+        if self.shape == "box":
+            for axis in range(3):
+                if self.min[axis] > self.max[axis]:
+                    hi = _bound(self.max[axis])
+                    raise _problem(("min", axis), f"box min is greater than box max ({hi}) "
+                                   f"on axis {'xyz'[axis]}", self.min[axis],
+                                   f"a number <= box max ({hi})")
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Collider:
+        kwargs: dict[str, Any] = {"shape": block["shape"]}
+        for key in ("point", "normal", "center", "min", "max"):
+            if key in block:
+                kwargs[key] = _vec3(block[key])
+        for key in ("radius", "bounce", "friction"):
+            if key in block:
+                kwargs[key] = float(block[key])
+        for key in ("inside", "action"):
+            if key in block:
+                kwargs[key] = block[key]
+        return cls(**kwargs)
+
+    def to_json(self) -> dict[str, Any]:
+        from particles.colliders import SHAPES
+
+        out: dict[str, Any] = {"shape": self.shape}
+        if self.shape in SHAPES:
+            for key in SHAPES[self.shape].keys:
+                value = getattr(self, key)
+                out[key] = list(value) if isinstance(value, tuple) else value
+            if SHAPES[self.shape].default_inside is not None:
+                out["inside"] = self.inside
+        out.update(bounce=self.bounce, friction=self.friction, action=self.action)
+        return out
+
+
 # --------------------------------------------------------------------------- particles
 
 
@@ -464,6 +552,7 @@ class System:
     initial_particles: InitialParticles = field(default_factory=InitialParticles)
     forces: tuple[Force, ...] = ()
     emitters: tuple[Emitter, ...] = ()
+    colliders: tuple[Collider, ...] = ()
     integration: Integration = field(default_factory=Integration)
     render: Render = field(default_factory=Render)
     seed: int = 0
@@ -472,17 +561,24 @@ class System:
     def __post_init__(self) -> None:
         object.__setattr__(self, "forces", tuple(self.forces))
         object.__setattr__(self, "emitters", tuple(self.emitters))
+        object.__setattr__(self, "colliders", tuple(self.colliders))
         for name, cls in (("initial_particles", InitialParticles), ("integration", Integration),
                           ("render", Render)):
             if not isinstance(getattr(self, name), cls):
                 raise _problem((_JSON_NAMES[name],), "wrong type", getattr(self, name),
                                f"a particles.scene.{cls.__name__}")
         for key, items, cls in (("forces", self.forces, Force),
-                                ("emitters", self.emitters, Emitter)):
+                                ("emitters", self.emitters, Emitter),
+                                ("colliders", self.colliders, Collider)):
             for i, item in enumerate(items):
                 if not isinstance(item, cls):
                     raise _problem((key, i), "wrong type", item,
                                    f"a particles.scene.{cls.__name__}")
+        from particles.colliders import MAX_COLLIDERS
+
+        if len(self.colliders) > MAX_COLLIDERS:
+            raise _problem(("colliders", MAX_COLLIDERS), "too many colliders",
+                           len(self.colliders), f"at most {MAX_COLLIDERS} colliders")
         if type(self.seed) is not int:
             if isinstance(self.seed, bool) or not hasattr(self.seed, "__index__"):
                 raise _problem(("seed",), "wrong type", self.seed, "an integer from 0 to 2**63 - 1")
@@ -515,7 +611,9 @@ class System:
 
     @property
     def has_mortal_particles(self) -> bool:
-        return any(e.mortal for e in self.emitters)
+        """Whether any particle can die: a mortal emitter's, or one a collider kills."""
+        return (any(e.mortal for e in self.emitters)
+                or any(c.action == "kill" for c in self.colliders))
 
     def to_json(self) -> dict[str, Any]:
         """The scene as a ``.psys`` document (explicit particles included)."""
@@ -525,6 +623,7 @@ class System:
         return {"initialParticles": initial,
                 "forces": [f.to_json() for f in self.forces],
                 "emitters": [e.to_json() for e in self.emitters],
+                "colliders": [c.to_json() for c in self.colliders],
                 "integration": self.integration.to_json(),
                 "render": self.render.to_json(),
                 "seed": self.seed}

@@ -115,6 +115,7 @@ def _static_root() -> dict[str, Any]:
     (whose modules build such objects when they are imported)."""
     text = (resources.files("particles.scene") / "psys.schema.json").read_text(encoding="utf-8")
     loaded: dict[str, Any] = json.loads(text)
+    loaded["$defs"].update(_collider_definitions())
     _inject(loaded)
     return loaded
 
@@ -127,6 +128,12 @@ def schema_root() -> dict[str, Any]:
     _inject(forces)
     root["$defs"].update(forces)
     return root
+
+
+def _collider_definitions() -> dict[str, Any]:
+    from particles.colliders import schema_definitions
+
+    return schema_definitions()
 
 
 @functools.cache
