@@ -63,6 +63,7 @@
 #define BOIDS_SEPARATION 1
 #define BOIDS_ALIGNMENT 2
 #define BOIDS_RADIUS 3     /* the separation radius */
+#define BOIDS_PERCEPTION 4 /* the perception radius (kernels/grid.cl; 0: all particles) */
 
 /* The laws' numbers as the kernels use them, read once per work item into scalars
  * (not a struct: Oclgrind cannot run the intrinsics clang emits for struct arguments). */

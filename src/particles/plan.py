@@ -15,7 +15,7 @@ time, no copy back in a frame that writes nothing.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 from particles.runtime.defines import Define, define_flags
 from particles.runtime.traits import GENERIC_CPU, DeviceTraits
@@ -55,6 +55,8 @@ class Launch:
     rk_stage: int | None = None
     times: int = 1
     condition: str = ""
+    #: The last launch of an evaluation of the pairwise forces.
+    closes_pairs: bool = False
 
     @property
     def note(self) -> str:
@@ -202,6 +204,32 @@ class FramePlan:
         return "\n".join(lines)
 
 
+#: The kernels that compute pairwise forces, in the order a pair evaluation runs them.
+GRID_KERNELS = ("grid_count", "grid_scan", "grid_scatter", "grid_sort", "grid_boids")
+PAIR_KERNELS = ("pair_forces", *GRID_KERNELS)
+
+
+def _pair_launches(pair_defines, pairwise: dict, grid: bool):
+    """The launches of one evaluation of the pairwise forces: pairwise.cl's all pairs,
+    then the grid's neighbours; the last one closes the evaluation."""
+    def launches(per: str, at: str | None, cached: bool) -> list[Launch]:
+        out: list[Launch] = []
+        if pairwise:
+            out.append(Launch("pair_forces", "pairwise.cl", per,
+                              "slots in use, each over all slots", at, cached=cached))
+        if grid:
+            work = {"grid_count": "slots in use (their cells' buckets)",
+                    "grid_scan": "one work-group (the buckets' offsets)",
+                    "grid_scatter": "slots in use (into their buckets)",
+                    "grid_sort": "every bucket (its slots in order: one sum order)",
+                    "grid_boids": "slots in use, each over the 27 cells around it"}
+            out += [Launch(k, "grid.cl", per, work[k], at, cached=cached) for k in GRID_KERNELS]
+        if out:
+            out[-1] = replace(out[-1], closes_pairs=True)
+        return out
+    return launches
+
+
 def shared_defines(system: System) -> dict[str, Define]:
     """Defines every program of this scene shares: precision and who is alive."""
     defines: dict[str, Define] = {}
@@ -270,20 +298,29 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
         transfers.append(Transfer(
             "collider kills (4 B, and 4 B per particle a kill collider took: their slots)",
             "device->host", 4, FRAME, "plus 4 B per killed particle"))
-    if pair_defines:
-        velocity = {"VELOCITY_FROM_PREV": True} if verlet else {}
-        programs.append(build("pairwise.cl", dict(shared) | pair_defines | velocity))
+    # Boids with a perception radius find their neighbours through the grid (grid.cl);
+    # pairwise.cl then sums only the n-body forces, if any, and the grid adds to them.
+    grid = bool(pair_defines.pop("BOIDS_GRID", False))
+    velocity = {"VELOCITY_FROM_PREV": True} if verlet else {}
+    pairwise = {k: v for k, v in pair_defines.items()
+                if not (grid and k in ("HAS_BOIDS", "BOIDS_PARAMS"))}
+    if any(k.startswith("HAS_") for k in pairwise):
+        programs.append(build("pairwise.cl", dict(shared) | pairwise | velocity))
+    else:
+        pairwise = {}
+    if grid:
+        grid_defines = dict(shared) | velocity | {"BOIDS_PARAMS": pair_defines["BOIDS_PARAMS"]}
+        if pairwise:
+            grid_defines["GRID_ADDS"] = True
+        programs.append(build("grid.cl", grid_defines))
     programs.append(build(integrator.source, step_defines))
-    pair_work = "slots in use, each over all slots"
+    pair_launches = _pair_launches(pair_defines, pairwise, grid)
     if verlet:
-        if pair_defines:
-            launches.append(Launch("pair_forces", "pairwise.cl", START, pair_work, "pos"))
+        launches += pair_launches(START, "pos", False)
         launches.append(Launch("verlet_start", integrator.source, START,
                                "slots in use (second-order start from the velocities)"))
     for stage in integrator.stages:
-        if pair_defines:
-            launches.append(Launch("pair_forces", "pairwise.cl", SUBSTEP, pair_work,
-                                   stage.pair_at, cached=stage.reuses_pairs))
+        launches += pair_launches(SUBSTEP, stage.pair_at, stage.reuses_pairs)
         launches.append(Launch(stage.kernel, integrator.source, SUBSTEP, "slots in use",
                                rk_stage=stage.rk_stage))
     # Written frames check the state on the projection's pass (render.pipeline); this

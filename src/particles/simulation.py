@@ -19,11 +19,22 @@ from particles import births, diagnostics, preflight
 from particles.births import Spawner
 from particles.emitters import EmitterManager
 from particles.errors import SceneError, SimulationError
+from particles.grid import NeighbourGrid
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
 from particles.params import layout as param_layout
 from particles.params import pack, step_bytes, varies_in_time
-from particles.plan import FRAME, START, SUBSTEP, FramePlan, Launch, plan_frame, shared_defines
+from particles.plan import (
+    FRAME,
+    GRID_KERNELS,
+    PAIR_KERNELS,
+    START,
+    SUBSTEP,
+    FramePlan,
+    Launch,
+    plan_frame,
+    shared_defines,
+)
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
 from particles.scene.model import System
@@ -96,7 +107,9 @@ class Simulation:
         #: Whether particle_pair_accel holds the pairwise forces at the current positions.
         self._pairs_current = False
         #: The plan's launches, by the kernel they launch (default: an integrator stage).
-        self._handlers = {"spawn": self._spawn, "pair_forces": self._pair_forces_launch}
+        self._handlers = {"spawn": self._spawn,
+                          **{k: self._pair_launch for k in PAIR_KERNELS}}
+        self._grid = NeighbourGrid(self) if "grid.cl" in self._defines else None
         self._per_frame = [lc for lc in self.plan.launches if lc.per == FRAME]
         #: Kill colliders' count of the frame's deaths (device-side deaths, read back).
         self._kill_count: cl.Buffer | None = None
@@ -222,11 +235,25 @@ class Simulation:
     def _spawn(self, launch: Launch) -> None:
         self._spawner.spawn()
 
-    def _pair_forces_launch(self, launch: Launch) -> None:
-        if not (launch.cached and self._pairs_current):
-            self._pair_forces(launch.pair_at or "pos")
+    @property
+    def params_buffer(self) -> cl.Buffer:
+        """The scene's numbers on the device (particles.params)."""
+        return self._params
 
-    def _pair_forces(self, at: str, frame: int | None = None) -> None:
+    def _pair_launch(self, launch: Launch) -> None:
+        """One launch of an evaluation of the pairwise forces (pairwise.cl, grid.cl). An
+        evaluation the previous step left valid (leapfrog's reuse) is skipped whole."""
+        if launch.cached and self._pairs_current:
+            return
+        self._pairs_current = False
+        self._run_pair_kernel(launch.kernel, launch.pair_at or "pos")
+        if launch.closes_pairs:
+            self._pairs_current = launch.pair_at in (None, "pos")
+
+    def _run_pair_kernel(self, kernel: str, at: str, frame: int | None = None) -> None:
+        if kernel != "pair_forces":
+            self._grid.run(kernel, at, frame)
+            return
         s = self.state
         if at == "stage_pos":
             pos, motion = s.particle_stage_pos, s.particle_stage_vel
@@ -236,6 +263,16 @@ class Simulation:
                              self.count, pos, motion, s.particle_mass, s.particle_death,
                              s.particle_pair_accel, self._params, np.uint32(self.count),
                              self._step(frame))
+
+    def _pair_forces(self, at: str, frame: int | None = None) -> None:
+        """A whole evaluation of the pairwise forces at ``at`` (outside the plan's steps)."""
+        kernels = []
+        if "pairwise.cl" in self._defines:
+            kernels.append("pair_forces")
+        if self._grid is not None:
+            kernels += list(GRID_KERNELS)
+        for kernel in kernels:
+            self._run_pair_kernel(kernel, at, frame)
         self._pairs_current = at == "pos"
 
     def _integrator_args(self, frame: int | None = None) -> list:
@@ -408,7 +445,7 @@ class Simulation:
         out = np.zeros((n, 3))
         if not n:
             return out
-        if "pairwise.cl" in self._defines:
+        if "pairwise.cl" in self._defines or self._grid is not None:
             self._pair_forces("pos", self._shown_frame)
         size = self.state.capacity * 4 * self.plan.real_bytes
         if self._scratch is None or self._scratch.size < size:

@@ -80,8 +80,14 @@ def needed_attributes(system: System) -> tuple[Attribute, ...]:
 
 
 def bytes_per_particle(system: System) -> int:
+    """Device bytes per slot: the attributes the scene needs, and the neighbour grid's."""
     real_bytes = 8 if system.integration.precision == "float64" else 4
-    return sum(a.item_bytes(real_bytes) for a in needed_attributes(system))
+    total = sum(a.item_bytes(real_bytes) for a in needed_attributes(system))
+    if any(f.kernel == "boids" and f.radius is not None for f in system.forces):
+        from particles.grid import BYTES_PER_SLOT
+
+        total += BYTES_PER_SLOT
+    return total
 
 
 class ParticleState:

@@ -238,7 +238,9 @@ class Force:
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"kernel": self.kernel}
         for key in self.kind.keys:
-            out[key.json] = key.to_json(getattr(self, key.attr))
+            value = getattr(self, key.attr)
+            if value is not None:  # an optional key left out (boids' radius)
+                out[key.json] = key.to_json(value)
         return out
 
 
