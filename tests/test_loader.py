@@ -850,7 +850,8 @@ def test_schema_defaults_match_the_dataclasses(definition: str, cls: type, skip:
 @pytest.mark.parametrize("kind", FORCE_KERNELS)
 def test_schema_defaults_of_every_force_kind_match_the_model(kind: str) -> None:
     """Each kind's definition (generated from its registry entry) has a default for every
-    plain key, equal to what Force(kind) holds; object keys default to their classes'."""
+    plain key, equal to what Force(kind) holds (an optional key without one is None);
+    object keys default to their classes'."""
     properties = schema()["$defs"][f"force-{kind}"]["properties"]
     force = Force(kernel=kind)
     for key, sub in properties.items():
@@ -867,7 +868,9 @@ def test_schema_defaults_of_every_force_kind_match_the_model(kind: str) -> None:
         if "$ref" in sub:  # an object: its own definition's defaults, tested above
             assert value == type(value)(), key
             continue
-        assert "default" in sub, key
+        if "default" not in sub:  # an optional key: absent means None in the model
+            assert value is None, key
+            continue
         assert sub["default"] == value, key
 
 

@@ -63,3 +63,24 @@ def test_original_scenes_run_unchanged(runtime):
         sim = Simulation(system, runtime=runtime)
         sim.step(2)
         assert np.isfinite(sim.positions).all(), path.name
+
+
+#: The effect scenes, each checked over its whole default length (the CLI's 120 frames).
+LOOKS = ["fountain.psys", "smoke.psys", "flock.psys"]
+
+
+@pytest.mark.parametrize("name", LOOKS)
+def test_effect_scenes_look_right_at_their_default_length(runtime, name):
+    """Framed, not blank, not clipped: every 20th frame lights a good part of the picture,
+    saturates almost none of it, and leaves its border nearly dark (nothing cut off)."""
+    system = particles.load(SYSTEMS / name)
+    sim = Simulation(system, runtime=runtime)
+    for frame in range(20, 121, 20):
+        sim.step(20)
+        image = np.clip(sim.render(), 0.0, 1.0)
+        lit = image > 10 / 255
+        assert lit.mean() > 0.01, (name, frame, "blank")
+        assert (image >= 254 / 255).mean() < 0.01, (name, frame, "clipped to white")
+        border = np.concatenate([lit[:4].ravel(), lit[-4:].ravel(),
+                                 lit[:, :4].ravel(), lit[:, -4:].ravel()])
+        assert border.mean() < 0.05, (name, frame, "cut off at the frame's edge")
