@@ -196,3 +196,17 @@ def test_bad_colliders_are_refused_where_they_are(text, json_path):
     with pytest.raises(particles.SceneError) as info:
         particles.loads(text, "c.psys")
     assert info.value.json_path == json_path, str(info.value)
+
+
+def test_the_format_reference_documents_every_shape_action_and_key():
+    """docs/psys-format.md's colliders section names what the shape table holds."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "psys-format.md").read_text()
+    section = text.split("## `colliders[i]`")[1].split("\n## ")[0]
+    for name, shape in colliders.SHAPES.items():
+        assert f"| `{name}` |" in section, name
+        for key in shape.keys:
+            assert f"`{key}`" in section, (name, key)
+    for key in ("bounce", "friction", "action", "inside", *colliders.ACTIONS):
+        assert f"`{key}`" in section or f'`"{key}"`' in section, key
