@@ -83,6 +83,8 @@ inline lane_mask collide_plane(pvec p0, pvec *p1, pvec *v, lane_mask active,
     const lane s0 = pdot(psub(p0, point), n);
     const lane s1 = pdot(psub(*p1, point), n);
     const lane_mask hit = active & LANE_MASK(s1 < R(0));
+    if (!lanes_any(hit))  /* most steps of most particles: nothing else to do */
+        return hit;
     const lane_mask crossing = LANE_MASK(s0 > R(0));
     const lane t = s0 / LANE_SELECT((lane)(R(1)), s0 - s1, crossing & hit);
     const pvec crossed = padd(p0, pscale(psub(*p1, p0), LANE_SELECT((lane)(R(0)), t, crossing)));
@@ -103,22 +105,34 @@ inline lane_mask collide_sphere(pvec p0, pvec *p1, pvec *v, lane_mask active,
                                 real bounce, real friction, const int action, lane_mask *killed)
 {
     const pvec centre = pconst(cx, cy, cz);
+    const pvec away = psub(*p1, centre);
+    const lane dist2 = pdot(away, away);
     const pvec d = psub(*p1, p0);
     const pvec m = psub(p0, centre);
     const lane a = pdot(d, d);
     const lane b = pdot(m, d);
     const lane cc = pdot(m, m) - r * r;
+    lane_mask hit;
+    if (inside) {
+        /* The ball is convex: a path whose end is inside never left it. */
+        hit = active & LANE_MASK(dist2 > r * r);
+    } else {
+        /* An end inside, or a path through the ball with both ends outside (a fast
+         * particle): its nearest point to the centre lies within the step and inside
+         * the ball, i.e. 0 < -b/a < 1 and cc - b^2/a < 0 (no division needed). */
+        const lane_mask through = LANE_MASK((cc > R(0)) & (b < R(0)) & (b > -a) &
+                                            (a * cc < b * b));
+        hit = active & (LANE_MASK(dist2 < r * r) | through);
+    }
+    if (!lanes_any(hit))  /* most steps of most particles: nothing else to do */
+        return hit;
     const lane disc = lane_max(b * b - a * cc, (lane)(R(0)));
-    const pvec away = psub(*p1, centre);
-    const lane dist2 = pdot(away, away);
-    lane_mask hit, started_right;
+    lane_mask started_right;
     lane root;
     if (inside) {
-        hit = active & LANE_MASK(dist2 > r * r);
         started_right = LANE_MASK(cc < R(0));
         root = -b + LANE_SQRT(disc);
     } else {
-        hit = active & LANE_MASK(dist2 < r * r);
         started_right = LANE_MASK(cc > R(0));
         root = -b - LANE_SQRT(disc);
     }
@@ -167,19 +181,37 @@ inline lane_mask collide_box_outside(pvec p0, pvec *p1, pvec *v, lane_mask activ
                                      lane_mask *killed)
 {
     const pvec e = *p1;
-    const lane_mask hit = active & LANE_MASK((e.x > lx) & (e.x < hx) & (e.y > ly) &
-                                             (e.y < hy) & (e.z > lz) & (e.z < hz));
-    if (!lanes_any(hit))
-        return hit;
+    const lane_mask end_in = LANE_MASK((e.x > lx) & (e.x < hx) & (e.y > ly) &
+                                       (e.y < hy) & (e.z > lz) & (e.z < hz));
+    /* Cheap first: lanes whose path's bounding box meets the box at all. */
+    const lane_mask near = LANE_MASK((fmin(p0.x, e.x) < hx) & (fmax(p0.x, e.x) > lx) &
+                                     (fmin(p0.y, e.y) < hy) & (fmax(p0.y, e.y) > ly) &
+                                     (fmin(p0.z, e.z) < hz) & (fmax(p0.z, e.z) > lz));
+    if (!lanes_any(active & near))
+        return active & end_in;
     const pvec d = psub(e, p0);
     const lane inf = (lane)(R(INFINITY));
-    /* Per axis, where the path enters the slab (-inf for a path along it). */
-#define SLAB(c, lo, hi) LANE_SELECT(-inf,                                                  \
-        LANE_SELECT((hi - p0.c) / LANE_SELECT((lane)(R(1)), d.c, d.c != R(0)),             \
-                    (lo - p0.c) / LANE_SELECT((lane)(R(1)), d.c, d.c != R(0)), d.c > R(0)), \
-        d.c != R(0))
-    const lane tx = SLAB(x, lx, hx), ty = SLAB(y, ly, hy), tz = SLAB(z, lz, hz);
-#undef SLAB
+    /* Per axis, where the path enters and leaves the slab; a path along an axis (d 0) is
+     * within that slab for ever (-inf, inf) or never (inf, -inf). */
+#define SAFE(c) LANE_SELECT((lane)(R(1)), d.c, d.c != R(0))
+#define WITHIN(c, lo, hi) ((p0.c > lo) & (p0.c < hi))
+#define SLAB_IN(c, lo, hi) LANE_SELECT(LANE_SELECT(inf, -inf, WITHIN(c, lo, hi)),          \
+        LANE_SELECT((hi - p0.c) / SAFE(c), (lo - p0.c) / SAFE(c), d.c > R(0)), d.c != R(0))
+#define SLAB_OUT(c, lo, hi) LANE_SELECT(LANE_SELECT(-inf, inf, WITHIN(c, lo, hi)),         \
+        LANE_SELECT((lo - p0.c) / SAFE(c), (hi - p0.c) / SAFE(c), d.c > R(0)), d.c != R(0))
+    const lane tx = SLAB_IN(x, lx, hx), ty = SLAB_IN(y, ly, hy), tz = SLAB_IN(z, lz, hz);
+    const lane t_out = fmin(fmin(SLAB_OUT(x, lx, hx), SLAB_OUT(y, ly, hy)),
+                            SLAB_OUT(z, lz, hz));
+#undef SLAB_IN
+#undef SLAB_OUT
+#undef WITHIN
+#undef SAFE
+    const lane t_in = fmax(fmax(tx, ty), tz);
+    /* A path through the box with both ends outside (a fast particle). */
+    const lane_mask through = LANE_MASK((t_in >= R(0)) & (t_in < R(1)) & (t_in < t_out));
+    const lane_mask hit = active & (end_in | through);
+    if (!lanes_any(hit))
+        return hit;
     const lane_mask use_x = LANE_MASK((tx >= ty) & (tx >= tz));
     const lane_mask use_y = LANE_MASK((ty > tx) & (ty >= tz));
     lane t = LANE_SELECT(LANE_SELECT(tz, ty, use_y), tx, use_x);

@@ -97,6 +97,18 @@ inline lane falloff_over(lane d, lane den, __constant const real *f, const int p
                        inside);
 }
 
+/* A kind whose forces all have spheres and exponent 0 (the default falloff) has F = 1
+ * within [min, max] and 0 outside: the range is compared on squared distances, so that a
+ * law that needs no |r| of its own (harmonic, drag, the vortex's test) pays no square
+ * root for it. FALLOFF_PLAIN(KIND) says so at compile time. */
+#define FALLOFF_PLAIN(KIND) (KIND##_FALLOFF_SHAPES == 1 && KIND##_FALLOFF_POW == 0)
+inline lane falloff_range2(lane len2, __constant const real *f)
+{
+    const real lo = f[F_FALLOFF_MIN], hi = f[F_FALLOFF_MAX];
+    return LANE_SELECT((lane)(R(0)), (lane)(R(1)),
+                       LANE_MASK((len2 >= lo * lo) & (len2 <= hi * hi)));
+}
+
 #define FALLOFF_DISTANCE(KIND, rx, ry, rz, len, f) \
     falloff_distance((rx), (ry), (rz), (len), (f), KIND##_FALLOFF_SHAPES)
 #define FALLOFF_OVER(KIND, d, den, f) falloff_over((d), (den), (f), KIND##_FALLOFF_POW)

@@ -132,3 +132,29 @@ def test_a_chart_without_matplotlib_is_refused_before_measuring(monkeypatch, cap
     assert cli_main(["bench", "--quick", "--chart", "never.png"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and 'pip install "particles[plot]"' in err
+
+
+def test_effects_tables_have_every_variant_against_its_reference(runtime, tmp_path, capsys):
+    """``bench --effects --quick``: every force and collider variant is timed beside the
+    bare step, every boids count by both methods; the numbers are finite and positive."""
+    import csv
+
+    from particles.tools import effects_bench
+
+    path = tmp_path / "effects.csv"
+    assert cli_main(["bench", "--effects", "--quick", "--devices", _spec(runtime),
+                     "--csv", str(path)]) == 0
+    text = capsys.readouterr().out
+    rows = list(csv.DictReader(path.open()))
+    variants = {r["variant"] for r in rows if r["table"] in ("forces", "colliders")}
+    assert variants == set(effects_bench.force_variants())
+    for r in rows:
+        if r["table"] != "boids" or r["ms_per_step"]:
+            assert float(r["ms_per_step"]) > 0, r
+        if r["variant"] != "bare step" and r["table"] != "boids":
+            assert math.isfinite(float(r["ratio"])) and float(r["ratio"]) > 0, r
+    boids = [(r["variant"], int(r["particles"])) for r in rows if r["table"] == "boids"]
+    assert {m for m, _ in boids} == {"grid (radius)", "all pairs"}
+    assert len({n for _, n in boids}) == 2
+    for table in ("**forces**", "**colliders**", "**boids**"):
+        assert table in text

@@ -123,6 +123,47 @@ def test_no_particle_ever_ends_a_step_on_the_wrong_side(runtime, seed, name, ker
 
 
 @pytest.mark.parametrize("kernel", INTEGRATORS)
+@pytest.mark.parametrize("name", ["sphere", "box"])
+def test_a_path_through_an_obstacle_bounces_off_it(runtime, seed, name, kernel):
+    """A particle fast enough to cross a ball or a box within one step, both ends of its
+    path outside, meets it all the same: aimed head-on (a sphere's centre; a box along x),
+    it ends the step in front of the obstacle, moving back, never behind it."""
+    rng = np.random.default_rng(seed)
+    collider = COLLIDERS[name]
+    n = 200
+    if name == "sphere":
+        centre, r = np.asarray(collider.center), collider.radius
+        direction = rng.normal(size=(n, 3))
+        direction /= np.linalg.norm(direction, axis=1)[:, None]
+        pos = centre - direction * rng.uniform(1.05 * r, 1.5 * r, (n, 1))
+        gap = np.linalg.norm(pos - centre, axis=1) - r
+    else:
+        lo, hi = np.asarray(collider.min), np.asarray(collider.max)
+        pos = rng.uniform(lo, hi, (n, 3))
+        pos[:, 0] = lo[0] - rng.uniform(0.02, 0.2, n)
+        direction = np.tile([1.0, 0.0, 0.0], (n, 1))
+        gap = lo[0] - pos[:, 0]
+    dt = 0.01
+    # Each step carries it the gap, through the obstacle and as far again beyond.
+    across = 2 * r if name == "sphere" else hi[0] - lo[0]
+    speed = (gap + across + rng.uniform(0.05, 0.3, n)) / dt
+    vel = direction * speed[:, None]
+    sim = Simulation(scene(pos, vel, [collider], kernel, dt, "float32"), runtime=runtime)
+    sim.step()
+    end = sim.positions
+    if name == "sphere":
+        ahead = ((end - centre) * direction).sum(axis=1)
+        assert ahead.max() < 0, f"seed {seed}: {int((ahead >= 0).sum())} went through the ball"
+    else:
+        behind = int((end[:, 0] > lo[0]).sum())
+        assert behind == 0, f"seed {seed}: {behind} went through the box"
+    if kernel != "verlet":  # Verlet's velocity is a difference of positions, checked above
+        v = sim.download("particle_vel")[:, :3]
+        assert ((v * direction).sum(axis=1) < 0).all(), f"seed {seed}: not moving back"
+    assert colliders.signed_distance(end, collider).min() >= 0
+
+
+@pytest.mark.parametrize("kernel", INTEGRATORS)
 def test_bounce_and_friction_are_as_stated(runtime, kernel):
     """A particle crossing the ground plane: its normal velocity comes back times bounce,
     its tangential one times 1 - friction; no force, so every integrator moves p by v dt

@@ -11,10 +11,18 @@
 inline pvec drag_accel(pvec p, pvec v, __constant const real *f, real time, uint seed)
 {
     const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
-    const lane len = LANE_SQRT(rx * rx + ry * ry + rz * rz);
-    const lane speed = LANE_SQRT(v.x * v.x + v.y * v.y + v.z * v.z);
-    const lane k = -(f[DRAG_LINEAR] + f[DRAG_QUADRATIC] * speed) *
-                   FALLOFF_OVER(DRAG, FALLOFF_DISTANCE(DRAG, rx, ry, rz, len, f),
-                                (lane)(R(1)), f) * f[F_STRENGTH];
+    const lane len2 = rx * rx + ry * ry + rz * rz;
+    lane fall;
+    if (FALLOFF_PLAIN(DRAG)) {
+        fall = falloff_range2(len2, f);
+    } else {
+        const lane len = LANE_SQRT(len2);
+        fall = FALLOFF_OVER(DRAG, FALLOFF_DISTANCE(DRAG, rx, ry, rz, len, f), (lane)(R(1)), f);
+    }
+    /* The speed only where there is a quadratic part (the same for every particle). */
+    lane coeff = (lane)(f[DRAG_LINEAR]);
+    if (f[DRAG_QUADRATIC] != R(0))
+        coeff += f[DRAG_QUADRATIC] * LANE_SQRT(v.x * v.x + v.y * v.y + v.z * v.z);
+    const lane k = -coeff * fall * f[F_STRENGTH];
     return pvec_of(v.x * k, v.y * k, v.z * k, (lane)(R(0)));
 }

@@ -38,36 +38,19 @@ inline lane_uint turb_axis_hash(lane_int i, uint axis_mul)
     return lane_hash_u32(LANE_AS_UINT(i) * axis_mul);
 }
 
-/* Accumulates the gradient (dx, dy, dz) of one noise field at fractional position
- * (fx, fy, fz) of the cell whose corner hashes along the axes are hx*, hy*, hz*, under the
- * field's key, times `amp`. */
-inline void turb_noise_gradient(lane fx, lane fy, lane fz,
-                                lane_uint hx0, lane_uint hx1, lane_uint hy0, lane_uint hy1,
-                                lane_uint hz0, lane_uint hz1, uint key, lane amp,
-                                lane *dx, lane *dy, lane *dz)
-{
-    const lane sx1 = turb_fade(fx), sy1 = turb_fade(fy), sz1 = turb_fade(fz);
-    const lane sx0 = R(1) - sx1, sy0 = R(1) - sy1, sz0 = R(1) - sz1;
-    const lane dsx = turb_dfade(fx), dsy = turb_dfade(fy), dsz = turb_dfade(fz);
-    const real inv = R(1.0 / 511.5);
-#pragma unroll
-    for (int c = 0; c < 8; ++c) {
-        const int cx = c & 1, cy = (c >> 1) & 1, cz = (c >> 2) & 1;
-        const lane_uint h = lane_hash_u32((cx ? hx1 : hx0) ^ (cy ? hy1 : hy0) ^ (cz ? hz1 : hz0)
-                                          ^ key);
-        const lane gx = LANE_UINT_TO_REAL(h & 0x3ffu) * inv - R(1);
-        const lane gy = LANE_UINT_TO_REAL((h >> 10) & 0x3ffu) * inv - R(1);
-        const lane gz = LANE_UINT_TO_REAL((h >> 20) & 0x3ffu) * inv - R(1);
-        const lane ox = fx - (real)cx, oy = fy - (real)cy, oz = fz - (real)cz;
-        const lane dot = gx * ox + gy * oy + gz * oz;
-        const lane wx = cx ? sx1 : sx0, wy = cy ? sy1 : sy0, wz = cz ? sz1 : sz0;
-        const lane ex = cx ? dsx : -dsx, ey = cy ? dsy : -dsy, ez = cz ? dsz : -dsz;
-        const lane w = wx * wy * wz;
-        *dx += amp * (ex * wy * wz * dot + w * gx);
-        *dy += amp * (wx * ey * wz * dot + w * gy);
-        *dz += amp * (wx * wy * ez * dot + w * gz);
-    }
-}
+/* The gradient of one corner's term of a noise field: the corner's random gradient g
+ * (three numbers in [-1, 1) from the hash h), its offset o to the point, the fade weights
+ * w = wx wy wz and their derivatives (ex wy wz, wx ey wz, wx wy ez): d/dx (w * g.o). */
+#define TURB_CORNER_GRADIENT(h, a, gx_, gy_, gz_)                                         \
+    do {                                                                                \
+        const lane cgx = LANE_UINT_TO_REAL((h) & 0x3ffu) * inv - R(1);                   \
+        const lane cgy = LANE_UINT_TO_REAL(((h) >> 10) & 0x3ffu) * inv - R(1);           \
+        const lane cgz = LANE_UINT_TO_REAL(((h) >> 20) & 0x3ffu) * inv - R(1);           \
+        const lane dot = (cgx * ox + cgy * oy + cgz * oz) * (a);                         \
+        gx_ += dwx * dot + w * (a) * cgx;                                                \
+        gy_ += dwy * dot + w * (a) * cgy;                                                \
+        gz_ += dwz * dot + w * (a) * cgz;                                                \
+    } while (0)
 
 inline pvec turbulence_accel(pvec p, pvec v, __constant const real *f, real time, uint seed)
 {
@@ -94,27 +77,54 @@ inline pvec turbulence_accel(pvec p, pvec v, __constant const real *f, real time
         const lane_uint hx0 = turb_axis_hash(ix, 0x9e3779b1u), hx1 = turb_axis_hash(ix + 1, 0x9e3779b1u);
         const lane_uint hy0 = turb_axis_hash(iy, 0x85ebca77u), hy1 = turb_axis_hash(iy + 1, 0x85ebca77u);
         const lane_uint hz0 = turb_axis_hash(iz, 0xc2b2ae3du), hz1 = turb_axis_hash(iz + 1, 0xc2b2ae3du);
-        /* A gradient of Psi is scale * amp times the noise's (chain rule on 2^o x). */
+        /* A gradient of Psi is scale * amp times the noise's (chain rule on 2^o x); the
+         * two time slices are weighted 1 - s1 and s1 (a slice of weight 0 is skipped: the
+         * same for every particle, and exactly what adding its zero would give). */
         const real weight = amp * scale;
-        for (int k = 0; k < 3; ++k) {
-            for (int ts = 0; ts < 2; ++ts) {
-                const uint key = hash_u32(seed ^ hash_u32((uint)(o * 3 + k) ^
-                                                          hash_u32((uint)(t0 + ts))));
-                const lane a = (lane)(weight * (ts ? s1 : R(1) - s1));
-                lane dx = (lane)(R(0)), dy = dx, dz = dx;
-                turb_noise_gradient(fx, fy, fz, hx0, hx1, hy0, hy1, hz0, hz1, key, a,
-                                    &dx, &dy, &dz);
-                if (k == 0) { gxx += dx; gxy += dy; gxz += dz; }
-                else if (k == 1) { gyx += dx; gyy += dy; gyz += dz; }
-                else { gzx += dx; gzy += dy; gzz += dz; }
+        const real a0 = weight * (R(1) - s1), a1 = weight * s1;
+        const int slices = s1 != R(0) ? 2 : 1;
+        uint key[3][2];
+        for (int k = 0; k < 3; ++k)
+            for (int ts = 0; ts < 2; ++ts)
+                key[k][ts] = hash_u32(seed ^ hash_u32((uint)(o * 3 + k) ^
+                                                      hash_u32((uint)(t0 + ts))));
+        const lane sx1 = turb_fade(fx), sy1 = turb_fade(fy), sz1 = turb_fade(fz);
+        const lane sx0 = R(1) - sx1, sy0 = R(1) - sy1, sz0 = R(1) - sz1;
+        const lane dsx = turb_dfade(fx), dsy = turb_dfade(fy), dsz = turb_dfade(fz);
+        const real inv = R(1.0 / 511.5);
+        /* Corner by corner: its weights and hash once, for the three fields' two slices. */
+#pragma unroll
+        for (int c = 0; c < 8; ++c) {
+            const int cx = c & 1, cy = (c >> 1) & 1, cz = (c >> 2) & 1;
+            const lane_uint corner = (cx ? hx1 : hx0) ^ (cy ? hy1 : hy0) ^ (cz ? hz1 : hz0);
+            const lane ox = fx - (real)cx, oy = fy - (real)cy, oz = fz - (real)cz;
+            const lane wx = cx ? sx1 : sx0, wy = cy ? sy1 : sy0, wz = cz ? sz1 : sz0;
+            const lane ex = cx ? dsx : -dsx, ey = cy ? dsy : -dsy, ez = cz ? dsz : -dsz;
+            const lane w = wx * wy * wz;
+            const lane dwx = ex * wy * wz, dwy = wx * ey * wz, dwz = wx * wy * ez;
+            for (int ts = 0; ts < slices; ++ts) {
+                const real a = ts ? a1 : a0;
+                const lane_uint h0 = lane_hash_u32(corner ^ key[0][ts]);
+                TURB_CORNER_GRADIENT(h0, a, gxx, gxy, gxz);
+                const lane_uint h1 = lane_hash_u32(corner ^ key[1][ts]);
+                TURB_CORNER_GRADIENT(h1, a, gyx, gyy, gyz);
+                const lane_uint h2 = lane_hash_u32(corner ^ key[2][ts]);
+                TURB_CORNER_GRADIENT(h2, a, gzx, gzy, gzz);
             }
         }
         scale *= R(2);
         amp *= R(0.25);
     }
     const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
-    const lane len = LANE_SQRT(rx * rx + ry * ry + rz * rz);
-    const lane s = FALLOFF_OVER(TURBULENCE, FALLOFF_DISTANCE(TURBULENCE, rx, ry, rz, len, f),
-                                (lane)(R(1)), f) * f[F_STRENGTH];
+    const lane len2 = rx * rx + ry * ry + rz * rz;
+    lane s;
+    if (FALLOFF_PLAIN(TURBULENCE)) {
+        s = falloff_range2(len2, f);
+    } else {
+        const lane len = LANE_SQRT(len2);
+        s = FALLOFF_OVER(TURBULENCE, FALLOFF_DISTANCE(TURBULENCE, rx, ry, rz, len, f),
+                         (lane)(R(1)), f);
+    }
+    s *= f[F_STRENGTH];
     return pvec_of((gzy - gyz) * s, (gxz - gzx) * s, (gyx - gxy) * s, (lane)(R(0)));
 }

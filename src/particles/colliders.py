@@ -211,7 +211,9 @@ def _sphere(p0, p1, v, collider, killed, eps):
     if collider.inside:
         hit, started_right, root = dist2 > r * r, cc < 0, -b + np.sqrt(disc)
     else:
-        hit, started_right, root = dist2 < r * r, cc > 0, -b - np.sqrt(disc)
+        # An end inside, or a path through the ball with both ends outside.
+        through = (cc > 0) & (b < 0) & (b > -a) & (a * cc < b * b)
+        hit, started_right, root = (dist2 < r * r) | through, cc > 0, -b - np.sqrt(disc)
     moving = a > 0
     t = np.clip(np.where(moving, root / np.where(moving, a, 1.0), 0.0), 0.0, 1.0)
     crossed = p0 + d * t[:, None]
@@ -241,13 +243,20 @@ def _sphere(p0, p1, v, collider, killed, eps):
 def _box_outside(p0, p1, v, collider, killed, eps):
     lo, hi = np.asarray(collider.min, dtype=np.float64), np.asarray(collider.max)
     e = p1
-    hit = ((e > lo) & (e < hi)).all(axis=1)
-    if not hit.any():
-        return p1, v, killed
     d = e - p0
     nonzero = d != 0
     safe = np.where(nonzero, d, 1.0)
-    slab = np.where(nonzero, np.where(d > 0, (lo - p0) / safe, (hi - p0) / safe), -np.inf)
+    within = (p0 > lo) & (p0 < hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slab = np.where(nonzero, np.where(d > 0, (lo - p0) / safe, (hi - p0) / safe),
+                        np.where(within, -np.inf, np.inf))
+        leave = np.where(nonzero, np.where(d > 0, (hi - p0) / safe, (lo - p0) / safe),
+                         np.where(within, np.inf, -np.inf))
+    t_in, t_out = slab.max(axis=1), leave.min(axis=1)
+    through = (t_in >= 0) & (t_in < 1) & (t_in < t_out)  # both ends outside, path inside
+    hit = ((e > lo) & (e < hi)).all(axis=1) | through
+    if not hit.any():
+        return p1, v, killed
     tx, ty, tz = slab.T
     use_x = (tx >= ty) & (tx >= tz)
     use_y = (ty > tx) & (ty >= tz)

@@ -122,6 +122,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="measure nothing: redraw table, report and chart from CSV files")
     parser.add_argument("--sweep", action="store_true",
                         help="time every pair-force kernel layout on each device instead")
+    from particles.tools import effects_bench
+
+    effects_bench.configure(parser)
 
 
 # -- entry point ---------------------------------------------------------------------------
@@ -146,6 +149,10 @@ def main(args: argparse.Namespace) -> int:
                 machine[key] = value
     elif args.sweep:
         return sweep(args)
+    elif args.effects:
+        from particles.tools import effects_bench
+
+        return effects_bench.main(args)
     else:
         for name in ("frames", "repeats", "growth_frames", "two_forces_count"):
             value = getattr(args, name)
