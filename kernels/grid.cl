@@ -10,11 +10,17 @@
  *                 slots start in grid_sorted;
  *   grid_scatter  each live slot into its bucket's range (atomics: any order);
  *   grid_sort     each bucket's range sorted by slot, so that every sum below is taken in
- *                 one order, and a run is the same bits every time;
- *   grid_boids    per particle, the 27 cells around its own: their buckets' slots that
- *                 truly lie in that cell (hashing may put several cells in one bucket;
- *                 checked against the cell, so nothing is counted twice) within `radius`
- *                 give cohesion and alignment, within separationRadius separation.
+ *                 one order, and a run is the same bits every time; then the bucket's
+ *                 positions and motions copied in that order (grid_pos, grid_motion),
+ *                 so that the neighbour loop reads each cell's particles contiguously
+ *                 instead of gathering them from all over the slots;
+ *   grid_boids    per particle, the buckets of the 27 cells around its own, each bucket
+ *                 once (hashing may put several of those cells in one bucket: visiting
+ *                 it once counts each of its particles once), whose particles within
+ *                 `radius` give cohesion and alignment, within separationRadius
+ *                 separation. Every particle within `radius` lies in one of the 27
+ *                 cells, so in one of those buckets; particles of other cells that share
+ *                 a bucket are farther than a cell and fail the distance test.
  * The cost is particles x neighbours, not particles squared. Its acceleration is added
  * to particle_pair_accel (GRID_ADDS: after pairwise.cl's n-body) or written there.
  */
@@ -29,10 +35,11 @@
 /* Cell coordinates are clamped here (a particle that far away shares the outer cells). */
 #define GRID_CLAMP R(1.0e9)
 
+/* A particle's velocity from its position p and motion m (Verlet: its previous position). */
 #ifdef VELOCITY_FROM_PREV
-#define VELOCITY(k, p) (((p) - particle_motion[k]) / dt_prev)
+#define VELOCITY(m, p) (((p) - (m)) / dt_prev)
 #else
-#define VELOCITY(k, p) (particle_motion[k])
+#define VELOCITY(m, p) (m)
 #endif
 
 inline real grid_inv_h(__constant const real *force_params)
@@ -60,7 +67,8 @@ __kernel void grid_count(__global const real4 *particle_pos,
                          const step_params step,
                          const uint mask,
                          __global uint *bucket_count,
-                         __global uint *particle_bucket)
+                         __global uint *particle_bucket,
+                         __global real4 *particle_pair_accel)
 {
     const uint gid = get_global_id(0);
     if (gid >= count)
@@ -68,6 +76,9 @@ __kernel void grid_count(__global const real4 *particle_pos,
     const int frame = step.frame;
     if (!PARTICLE_ALIVE(particle_death, gid, frame)) {
         particle_bucket[gid] = GRID_NONE;
+#ifndef GRID_ADDS
+        particle_pair_accel[gid] = (real4)(R(0));  /* grid_boids visits live slots only */
+#endif
         return;
     }
     const real inv_h = grid_inv_h(force_params);
@@ -127,7 +138,11 @@ __kernel void grid_scatter(__global const uint *particle_bucket,
 __kernel void grid_sort(__global const uint *bucket_offset,
                         __global const uint *bucket_count,
                         const uint buckets,
-                        __global uint *grid_sorted)
+                        __global uint *grid_sorted,
+                        __global const real4 *particle_pos,
+                        __global const real4 *particle_motion,
+                        __global real4 *grid_pos,
+                        __global real4 *grid_motion)
 {
     const uint b = get_global_id(0);
     if (b >= buckets)
@@ -143,6 +158,11 @@ __kernel void grid_sort(__global const uint *bucket_offset,
         }
         run[m] = x;
     }
+    for (uint k = 0; k < n; ++k) {
+        const uint j = run[k];
+        grid_pos[bucket_offset[b] + k] = particle_pos[j];
+        grid_motion[bucket_offset[b] + k] = particle_motion[j];
+    }
 }
 
 __kernel void grid_boids(__global const real4 *particle_pos,
@@ -155,62 +175,68 @@ __kernel void grid_boids(__global const real4 *particle_pos,
                          const uint mask,
                          __global const uint *bucket_offset,
                          __global const uint *bucket_count,
-                         __global const uint *grid_sorted)
+                         __global const uint *grid_sorted,
+                         __global const real4 *grid_pos,
+                         __global const real4 *grid_motion)
 {
-    const uint gid = get_global_id(0);
-    if (gid >= count)
+    /* Work item g takes the g-th live particle in the grid's order (its slot is
+     * grid_sorted[g]), so that neighbouring work items read the same cells. The live
+     * particles are the buckets' total; dead slots' accelerations were zeroed by
+     * grid_count (or written by pairwise.cl first, with GRID_ADDS). */
+    const uint g = get_global_id(0);
+    const uint live = bucket_offset[mask] + bucket_count[mask];
+    if (g >= count || g >= live)
         return;
-    const int frame = step.frame;
     const real dt_prev = step.dt_prev;
-    real4 a = (real4)(R(0));
-    if (PARTICLE_ALIVE(particle_death, gid, frame)) {
-        const real inv_h = grid_inv_h(force_params);
-        const real radius = force_params[BOIDS_PARAMS + BOIDS_PERCEPTION];
-        const real sep = force_params[BOIDS_PARAMS + BOIDS_RADIUS];
-        const real r2 = radius * radius, s2 = sep * sep;
-        const real4 pi = particle_pos[gid];
-        const real4 vi = VELOCITY(gid, pi);
-        const int cx = grid_coord(pi.x, inv_h), cy = grid_coord(pi.y, inv_h),
-                  cz = grid_coord(pi.z, inv_h);
-        real4 centroid = (real4)(R(0)), mean_v = (real4)(R(0)), push = (real4)(R(0));
-        int seen = 0;
-        for (int dz = -1; dz <= 1; ++dz)
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dx = -1; dx <= 1; ++dx) {
-                    const int nx = cx + dx, ny = cy + dy, nz = cz + dz;
-                    const uint b = grid_bucket(nx, ny, nz, mask);
-                    const uint start = bucket_offset[b], n = bucket_count[b];
-                    for (uint k = 0; k < n; ++k) {
-                        const uint j = grid_sorted[start + k];
-                        if (j == gid)
-                            continue;
-                        const real4 pj = particle_pos[j];
-                        if (grid_coord(pj.x, inv_h) != nx || grid_coord(pj.y, inv_h) != ny ||
-                            grid_coord(pj.z, inv_h) != nz)
-                            continue;
-                        const real4 r = (real4)(pj.x - pi.x, pj.y - pi.y, pj.z - pi.z, R(0));
-                        const real d2 = r.x * r.x + r.y * r.y + r.z * r.z;
-                        if (d2 < r2) {
-                            centroid += (real4)(pj.x, pj.y, pj.z, R(0));
-                            const real4 vj = VELOCITY(j, pj);
-                            mean_v += (real4)(vj.x, vj.y, vj.z, R(0));
-                            seen += 1;
-                        }
-                        if (d2 < s2)
-                            push -= r;
+    const uint slot = grid_sorted[g];
+    const real inv_h = grid_inv_h(force_params);
+    const real radius = force_params[BOIDS_PARAMS + BOIDS_PERCEPTION];
+    const real sep = force_params[BOIDS_PARAMS + BOIDS_RADIUS];
+    const real r2 = radius * radius, s2 = sep * sep;
+    const real4 pi = grid_pos[g];
+    const real4 vi = VELOCITY(grid_motion[g], pi);
+    const int cx = grid_coord(pi.x, inv_h), cy = grid_coord(pi.y, inv_h),
+              cz = grid_coord(pi.z, inv_h);
+    real4 centroid = (real4)(R(0)), mean_v = (real4)(R(0)), push = (real4)(R(0));
+    int seen = 0, visited = 0;
+    uint bucket_seen[27];
+    for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx) {
+                const uint b = grid_bucket(cx + dx, cy + dy, cz + dz, mask);
+                int again = 0;
+                for (int q = 0; q < visited; ++q)
+                    again |= bucket_seen[q] == b;
+                if (again)
+                    continue;
+                bucket_seen[visited++] = b;
+                const uint start = bucket_offset[b], n = bucket_count[b];
+                for (uint k = start; k < start + n; ++k) {
+                    if (k == g)
+                        continue;
+                    const real4 pj = grid_pos[k];
+                    const real4 r = (real4)(pj.x - pi.x, pj.y - pi.y, pj.z - pi.z, R(0));
+                    const real d2 = r.x * r.x + r.y * r.y + r.z * r.z;
+                    if (d2 < r2) {
+                        centroid += (real4)(pj.x, pj.y, pj.z, R(0));
+                        const real4 vj = VELOCITY(grid_motion[k], pj);
+                        mean_v += (real4)(vj.x, vj.y, vj.z, R(0));
+                        seen += 1;
                     }
+                    if (d2 < s2)
+                        push -= r;
                 }
-        if (seen > 0) {
-            const real inv = R(1) / (real)seen;
-            a += (centroid * inv - pi) * force_params[BOIDS_PARAMS + BOIDS_COHESION];
-            a += (mean_v * inv - vi) * force_params[BOIDS_PARAMS + BOIDS_ALIGNMENT];
-        }
-        a += push * force_params[BOIDS_PARAMS + BOIDS_SEPARATION];
-        a.w = R(0);
+            }
+    real4 a = push * force_params[BOIDS_PARAMS + BOIDS_SEPARATION];
+    if (seen > 0) {
+        const real inv = R(1) / (real)seen;
+        a += (centroid * inv - pi) * force_params[BOIDS_PARAMS + BOIDS_COHESION];
+        a += (mean_v * inv - vi) * force_params[BOIDS_PARAMS + BOIDS_ALIGNMENT];
     }
+    a.w = R(0);
 #ifdef GRID_ADDS
-    particle_pair_accel[gid] += a;
+    particle_pair_accel[slot] += a;
 #else
-    particle_pair_accel[gid] = a;
+    particle_pair_accel[slot] = a;
 #endif
 }

@@ -21,8 +21,9 @@ if TYPE_CHECKING:
 #: The smallest table of buckets.
 MIN_BUCKETS = 1024
 #: Bytes the grid takes per particle slot: its bucket and its place in the sorted
-#: order, and (at most two buckets a slot) each bucket's count, offset and cursor.
-BYTES_PER_SLOT = 8 + 2 * 12
+#: order, its position and motion in that order (two real4, counted at float64), and
+#: (at most two buckets a slot) each bucket's count, offset and cursor.
+BYTES_PER_SLOT = 8 + 2 * 32 + 2 * 12
 
 
 def buckets_for(capacity: int) -> int:
@@ -41,6 +42,9 @@ class NeighbourGrid:
         self.bucket_count = GrowingBuffer(ctx, 4)
         self.bucket_offset = GrowingBuffer(ctx, 4)
         self.bucket_cursor = GrowingBuffer(ctx, 4)
+        real4 = 32 if sim.system.integration.precision == "float64" else 16
+        self.sorted_pos = GrowingBuffer(ctx, real4)
+        self.sorted_motion = GrowingBuffer(ctx, real4)
 
     @property
     def buckets(self) -> int:
@@ -66,7 +70,8 @@ class NeighbourGrid:
             launcher.fill(table, np.uint32(0), buckets * 4)
             launcher.launch(kernel, k, count, pos, sim.state.particle_death, sim.params_buffer,
                             np.uint32(count), step, mask, table,
-                            self.particle_bucket.get(sim.state.capacity))
+                            self.particle_bucket.get(sim.state.capacity),
+                            sim.state.particle_pair_accel)
         elif kernel == "grid_scan":
             wg = sim.runtime.work_group_size
             launcher.launch_shaped(kernel, k, (wg,), (wg,), self.bucket_count.get(buckets),
@@ -79,11 +84,15 @@ class NeighbourGrid:
                             np.uint32(count), self.bucket_offset.get(buckets), cursor,
                             self.sorted.get(sim.state.capacity))
         elif kernel == "grid_sort":
+            cap = sim.state.capacity
             launcher.launch(kernel, k, buckets, self.bucket_offset.get(buckets),
                             self.bucket_count.get(buckets), np.uint32(buckets),
-                            self.sorted.get(sim.state.capacity))
+                            self.sorted.get(cap), pos, motion, self.sorted_pos.get(cap),
+                            self.sorted_motion.get(cap))
         else:
             launcher.launch(kernel, k, count, pos, motion, sim.state.particle_death,
                             sim.state.particle_pair_accel, sim.params_buffer, np.uint32(count),
                             step, mask, self.bucket_offset.get(buckets),
-                            self.bucket_count.get(buckets), self.sorted.get(sim.state.capacity))
+                            self.bucket_count.get(buckets), self.sorted.get(sim.state.capacity),
+                            self.sorted_pos.get(sim.state.capacity),
+                            self.sorted_motion.get(sim.state.capacity))
