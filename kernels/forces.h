@@ -113,6 +113,19 @@ inline lane falloff_range2(lane len2, __constant const real *f)
     falloff_distance((rx), (ry), (rz), (len), (f), KIND##_FALLOFF_SHAPES)
 #define FALLOFF_OVER(KIND, d, den, f) falloff_over((d), (den), (f), KIND##_FALLOFF_POW)
 
+/* F itself, for a law with no division of its own to share (harmonic, drag, turbulence):
+ * from |r|^2, with a square root only where the kind's falloff needs d. */
+inline lane falloff_factor(lane rx, lane ry, lane rz, lane len2, __constant const real *f,
+                           const int shapes, const int pow)
+{
+    if (shapes == 1 && pow == 0)
+        return falloff_range2(len2, f);
+    const lane len = LANE_SQRT(len2);
+    return falloff_over(falloff_distance(rx, ry, rz, len, f, shapes), (lane)(R(1)), f, pow);
+}
+#define FALLOFF_FACTOR(KIND, rx, ry, rz, len2, f) \
+    falloff_factor((rx), (ry), (rz), (len2), (f), KIND##_FALLOFF_SHAPES, KIND##_FALLOFF_POW)
+
 #ifndef POINT_FORCE_KINDS
 #define POINT_FORCE_KINDS 0
 #endif

@@ -12,13 +12,7 @@ inline pvec drag_accel(pvec p, pvec v, __constant const real *f, real time, uint
 {
     const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
     const lane len2 = rx * rx + ry * ry + rz * rz;
-    lane fall;
-    if (FALLOFF_PLAIN(DRAG)) {
-        fall = falloff_range2(len2, f);
-    } else {
-        const lane len = LANE_SQRT(len2);
-        fall = FALLOFF_OVER(DRAG, FALLOFF_DISTANCE(DRAG, rx, ry, rz, len, f), (lane)(R(1)), f);
-    }
+    const lane fall = FALLOFF_FACTOR(DRAG, rx, ry, rz, len2, f);
     /* The speed only where there is a quadratic part (the same for every particle). */
     lane coeff = (lane)(f[DRAG_LINEAR]);
     if (f[DRAG_QUADRATIC] != R(0))

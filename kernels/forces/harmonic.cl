@@ -10,14 +10,7 @@ inline pvec harmonic_accel(pvec p, pvec v, __constant const real *f, real time, 
 {
     const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
     const lane len2 = rx * rx + ry * ry + rz * rz;
-    lane fall;
-    if (FALLOFF_PLAIN(HARMONIC)) {
-        fall = falloff_range2(len2, f);
-    } else {
-        const lane len = LANE_SQRT(len2);
-        fall = FALLOFF_OVER(HARMONIC, FALLOFF_DISTANCE(HARMONIC, rx, ry, rz, len, f),
-                            (lane)(R(1)), f);
-    }
+    const lane fall = FALLOFF_FACTOR(HARMONIC, rx, ry, rz, len2, f);
     const lane k = -fall * f[F_STRENGTH];
     const real c = f[HARMONIC_DAMPING];
     return pvec_of(rx * k - c * v.x, ry * k - c * v.y, rz * k - c * v.z, (lane)(R(0)));

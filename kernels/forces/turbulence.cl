@@ -117,14 +117,6 @@ inline pvec turbulence_accel(pvec p, pvec v, __constant const real *f, real time
     }
     const lane rx = p.x - f[F_X], ry = p.y - f[F_Y], rz = p.z - f[F_Z];
     const lane len2 = rx * rx + ry * ry + rz * rz;
-    lane s;
-    if (FALLOFF_PLAIN(TURBULENCE)) {
-        s = falloff_range2(len2, f);
-    } else {
-        const lane len = LANE_SQRT(len2);
-        s = FALLOFF_OVER(TURBULENCE, FALLOFF_DISTANCE(TURBULENCE, rx, ry, rz, len, f),
-                         (lane)(R(1)), f);
-    }
-    s *= f[F_STRENGTH];
+    const lane s = FALLOFF_FACTOR(TURBULENCE, rx, ry, rz, len2, f) * f[F_STRENGTH];
     return pvec_of((gzy - gyz) * s, (gxz - gzx) * s, (gyx - gxy) * s, (lane)(R(0)));
 }
