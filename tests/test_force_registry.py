@@ -50,8 +50,10 @@ def test_every_point_kind_takes_the_keys_of_every_point_force():
 
 @pytest.mark.parametrize("name", sorted(k.name for k in kinds().values() if k.role == POINT))
 def test_every_point_kind_applies_the_shared_falloff(name):
+    """Through forces.h's FALLOFF_OVER (sharing the law's division) or FALLOFF_FACTOR."""
     text = (KERNELS / kinds()[name].source).read_text()
-    assert f"FALLOFF_OVER({kinds()[name].macro}," in text
+    macro = kinds()[name].macro
+    assert f"FALLOFF_OVER({macro}," in text or f"FALLOFF_FACTOR({macro}," in text
 
 
 def test_every_point_kind_has_its_kernel_file_and_every_file_its_kind():
