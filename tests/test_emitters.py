@@ -39,7 +39,7 @@ def test_dead_slots_are_reused_lowest_first():
 
 
 def test_fractional_birth_rates_accumulate():
-    manager = EmitterManager((Emitter(birth_rate=0.25),), np.random.default_rng(1), 0)
+    manager = EmitterManager((Emitter(birth_rate=0.25),), 1, 0)
     born = [len(manager.births(f)) for f in range(40)]
     assert sum(born) == 10
     assert set(born) <= {0, 1}
@@ -50,7 +50,7 @@ def test_births_are_deterministic_for_a_seed():
                       initial_velocity=1.0, initial_velocity_noise=0.5)
     runs = []
     for _ in range(2):
-        m = EmitterManager((emitter,), np.random.default_rng(42), 0)
+        m = EmitterManager((emitter,), 42, 0)
         runs.append([m.births(f) for f in range(30)])
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a.slots, b.slots)
@@ -61,7 +61,7 @@ def test_births_are_deterministic_for_a_seed():
 def test_emission_angles_and_speed_respected():
     emitter = Emitter(birth_rate=500, initial_velocity=2.0, emission_angle_start=0.5,
                       emission_angle_end=1.0, position=(1.0, 2.0, 3.0))
-    births = EmitterManager((emitter,), np.random.default_rng(3), 0).births(0)
+    births = EmitterManager((emitter,), 3, 0).births(0)
     assert len(births) == 500
     np.testing.assert_allclose(np.linalg.norm(births.velocity, axis=1), 2.0)
     angle = np.arctan2(births.velocity[:, 1], births.velocity[:, 0])
@@ -88,8 +88,10 @@ def test_emitted_particles_start_at_emitter_and_fall_into_well(runtime):
     sim.step()
     pos = sim.positions
     assert pos.shape == (3, 3)
-    # After one step from rest they have moved a little, toward +x only.
-    assert (pos[:, 0] > 0).all() and (pos[:, 0] < 1e-3).all()
+    # Born at 1/3, 2/3 and 1 of the frame from rest, then advanced by the rest of it:
+    # the earlier ones have moved a little toward +x, the last one is at the emitter.
+    np.testing.assert_array_equal(pos[2], 0.0)
+    assert 0 < pos[1, 0] < pos[0, 0] < 1e-3
     np.testing.assert_allclose(pos[:, 1:], 0.0, atol=1e-7)
 
 

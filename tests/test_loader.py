@@ -842,8 +842,12 @@ def test_schema_defaults_match_the_dataclasses(definition: str, cls: type, skip:
         if key in skip:
             continue
         value = getattr(instance, _snake(key))
-        assert "default" in sub, key
-        default = tuple(sub["default"]) if isinstance(sub["default"], list) else sub["default"]
+        if "default" not in sub:  # an optional key: absent means None in the model
+            assert value is None, key
+            continue
+        default = sub["default"]
+        if isinstance(default, list):
+            default = tuple(tuple(d.values()) if isinstance(d, dict) else d for d in default)
         assert default == value, key
 
 

@@ -146,6 +146,11 @@ def _run_and_compare(runtime, system: System, frames: int) -> None:
     # Nothing to start from when the scene begins empty (OpenCL has no empty launches).
     assert dict(sim.launch_counts) == (at_start if sim.count else {})
     assert sim.bytes_up == plan.bytes_at_start("host->device")
+    if not sim.count:
+        # A scene that starts empty has its first particles after the first frame's
+        # steps (births come at the end of the frame they happen in): compare from then.
+        sim.step()
+        assert sim.count
     sim.launch_counts.clear()
     up0, down0 = sim.bytes_up, sim.bytes_down
     sim.step(frames)

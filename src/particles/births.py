@@ -1,9 +1,13 @@
 """Putting newborn particles on the device: the ``spawn`` launch of a frame.
 
-The emitter manager (:mod:`particles.emitters`) decides on the host who is born where
-and into which slot; this uploads only the newborns (position and mass, the second half
-of the state, slot and death frame) into staging buffers reused across frames, and
-launches ``kernels/spawn.cl`` to scatter them into their slots.
+The emitter manager (:mod:`particles.emitters`) decides on the host who is born where,
+when and into which slot. A frame's newborns are spawned after its steps: each one,
+born at time b within the frame, is advanced by the rest of the frame, tau = (f + 1 -
+b) frames, under the point forces at its birth place (``p + v tau + a tau^2 / 2``,
+``v + a tau``; the forces as they are at the frame's middle), so that a moving or fast
+emitter leaves an even trail. Then only the newborns are uploaded (position and mass,
+the second half of the state, slot and death frame) into staging buffers reused across
+frames, and ``kernels/spawn.cl`` scatters them into their slots.
 """
 
 from __future__ import annotations
@@ -30,12 +34,16 @@ def motion_of(sim: Simulation, position: np.ndarray, velocity: np.ndarray) -> np
     return out
 
 
-def point_accel(sim: Simulation, position: np.ndarray) -> np.ndarray:
-    """The point forces at host positions (their float64 references, at rest), for the
-    newborns' second-order Verlet start."""
+def point_accel(sim: Simulation, position: np.ndarray, frame: float | None = None
+                ) -> np.ndarray:
+    """The point forces at host positions (their float64 references, at rest; curves at
+    ``frame``, default the current one), for newborns' advance and second-order start."""
+    from particles.scene.curves import evaluated
+
     a = np.zeros_like(position)
     still = np.zeros_like(position)
-    for force in sim.system.forces:
+    at = float(sim.frame if frame is None else frame)
+    for force in (evaluated(f, at) for f in sim.system.forces):
         kind = force.kind
         if kind.needs_time:
             a += kind.accel(position, still, force, time=sim.time, seed=sim.seed)
@@ -53,8 +61,11 @@ class Spawner:
         self._buffers: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
 
     def spawn(self) -> None:
+        """The newborns of the frame just stepped (from ``sim.frame - 1`` to ``sim.frame``;
+        at the start, the bursts of frame 0)."""
         sim = self.sim
-        births = sim.emitters.births(sim.frame)
+        frame_dt = sim.timestep * sim.system.integration.substeps
+        births = sim.emitters.births(sim.frame - 1, frame_dt)
         slots = sim.emitters.slots
         if slots.capacity > sim.state.capacity:
             sim.preflight_memory(slots.capacity)
@@ -63,13 +74,17 @@ class Spawner:
         if not n:
             return
         sim.invalidate_pairs()
+        a = point_accel(sim, births.position, sim.frame - 0.5)
+        tau = (births.advance * frame_dt)[:, None]
+        position = births.position + births.velocity * tau + 0.5 * a * tau**2
+        velocity = births.velocity + a * tau
         pos_mass = np.empty((n, 4), dtype=sim.real)
-        pos_mass[:, :3] = births.position
+        pos_mass[:, :3] = position
         pos_mass[:, 3] = births.mass
-        motion = motion_of(sim, births.position, births.velocity)
+        motion = motion_of(sim, position, velocity)
         if sim.state.motion == "particle_prev_pos":
             # Second-order start from the point forces (pairwise ones are left out).
-            motion[:, :3] += 0.5 * sim.timestep**2 * point_accel(sim, births.position)
+            motion[:, :3] += 0.5 * sim.timestep**2 * a
         slot_death = np.stack([births.slots, births.death], axis=1).astype(np.int32)
         staging = self._staging(n)
         for buf, host in zip(staging, (pos_mass, motion, slot_death), strict=True):

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from particles.reference import physics
+from particles.scene.curves import evaluated
 
 if TYPE_CHECKING:
     from particles.simulation import Simulation
@@ -23,7 +24,8 @@ def energy_terms(sim: Simulation) -> dict[str, float]:
     pos, vel, mass = sim.positions, sim.velocities, sim.masses
     fixed = fixed_live(sim)
     kinetic = 0.5 * float(np.sum(mass[~fixed] * np.sum(vel[~fixed] ** 2, axis=1)))
-    potential = physics.potential_energy(sim.system, pos, mass)
+    # The forces as they are now (an animated force's potential is the current one's).
+    potential = physics.potential_energy(evaluated(sim.system, float(sim.frame)), pos, mass)
     return {"kinetic": kinetic, "potential": potential, "total": kinetic + potential}
 
 

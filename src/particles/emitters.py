@@ -2,10 +2,27 @@
 
 OpenCL cannot resize a buffer from inside a kernel (the paper's section 3.3.4), so the
 host decides every birth. Because lifetimes are known at birth, the host also knows
-when each particle dies without reading anything back: a slot is reusable from its
-death frame on. Capacity (slots allocated on the device) is kept apart from the
-count (slots in use, the kernels' range) and from the live population; capacity grows
-geometrically, so a steadily emitting scene reallocates O(log n) times, never per frame.
+when each particle dies without reading anything back (kill colliders excepted, whose
+deaths come back in a compact list): a slot is reusable once its particle is dead.
+Capacity (slots allocated on the device) is kept apart from the count (slots in use,
+the kernels' range) and from the live population; capacity grows geometrically, so a
+steadily emitting scene reallocates O(log n) times, never per frame.
+
+Time. The state after frame f's steps is the scene at time f + 1 (frames counted from 0,
+the initial state). The particles an emitter gives birth to during the frame from f to
+f + 1 are born at times spread evenly through (f, f + 1] (a rate of r a frame: one every
+1/r frames, the phase carried from frame to frame, so a stream has no bands), each at the
+emitter's place at its own birth time (curves and shapes evaluated there) with the
+velocity of that time; :mod:`particles.births` then advances each by the rest of the
+frame. A burst of frame f is born at time f exactly (frame 0's with the initial state).
+
+A particle born at time b with lifetime L (frames) is alive at the integer times t with
+b <= t < b + L: its death index (``slot_death``, what the kernels compare the frame
+with) is ceil(b + L) - 1, the last time it is seen.
+
+Randomness. Each emitter draws from its own stream, seeded from the scene's seed and the
+emitter's index, so adding, removing or editing one emitter leaves the particles of the
+others unchanged.
 """
 
 from __future__ import annotations
@@ -16,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from particles.scene.model import Emitter
+from particles.scene.curves import Curve
+from particles.scene.model import Emitter, most
 
 #: Slots are allocated in multiples of this, a friendly size for work-groups.
 SLOT_GRANULE = 64
@@ -25,28 +43,47 @@ GROWTH = 2.0
 #: The paper's headroom: room for this many frames of emission, plus EXTRA_SLOTS.
 HEADROOM_FRAMES = 10
 EXTRA_SLOTS = 1024
+#: The stream key of the emitters' random streams (the initial particles' is 0).
+EMITTER_STREAM = 1
 
 
 def round_up(n: int, granule: int = SLOT_GRANULE) -> int:
     return max(granule, -(-n // granule) * granule)
 
 
+def emitter_rng(seed: int, index: int) -> np.random.Generator:
+    """Emitter ``index``'s own random stream for the scene seed ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(EMITTER_STREAM,
+                                                                         index)))
+
+
 @dataclass(frozen=True)
 class Births:
-    """The particles born in one frame, and the slots they go to."""
+    """The particles born in one frame, and the slots they go to.
+
+    ``position`` and ``velocity`` are at each particle's birth time; ``advance`` is the
+    frames from its birth to the end of the frame (what :mod:`particles.births` moves it
+    by); ``birth_time`` in frames, ``emitter`` its emitter's index."""
 
     slots: np.ndarray  # (n,) int32
     position: np.ndarray  # (n, 3) float64
     velocity: np.ndarray  # (n, 3) float64
     mass: np.ndarray  # (n,) float64
-    death: np.ndarray  # (n,) int32, frame of death, -1 for never
+    death: np.ndarray  # (n,) int32, last frame seen, -1 for never
+    advance: np.ndarray  # (n,) float64, frames
+    birth_time: np.ndarray  # (n,) float64, frames
+    emitter: np.ndarray  # (n,) int32
 
     def __len__(self) -> int:
         return len(self.slots)
 
 
 class SlotAllocator:
-    """Slots ``[0, count)`` are in use (live, or dead and awaiting reuse); ``capacity`` >= count."""
+    """Slots ``[0, count)`` are in use (live, or dead and awaiting reuse); ``capacity`` >= count.
+
+    Besides each slot's death frame, the host keeps each particle's id (unique, stable
+    for its life), birth time and emitter (-1: an initial particle): what ``Simulation``'s
+    ``ids``, ``ages`` and ``emitter_indices`` read, without a copy from the device."""
 
     def __init__(self, initial_count: int, capacity: int) -> None:
         self.capacity = round_up(max(capacity, initial_count))
@@ -54,11 +91,16 @@ class SlotAllocator:
         self.grow_events = 0
         #: Host mirror of each slot's death frame (-1: never); kernels get the same values.
         self.slot_death = np.full(self.capacity, -1, dtype=np.int32)
+        self.slot_id = np.full(self.capacity, -1, dtype=np.int64)
+        self.slot_id[:initial_count] = np.arange(initial_count)
+        self.slot_birth = np.zeros(self.capacity)
+        self.slot_emitter = np.full(self.capacity, -1, dtype=np.int32)
+        self.next_id = initial_count
         self._free: list[int] = []  # min-heap: reuse low slots first, keeping count small
         self._dying: list[tuple[int, int]] = []  # min-heap of (death frame, slot)
 
     def release(self, frame: int) -> None:
-        """Free every slot whose particle is dead at ``frame``."""
+        """Free every slot whose particle was last seen at or before ``frame``."""
         while self._dying and self._dying[0][0] <= frame:
             _, slot = heapq.heappop(self._dying)
             heapq.heappush(self._free, slot)
@@ -78,14 +120,16 @@ class SlotAllocator:
             slots[reused:] = np.arange(self.count, needed, dtype=np.int32)
             self.count = needed
         self.slot_death[slots] = deaths
+        self.slot_id[slots] = np.arange(self.next_id, self.next_id + n)
+        self.next_id += n
         for slot, death in zip(slots.tolist(), deaths.tolist(), strict=True):
             if death >= 0:
                 heapq.heappush(self._dying, (death, slot))
         return slots
 
     def kill(self, slots: np.ndarray, frame: int) -> None:
-        """Slots whose particles died on the device at ``frame`` (a kill collider): dead
-        from that frame, free from the next frame's births."""
+        """Slots whose particles died on the device during the steps of ``frame`` (a kill
+        collider): last seen at ``frame``'s start, free for that frame's births."""
         for slot in np.unique(np.asarray(slots, dtype=np.int64)).tolist():
             if self.slot_death[slot] < 0 or self.slot_death[slot] > frame:
                 self.slot_death[slot] = frame
@@ -93,73 +137,198 @@ class SlotAllocator:
 
     def _grow(self, needed: int) -> None:
         new_capacity = round_up(max(needed, math.ceil(self.capacity * GROWTH)))
-        grown = np.full(new_capacity, -1, dtype=np.int32)
-        grown[: self.capacity] = self.slot_death
-        self.slot_death = grown
+
+        def grown(old: np.ndarray, fill) -> np.ndarray:
+            out = np.full(new_capacity, fill, dtype=old.dtype)
+            out[: self.capacity] = old
+            return out
+
+        self.slot_death = grown(self.slot_death, -1)
+        self.slot_id = grown(self.slot_id, -1)
+        self.slot_birth = grown(self.slot_birth, 0.0)
+        self.slot_emitter = grown(self.slot_emitter, -1)
         self.capacity = new_capacity
         self.grow_events += 1
 
     def alive_mask(self, frame: int) -> np.ndarray:
-        """Which of the slots ``[0, count)`` hold a particle alive at ``frame``."""
+        """Which of the slots ``[0, count)`` hold a particle alive at ``frame`` (the death
+        index convention of the kernels: alive while ``frame < death``)."""
         death = self.slot_death[: self.count]
         return (death < 0) | (frame < death)
+
+
+def _at(value, times: np.ndarray) -> np.ndarray:
+    """A scene number at each birth time: a curve evaluated, a number broadcast."""
+    if isinstance(value, Curve):
+        return np.asarray(value(times), dtype=np.float64)
+    return np.full(times.shape, float(value))
+
+
+def _vector_at(vector, times: np.ndarray) -> np.ndarray:
+    return np.stack([_at(c, times) for c in vector], axis=1)
+
+
+def _vector_slope(vector, times: np.ndarray) -> np.ndarray:
+    """d vector / d frame at each time (0 for a component that is a number)."""
+    return np.stack([np.asarray(c.slope(times), dtype=np.float64) if isinstance(c, Curve)
+                     else np.zeros(times.shape) for c in vector], axis=1)
+
+
+def _unit(v: np.ndarray, fallback: tuple[float, float, float]) -> np.ndarray:
+    """Rows of v normalised; a zero row becomes ``fallback``."""
+    length = np.linalg.norm(v, axis=1)
+    out = np.where(length[:, None] > 0, v / np.where(length > 0, length, 1.0)[:, None],
+                   np.asarray(fallback, dtype=np.float64))
+    return out
+
+
+def basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors per row, perpendicular to the (unit) rows of ``normal`` and to
+    each other: a frame for discs and cones (the x axis crossed in, or y where the
+    normal is close to x)."""
+    helper = np.where((np.abs(normal[:, 0]) < 0.9)[:, None], [[1.0, 0.0, 0.0]],
+                      [[0.0, 1.0, 0.0]])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    return e1, np.cross(normal, e1)
 
 
 class EmitterManager:
     """Turns the scene's emitters into :class:`Births`, frame by frame, deterministically."""
 
-    def __init__(
-        self,
-        emitters: tuple[Emitter, ...],
-        rng: np.random.Generator,
-        initial_count: int,
-    ) -> None:
+    def __init__(self, emitters: tuple[Emitter, ...], seed: int, initial_count: int) -> None:
         self.emitters = emitters
-        self.rng = rng
+        self.streams = [emitter_rng(seed, i) for i in range(len(emitters))]
+        #: Each emitter's phase: the fraction of a particle carried into the next frame.
         self._accumulated = np.zeros(len(emitters))
         self.slots = SlotAllocator(initial_count, self.initial_capacity(emitters, initial_count))
 
     @staticmethod
     def initial_capacity(emitters: tuple[Emitter, ...], initial_count: int) -> int:
         """The slots allocated at the start: the initial particles plus the paper's
-        headroom for emission. Pure arithmetic, so that memory is checked before
-        anything is allocated."""
-        per_frame = sum(e.birth_rate * (1.0 + e.birth_rate_noise) for e in emitters)
-        headroom = math.ceil(per_frame * HEADROOM_FRAMES) + (EXTRA_SLOTS if emitters else 0)
+        headroom for emission (at the highest rate a curve reaches), and the largest
+        burst. Pure arithmetic, so that memory is checked before anything is allocated."""
+        per_frame = sum(most(e.birth_rate) * (1.0 + most(e.birth_rate_noise)) for e in emitters)
+        bursts = max((count for e in emitters for _, count in e.bursts), default=0)
+        headroom = (math.ceil(per_frame * HEADROOM_FRAMES) + bursts
+                    + (EXTRA_SLOTS if emitters else 0))
         return round_up(initial_count + headroom)
 
-    def births(self, frame: int) -> Births:
-        """Release the slots of particles dead at ``frame``, then emit this frame's newborns."""
+    def births(self, frame: int, frame_dt: float = 1.0) -> Births:
+        """The newborns of the frame from ``frame`` to ``frame + 1`` (times in
+        (frame, frame + 1]; with ``frame`` -1, the bursts of frame 0 at time 0), into the
+        slots of particles no longer seen at ``frame + 1``. ``frame_dt`` (simulated time
+        a frame) turns an emitter's motion per frame into the velocity it passes on."""
         self.slots.release(frame)
-        parts = [self._emit(i, e, frame) for i, e in enumerate(self.emitters)]
-        position = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 3))
-        velocity = np.concatenate([p[1] for p in parts]) if parts else np.empty((0, 3))
-        mass = np.concatenate([p[2] for p in parts]) if parts else np.empty(0)
-        death = np.concatenate([p[3] for p in parts]).astype(np.int32) if parts else np.empty(
-            0, np.int32
-        )
+        parts = [self._emit(i, e, frame, frame_dt) for i, e in enumerate(self.emitters)]
+        parts = [p for p in parts if p is not None]
+        if not parts:
+            empty = np.empty(0)
+            return Births(np.empty(0, np.int32), np.empty((0, 3)), np.empty((0, 3)), empty,
+                          np.empty(0, np.int32), empty, empty, np.empty(0, np.int32))
+        cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
+        position, velocity, mass, death, advance, birth_time, emitter = cat
+        death = death.astype(np.int32)
         slots = self.slots.allocate(death)
-        return Births(slots, position, velocity, mass, death)
+        self.slots.slot_birth[slots] = birth_time
+        self.slots.slot_emitter[slots] = emitter
+        return Births(slots, position, velocity, mass, death, advance, birth_time,
+                      emitter.astype(np.int32))
 
-    def _emit(self, index: int, e: Emitter, frame: int) -> tuple[np.ndarray, ...]:
-        rng = self.rng
-        rate = e.birth_rate
-        if e.birth_rate_noise:
-            rate = max(0.0, rate * (1.0 + e.birth_rate_noise * rng.uniform(-1.0, 1.0)))
-        # Fractional rates accumulate, so 0.5 per frame gives one particle every other frame.
-        self._accumulated[index] += rate
-        n = math.floor(self._accumulated[index] + 1e-9)
-        self._accumulated[index] -= n
-        position = np.tile(np.asarray(e.position, dtype=np.float64), (n, 1))
-        speed = e.initial_velocity + e.initial_velocity_noise * rng.uniform(-1.0, 1.0, n)
-        angle = rng.uniform(e.emission_angle_start, e.emission_angle_end, n)
-        if e.emission_angle_noise:
-            angle = angle + e.emission_angle_noise * rng.uniform(-1.0, 1.0, n)
-        velocity = np.stack([speed * np.cos(angle), speed * np.sin(angle), np.zeros(n)], axis=1)
-        mass = np.full(n, e.mass)
+    def _birth_times(self, index: int, e: Emitter, frame: int, rng) -> np.ndarray:
+        """When emitter ``index`` gives birth during the frame from ``frame`` to
+        ``frame + 1``: evenly, at its rate at the frame's middle, the phase carried on."""
+        times = [np.full(sum(c for f, c in e.bursts if f == frame + 1), float(frame + 1))]
+        if frame < 0:
+            return times[0]
+        rate = float(_at(e.birth_rate, np.array([frame + 0.5]))[0])
+        noise = float(_at(e.birth_rate_noise, np.array([frame + 0.5]))[0])
+        if noise:
+            rate = max(0.0, rate * (1.0 + noise * rng.uniform(-1.0, 1.0)))
+        # Fractional rates accumulate, so 0.5 a frame gives one particle every other frame.
+        acc = self._accumulated[index]
+        n = math.floor(acc + rate + 1e-9)
+        self._accumulated[index] = acc + rate - n
+        if n:
+            u = (np.arange(1, n + 1) - acc) / rate if rate > 0 else np.ones(n)
+            times.append(frame + np.clip(u, 1e-12, 1.0))
+        return np.concatenate(times)
+
+    def _emit(self, index: int, e: Emitter, frame: int, frame_dt: float):
+        rng = self.streams[index]
+        t = self._birth_times(index, e, frame, rng)
+        n = len(t)
+        if not n:
+            return None
+        place = _vector_at(e.position, t)
+        position = place + self._shape_offsets(e, t, place, rng)
+        speed = _at(e.initial_velocity, t) + _at(e.initial_velocity_noise, t) * rng.uniform(
+            -1.0, 1.0, n)
+        velocity = speed[:, None] * self._directions(e, t, rng)
+        if isinstance(e.inherit_velocity, Curve) or e.inherit_velocity != 0.0:
+            # The emitter's own velocity: its path's slope per frame, over a frame's time.
+            emitter_velocity = _vector_slope(e.position, t) / frame_dt
+            velocity = velocity + _at(e.inherit_velocity, t)[:, None] * emitter_velocity
+        if e.mass_range is not None:
+            mass = rng.uniform(e.mass_range[0], e.mass_range[1], n)
+        else:
+            mass = _at(e.mass, t)
         if e.mortal:
-            life = e.lifetime + e.lifetime_noise * rng.uniform(-1.0, 1.0, n)
-            death = frame + np.rint(np.maximum(life, 0.0)).astype(np.int64)
+            lifetime, noise = _at(e.lifetime, t), _at(e.lifetime_noise, t)
+            life = lifetime + noise * rng.uniform(-1.0, 1.0, n)
+            # Last seen at ceil(b + L) - 1. A lifetime below 0 without noise (a curve at
+            # -1) is forever; noise taking a lifetime below 0 ends it at once.
+            death = np.ceil(t + np.maximum(life, 0.0) - 1e-9).astype(np.int64) - 1
+            death = np.where((lifetime < 0) & (noise == 0), -1, death)
         else:
             death = np.full(n, -1, dtype=np.int64)
-        return position, velocity, mass, death
+        return (position, velocity, mass, death, (frame + 1) - t, t, np.full(n, index))
+
+    @staticmethod
+    def _shape_offsets(e: Emitter, t: np.ndarray, place: np.ndarray, rng) -> np.ndarray:
+        """Where on the emitter's shape each newborn is, from the emitter's point: uniform
+        in a sphere's volume (or on its surface), a box, a disc's area, along a line."""
+        n = len(t)
+        if e.shape == "point":
+            return np.zeros((n, 3))
+        if e.shape == "sphere":
+            radius = _at(e.shape_value("radius"), t)
+            direction = _unit(rng.normal(size=(n, 3)), (0.0, 0.0, 1.0))
+            r = radius if e.shape_value("surface") else radius * np.cbrt(rng.random(n))
+            return direction * r[:, None]
+        if e.shape == "box":
+            size = _vector_at(e.shape_value("size"), t)
+            return (rng.random((n, 3)) - 0.5) * size
+        if e.shape == "disc":
+            radius = _at(e.shape_value("radius"), t)
+            normal = _unit(_vector_at(e.shape_value("normal"), t), (0.0, 0.0, 1.0))
+            e1, e2 = basis(normal)
+            r = radius * np.sqrt(rng.random(n))
+            phi = rng.uniform(0.0, 2.0 * math.pi, n)
+            return (e1 * (r * np.cos(phi))[:, None] + e2 * (r * np.sin(phi))[:, None])
+        # line: from the emitter's point to `end`
+        end = _vector_at(e.end, t)
+        return (end - place) * rng.random(n)[:, None]
+
+    @staticmethod
+    def _directions(e: Emitter, t: np.ndarray, rng) -> np.ndarray:
+        """Unit directions: the xy arc of the emission angles (wrapping through 2 pi when
+        its end is below its start), or a cone of half-angle ``spread`` around
+        ``direction``, uniform over its solid angle."""
+        n = len(t)
+        if e.direction is None:
+            start, end = _at(e.emission_angle_start, t), _at(e.emission_angle_end, t)
+            end = np.where(end < start, end + 2.0 * math.pi, end)
+            angle = start + (end - start) * rng.random(n)
+            noise = _at(e.emission_angle_noise, t)
+            if np.any(noise):
+                angle = angle + noise * rng.uniform(-1.0, 1.0, n)
+            return np.stack([np.cos(angle), np.sin(angle), np.zeros(n)], axis=1)
+        axis = _unit(_vector_at(e.direction, t), (0.0, 0.0, 1.0))
+        spread = _at(e.spread, t)
+        cos_theta = 1.0 - rng.random(n) * (1.0 - np.cos(spread))
+        sin_theta = np.sqrt(np.maximum(0.0, 1.0 - cos_theta**2))
+        phi = rng.uniform(0.0, 2.0 * math.pi, n)
+        e1, e2 = basis(axis)
+        return (axis * cos_theta[:, None] + e1 * (sin_theta * np.cos(phi))[:, None]
+                + e2 * (sin_theta * np.sin(phi))[:, None])

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from particles.runtime.defines import Define
-from particles.scene.model import System
+from particles.scene.curves import animated, evaluated
+from particles.scene.model import System, most
 
 #: The fields every point force's record starts with, in order (kernels/forces.h).
 POINT_HEADER = ("X", "Y", "Z", "STRENGTH", "NOISE", "AX", "AY", "AZ", "FALLOFF",
@@ -40,9 +41,12 @@ FALLOFF_SHAPE_CODES = {"sphere": 0, "tube": 1, "plane": 2}
 
 
 def point_header(force) -> list[float]:
-    """The header of a point force's record (see POINT_HEADER)."""
+    """The header of a point force's record (see POINT_HEADER), for a force whose curves
+    are evaluated. An animated axis passing through zero is packed as zero: no swirl, a
+    tube falloff measures |r| and a plane one 0 at that instant."""
     axis = np.asarray(force.axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
+    length = np.linalg.norm(axis)
+    axis = axis / length if length > 0 else np.zeros(3)
     fall = force.falloff
     return [*force.position, force.strength, force.noise, *axis, fall.strength, fall.min,
             fall.max, float(FALLOFF_SHAPE_CODES[fall.shape])]
@@ -93,7 +97,7 @@ class ParamLayout:
                 if any(f.falloff.shape == name for f in forces))
             out.update(kind.defines(forces))
         forces = [system.forces[j] for g in self.point_groups for j in g.forces]
-        if any(f.noise > 0 for f in forces):
+        if any(most(f.noise) > 0 for f in forces):
             out["FORCE_NOISE"] = True
         if any(force_kind(g.kind).needs_velocity for g in self.point_groups):
             out["FORCES_NEED_VELOCITY"] = True
@@ -154,18 +158,18 @@ def layout(system: System) -> ParamLayout:
 
 def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = None
          ) -> np.ndarray:
-    """Every number of ``system``'s forces at ``time`` (frames), float64, in buffer order.
-
-    Nothing in a scene changes over time yet, so ``time`` does not change the result;
-    the caller casts to the device's precision."""
+    """Every number of ``system``'s forces at ``time`` (frames), float64, in buffer order:
+    each curve evaluated at ``time`` (the substep s of the frame from f to f + 1 is at
+    f + s / substeps). The caller casts to the device's precision."""
     from particles.forces import kind as force_kind
 
     lay = param_layout or layout(system)
     out = np.zeros(lay.size, dtype=np.float64)
+    forces = [evaluated(f, time) for f in system.forces]
     for group in lay.point_groups:
         kind = force_kind(group.kind)
         for k, j in enumerate(group.forces):
-            force = system.forces[j]
+            force = forces[j]
             at = group.offset + k * group.stride
             values = [*point_header(force), *kind.params(force)]
             if len(values) != group.stride:
@@ -174,7 +178,7 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
             out[at:at + group.stride] = values
     for group in lay.pair_groups:
         kind = force_kind(group.kind)
-        values = list(kind.params([system.forces[j] for j in group.forces]))
+        values = list(kind.params([forces[j] for j in group.forces]))
         if len(values) != group.stride:
             raise ValueError(f"{kind.name}.params gave {len(values)} numbers; its "
                              f"param_names name {group.stride}")
@@ -190,9 +194,9 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
 
 
 def varies_in_time(system: System) -> bool:
-    """Whether :func:`pack` can give different numbers at different times (no: nothing in
-    a scene is animated yet), i.e. whether the buffer is uploaded again every substep."""
-    return False
+    """Whether :func:`pack` can give different numbers at different times (a force holds
+    a curve), i.e. whether the buffer is uploaded again every substep."""
+    return any(animated(f) for f in system.forces)
 
 
 def step_dtype(real: type) -> np.dtype:

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 from particles.runtime.defines import Define, define_flags
 from particles.runtime.traits import GENERIC_CPU, DeviceTraits
-from particles.scene.model import System
+from particles.scene.model import System, most
 
 #: When a launch or a transfer happens.
 START, FRAME, SUBSTEP, WRITTEN = "start", "frame", "substep", "written frame"
@@ -286,13 +286,16 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
                                   f"{motion}, mass)", "host->device", n0 * per_initial, START))
     if system.emitters:
         programs.append(build("spawn.cl", dict(shared)))
-        launches.append(Launch("spawn", "spawn.cl", FRAME, "the particles born this frame",
+        launches.append(Launch("spawn", "spawn.cl", FRAME,
+                               "the particles born during the frame, after its steps",
                                condition="frames without births skip it"))
-        births = sum(e.birth_rate for e in system.emitters)
+        births = sum(most(e.birth_rate) for e in system.emitters)
+        animated_rate = any(not isinstance(e.birth_rate, float) for e in system.emitters)
         per_particle = 2 * state_bytes + 2 * 4  # pos+mass, prev pos or velocity, (slot, death)
         transfers.append(Transfer(
             f"newborn particles ({per_particle} B each: position+mass, {motion}, slot+death;"
-            f" {births:g} per frame)", "host->device", births * per_particle, FRAME,
+            f" {births:g} per frame{' at the highest rate' if animated_rate else ''})",
+            "host->device", births * per_particle, FRAME,
             "frames with births"))
     if any(c.action == "kill" for c in system.colliders):
         transfers.append(Transfer(
@@ -326,7 +329,7 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     # Written frames check the state on the projection's pass (render.pipeline); this
     # program serves Simulation.check() and the end of a run that writes nothing.
     programs.append(build("check.cl", dict(shared), CHECK_ONLY))
-    render = render_plan(system.render, traits, shared)
+    render = render_plan(system.render.static, traits, shared)
     programs += render.part.programs
     launches += render.part.launches
     transfers += render.part.transfers

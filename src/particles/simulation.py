@@ -37,6 +37,7 @@ from particles.plan import (
 )
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
+from particles.scene.curves import Curve
 from particles.scene.model import System
 from particles.state import ParticleState
 
@@ -82,9 +83,9 @@ class Simulation:
         # Checked before anything is allocated, on the device or on the host.
         total = system.initial_particles.total
         self.preflight_memory(EmitterManager.initial_capacity(system.emitters, total))
-        initial_seq, emitter_seq = np.random.SeedSequence(self.seed).spawn(2)
-        self.emitters = EmitterManager(system.emitters, np.random.default_rng(emitter_seq),
-                                       total)
+        # The initial particles' stream; each emitter has its own (particles.emitters).
+        initial_seq = np.random.SeedSequence(self.seed, spawn_key=(0,))
+        self.emitters = EmitterManager(system.emitters, self.seed, total)
         init = initial_state(system.initial_particles, np.random.default_rng(initial_seq))
         self.state = ParticleState(self.runtime.context, self.runtime.queue, system,
                                    self.emitters.slots.capacity)
@@ -126,6 +127,8 @@ class Simulation:
         for launch in self.plan.launches:
             if launch.per == START and (second_order_start or launch.kernel != "verlet_start"):
                 self._dispatch(launch)
+        if any(e.bursts for e in system.emitters):
+            self._spawner.spawn()  # the bursts of frame 0: part of the initial state
 
     # -- counters ----------------------------------------------------------------------
 
@@ -302,8 +305,6 @@ class Simulation:
         per_frame, per_substep = self._per_frame, self._per_substep
         substeps = self.system.integration.substeps
         for _ in range(frames):
-            for lc in per_frame:
-                self._dispatch(lc)
             for sub in range(substeps):
                 if self._animated:
                     self._upload_params(self.frame + sub / substeps)
@@ -315,6 +316,9 @@ class Simulation:
             if self._kill_count is not None:
                 self._collect_kills()
             self.frame += 1
+            # The frame's newborns, born during its steps, advanced to its end.
+            for lc in per_frame:
+                self._dispatch(lc)
 
     def _collect_kills(self) -> None:
         """The slots kill colliders took this frame: freed on the host for reuse."""
@@ -395,8 +399,9 @@ class Simulation:
 
     @property
     def _shown_frame(self) -> int:
-        # The state after frame k's steps is shown as frame k (counted from 0 here).
-        return max(self.frame - 1, 0)
+        # The death index a kernel compares is the last frame a particle is seen at, so
+        # the state at time t shows the particles with t - 1 < death (t = self.frame).
+        return self.frame - 1
 
     @property
     def alive_mask(self) -> np.ndarray:
@@ -484,7 +489,7 @@ class Simulation:
         if self._renderer is None:
             from particles.render import Renderer
 
-            self._renderer = Renderer(self.runtime, self.system.render,
+            self._renderer = Renderer(self.runtime, self.system.render.static,
                                       shared_defines(self.system), launcher=self.launcher)
         return self._renderer
 
@@ -507,7 +512,15 @@ class Simulation:
                                   self._shown_frame, "HAS_LIFETIME" in renderer.defines,
                                   self._limit)
         self._raise_if_broken(*renderer.state_flags())
-        return renderer.rasterise(screen, self.count).image
+        return self._exposed(renderer.rasterise(screen, self.count).image)
+
+    def _exposed(self, image: np.ndarray) -> np.ndarray:
+        """An animated exposure's frame: the image made at its peak, scaled to this frame."""
+        exposure = self.system.render.exposure
+        if not isinstance(exposure, Curve):
+            return image
+        scale = exposure(float(self.frame)) / self.renderer.settings.exposure
+        return (image * np.float32(scale)).astype(np.float32, copy=False)
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
             progress: bool = False, overwrite: bool = False,

@@ -6,16 +6,18 @@ from collections.abc import Mapping
 from typing import Any
 
 from particles.forces.kind import Key
+from particles.scene.curves import Curve, number_from_json, number_to_json
 from particles.scene.model import Falloff, Softening, Vec3
 
 
 def _point_from_json(block: Mapping[str, Any] | None) -> Vec3:
     block = block or {}
-    return (float(block.get("x", 0.0)), float(block.get("y", 0.0)), float(block.get("z", 0.0)))
+    return tuple(number_from_json(block.get(axis, 0.0)) for axis in "xyz")  # type: ignore
 
 
-def _point_to_json(point: Vec3) -> dict[str, float]:
-    return {"x": point[0], "y": point[1], "z": point[2]}
+def _point_to_json(point: Vec3) -> dict[str, Any]:
+    return {"x": number_to_json(point[0]), "y": number_to_json(point[1]),
+            "z": number_to_json(point[2])}
 
 
 STRENGTH = Key("strength", "strength", {"type": "number", "default": 1}, 1.0,
@@ -54,10 +56,12 @@ SOFTENING = Key("softening", "softening", {"$ref": "#/$defs/softening"}, Softeni
 
 
 def _vec3_from_json(values) -> Vec3:
-    return (float(values[0]), float(values[1]), float(values[2]))
+    return tuple(number_from_json(x) for x in values[:3])  # type: ignore
 
 
 def _nonzero(vector) -> tuple[str, str] | None:
+    if any(isinstance(x, Curve) for x in vector):
+        return None  # animated: a zero at some frame turns the axis' effects off there
     if all(float(x) == 0.0 for x in vector):
         return ("a zero axis has no direction", "a nonzero vector [x, y, z]")
     return None
@@ -66,7 +70,7 @@ def _nonzero(vector) -> tuple[str, str] | None:
 #: The force's axis â (normalised when packed): vortex's swirl axis, and the axis of the
 #: tube and plane falloff shapes of every point force.
 AXIS = Key("axis", "axis", {"$ref": "#/$defs/axis", "default": [0, 0, 1]}, (0.0, 0.0, 1.0),
-           from_json=_vec3_from_json, to_json=list, check=_nonzero,
+           from_json=_vec3_from_json, to_json=number_to_json, check=_nonzero,
            doc="the force's axis (normalised): vortex's, and the tube and plane falloffs'")
 
 #: Every point force has these (the header of its record in the parameter buffer).

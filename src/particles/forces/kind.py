@@ -31,8 +31,16 @@ POINT = "point"
 PAIR = "pair"
 
 
-def _same(value: Any) -> Any:
-    return value
+def _number_from_json(value: Any) -> Any:
+    from particles.scene.curves import number_from_json
+
+    return number_from_json(value)
+
+
+def _number_to_json(value: Any) -> Any:
+    from particles.scene.curves import number_to_json
+
+    return number_to_json(value)
 
 
 @dataclass(frozen=True)
@@ -48,8 +56,9 @@ class Key:
     attr: str
     schema: Mapping[str, Any]
     default: Any
-    from_json: Callable[[Any], Any] = float
-    to_json: Callable[[Any], Any] = _same
+    #: A number or, for an object, a curve (particles.scene.curves).
+    from_json: Callable[[Any], Any] = field(default=lambda value: _number_from_json(value))
+    to_json: Callable[[Any], Any] = field(default=lambda value: _number_to_json(value))
     doc: str = ""
     #: A rule the schema cannot say: f(value) -> (problem, expected), or None when fine.
     check: Callable[[Any], tuple[str, str] | None] | None = None
@@ -126,6 +135,9 @@ class ForceKind:
         properties: dict[str, Any] = {"kernel": {"type": "string", "const": self.name}}
         for k in self.keys:
             properties[k.json] = dict(k.schema)
+            if k.schema.get("type") == "number" and "const" not in k.schema:
+                # Every plain number of a force may be a curve (particles.scene.curves).
+                properties[k.json]["x-animatable"] = True
         return {
             "type": "object",
             "description": self.summary,

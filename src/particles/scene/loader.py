@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from particles.errors import TOP_LEVEL, SceneError
+from particles.scene.curves import Curve, number_from_json
 from particles.scene.model import (
     Collider,
     Emitter,
@@ -193,13 +194,34 @@ def _build_initial(block: Mapping[str, Any], source: str, document: Any = None
     return _built(source, base, lambda: InitialParticles(**kwargs), document)
 
 
+#: Frames an animated position is sampled at, between its first and last key, for framing.
+PATH_SAMPLES = 64
+
+
+def _path(point: Sequence[Any]) -> list[tuple[float, float]]:
+    """The (x, y) places an animated point passes through (one place if it stands still)."""
+    curves = [c for c in point[:2] if isinstance(c, Curve)]
+    if not curves:
+        return [(float(point[0]), float(point[1]))]
+    lo = min(c.frames[0] for c in curves)
+    hi = max(c.frames[1] for c in curves)
+    out = []
+    for k in range(PATH_SAMPLES + 1):
+        t = lo + (hi - lo) * k / PATH_SAMPLES
+        out.append(tuple(float(c(t)) if isinstance(c, Curve) else float(c) for c in point[:2]))
+    return out
+
+
 def _frame_points(initial: InitialParticles, forces: Iterable[Force],
                   emitters: Iterable[Emitter]) -> list[tuple[float, float]]:
     points = [(p.position[0], p.position[1]) for p in initial.particles]
     if not initial.particles and initial.count > 0:
         points += [initial.box_min[:2], initial.box_max[:2]]
-    points += [f.position[:2] for f in forces if f.kind.has_place]
-    points += [e.position[:2] for e in emitters]
+    for f in forces:
+        if f.kind.has_place:
+            points += _path(f.position)
+    for e in emitters:
+        points += _path(e.position)
     return points or [(0.0, 0.0), (1.0, 1.0)]
 
 
@@ -207,7 +229,9 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
                   source: str) -> Render:
     from particles.render.camera import OrthographicCamera
 
-    kwargs: dict[str, Any] = {k: float(block[k]) for k in ("epsilon", "exposure") if k in block}
+    kwargs: dict[str, Any] = {k: float(block[k]) for k in ("epsilon",) if k in block}
+    if "exposure" in block:
+        kwargs["exposure"] = number_from_json(block["exposure"])
     kwargs.update({k: block[k] for k in ("mode", "method") if k in block})
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))

@@ -24,6 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from particles.errors import SceneError
+from particles.scene.curves import (
+    Curve,
+    animated,
+    number_from_json,
+    number_to_json,
+    with_bounds,
+)
 
 #: Newton's constant as the original program used it.
 GRAVITATIONAL_CONSTANT = 6.673e-11
@@ -39,15 +46,37 @@ FALLOFF_SHAPES = ("sphere", "tube", "plane")
 #: deposit and FFT convolution, approximate), ``auto`` (splat where its error is
 #: negligible for 8-bit output, else exact; see :mod:`particles.render.splat`).
 RENDER_METHODS = ("auto", "exact", "splat")
+#: Where on an emitter particles are born (particles.emitters samples each).
+EMITTER_SHAPES = ("point", "sphere", "box", "disc", "line")
 
 Vec3 = tuple[float, float, float]
+#: A number of a scene that may be animated: a float, or a :class:`Curve` of frames.
+Number = float | Curve
 
 
 def _check(obj: Any, definition: str) -> None:
-    """Check ``obj.to_json()`` against the schema's ``$defs/<definition>``."""
-    from particles.scene.validation import check_object
+    """Check ``obj.to_json()`` against the schema's ``$defs/<definition>``; then each of
+    its curves learns the bounds of the number it stands for (clamping overshoot)."""
+    from particles.scene.validation import check_object, curve_bounds
 
-    check_object(obj.to_json(), definition)
+    form = obj.to_json()
+    check_object(form, definition)
+    if animated(obj):
+        bounds = curve_bounds(form, definition)
+        for name in obj.__dataclass_fields__:
+            object.__setattr__(obj, name, with_bounds(getattr(obj, name), bounds))
+
+
+def _static(value: Any) -> bool:
+    """Whether a scene value is a plain number (not a curve): the checks between values
+    (falloff min <= max) are made where both are known."""
+    return not isinstance(value, Curve)
+
+
+def most(value: Any) -> float:
+    """A number's value, or a curve's highest key value (for checks such as "can this
+    ever be above 0")."""
+    return value.value_range[1] if isinstance(value, Curve) else float(value)
 
 
 def _problem(path: tuple[str | int, ...], problem: str, value: Any, expected: str) -> SceneError:
@@ -66,8 +95,13 @@ def _is_real(x: Any) -> bool:
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
+def _is_number(x: Any) -> bool:
+    """A real number or a curve."""
+    return _is_real(x) or isinstance(x, Curve)
+
+
 def _vec3(values: Any) -> Vec3:
-    return (float(values[0]), float(values[1]), float(values[2]))
+    return tuple(x if isinstance(x, Curve) else float(x) for x in values[:3])  # type: ignore
 
 
 # --------------------------------------------------------------------------- values
@@ -86,7 +120,7 @@ class Falloff:
 
     def __post_init__(self) -> None:
         _check(self, "falloff")
-        if self.min > self.max:
+        if _static(self.min) and _static(self.max) and self.min > self.max:
             # Reported at min: against the defaults only a too-large min can break the
             # rule (a max below the default min of 0 is already a schema error).
             raise _problem(("min",), f"falloff min is greater than max ({_bound(self.max)})",
@@ -96,21 +130,23 @@ class Falloff:
     def integer_strength(self) -> int | None:
         """The exponent if it is a small non-negative integer (compiled as products)."""
         s = self.strength
+        if isinstance(s, Curve):
+            return None  # animated: powr at run time
         if s == int(s) and 0 <= s <= 8:
             return int(s)
         return None
 
     @classmethod
     def from_json(cls, block: Mapping[str, Any]) -> Falloff:
-        kwargs: dict[str, Any] = {k: float(block[k]) for k in ("strength", "min", "max")
-                                  if k in block}
+        kwargs: dict[str, Any] = {k: number_from_json(block[k])
+                                  for k in ("strength", "min", "max") if k in block}
         if "shape" in block:
             kwargs["shape"] = block["shape"]
         return cls(**kwargs)
 
     def to_json(self) -> dict[str, Any]:
-        return {"strength": self.strength, "min": self.min, "max": self.max,
-                "shape": self.shape}
+        return {"strength": number_to_json(self.strength), "min": number_to_json(self.min),
+                "max": number_to_json(self.max), "shape": self.shape}
 
 
 @dataclass(frozen=True)
@@ -126,7 +162,7 @@ class Softening:
 
     def __post_init__(self) -> None:
         _check(self, "softening")
-        if self.law != "plummer" and self.epsilon != 0.0:
+        if self.law != "plummer" and (not _static(self.epsilon) or self.epsilon != 0.0):
             raise _problem(("epsilon",), 'epsilon only applies to the "plummer" law',
                            self.epsilon, 'no epsilon, or "law": "plummer"')
 
@@ -141,10 +177,12 @@ class Softening:
             raise _problem(("epsilon",), 'epsilon only applies to the "plummer" law',
                            block["epsilon"], 'no epsilon, or "law": "plummer"')
         return cls(**({"law": block["law"]} if "law" in block else {}),
-                   **({"epsilon": float(block["epsilon"])} if "epsilon" in block else {}))
+                   **({"epsilon": number_from_json(block["epsilon"])} if "epsilon" in block
+                      else {}))
 
     def to_json(self) -> dict[str, Any]:
-        return {"law": self.law, "epsilon": self.epsilon} if self.plummer else {"law": self.law}
+        return ({"law": self.law, "epsilon": number_to_json(self.epsilon)} if self.plummer
+                else {"law": self.law})
 
 
 # --------------------------------------------------------------------------- forces
@@ -198,7 +236,7 @@ class Force:
         set_(self, "strength", strength)
         set_(self, "noise", noise)
         if not (isinstance(position, (tuple, list)) and len(position) == 3
-                and all(_is_real(x) for x in position)):
+                and all(_is_number(x) for x in position)):
             raise _problem(("particle",), "wrong type", position, "a point (x, y, z)")
         set_(self, "position", _vec3(position))
         set_(self, "options", filled)
@@ -262,7 +300,7 @@ def _unknown_option(kind, attr: str, value: Any) -> SceneError:
 
 # --------------------------------------------------------------------------- emitters
 
-#: File key -> attribute of the emitter's numeric keys (the rest is ``particle``).
+#: File key -> attribute of the emitter's number keys (each a number or a curve).
 EMITTER_KEYS = {
     "birthRate": "birth_rate",
     "birthRateNoise": "birth_rate_noise",
@@ -274,45 +312,156 @@ EMITTER_KEYS = {
     "emissionAngleEnd": "emission_angle_end",
     "emissionAngleNoise": "emission_angle_noise",
     "mass": "mass",
+    "radius": "radius",
+    "spread": "spread",
+    "inheritVelocity": "inherit_velocity",
 }
+#: File key -> attribute of the emitter's vector keys (each component a number or curve).
+EMITTER_VECTORS = {"size": "size", "normal": "normal", "end": "end", "direction": "direction"}
+#: The keys only some shapes take, and which.
+EMITTER_SHAPE_KEYS = {"radius": ("sphere", "disc"), "surface": ("sphere",), "size": ("box",),
+                      "normal": ("disc",), "end": ("line",)}
+#: The shape keys' values when absent.
+EMITTER_SHAPE_DEFAULTS = {"radius": 1.0, "surface": False, "size": (1.0, 1.0, 1.0),
+                          "normal": (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
 class Emitter:
-    """One entry of ``emitters``: particles born at ``position`` each frame."""
+    """One entry of ``emitters``: particles born around ``position`` over time.
 
-    birth_rate: float = 0.0
-    birth_rate_noise: float = 0.0
-    lifetime: float = -1.0  # frames; negative means forever
-    lifetime_noise: float = 0.0
-    initial_velocity: float = 0.0
-    initial_velocity_noise: float = 0.0
-    emission_angle_start: float = 0.0  # radians, in the xy plane, from +x
-    emission_angle_end: float = 2.0 * math.pi
-    emission_angle_noise: float = 0.0
+    Every number may be a :class:`Curve` of frames, every vector per component. Births of
+    the frame from f to f + 1 happen at times spread through (f, f + 1] (see
+    :mod:`particles.emitters`). ``shape`` chooses where on the emitter they are born (its
+    point; a ``sphere`` of ``radius``, in its volume or on its ``surface``; a ``box`` of
+    edge lengths ``size``; a ``disc`` of ``radius`` facing ``normal``; a ``line`` from
+    the point to ``end``); ``direction`` (with ``spread``, a cone's half-angle) replaces the
+    xy arc of the emission angles; ``inherit_velocity`` gives particles that fraction of
+    a moving emitter's velocity; ``bursts`` are (frame, count) pairs; ``mass_range``
+    (lo, hi) replaces ``mass``. The shape keys are None when absent (their defaults are
+    :data:`EMITTER_SHAPE_DEFAULTS`).
+    """
+
+    birth_rate: Number = 0.0
+    birth_rate_noise: Number = 0.0
+    lifetime: Number = -1.0  # frames; negative means forever
+    lifetime_noise: Number = 0.0
+    initial_velocity: Number = 0.0
+    initial_velocity_noise: Number = 0.0
+    emission_angle_start: Number = 0.0  # radians, in the xy plane, from +x
+    emission_angle_end: Number = 2.0 * math.pi
+    emission_angle_noise: Number = 0.0
     position: Vec3 = (0.0, 0.0, 0.0)
-    mass: float = 1.0
+    mass: Number = 1.0
+    mass_range: tuple[float, float] | None = None
+    shape: str = "point"
+    radius: Number | None = None
+    surface: bool | None = None
+    size: Vec3 | None = None
+    normal: Vec3 | None = None
+    end: Vec3 | None = None
+    direction: Vec3 | None = None
+    spread: Number = 0.0
+    inherit_velocity: Number = 0.0
+    bursts: tuple[tuple[int, int], ...] = ()
 
     def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        for name in ("position", *EMITTER_VECTORS.values()):
+            value = getattr(self, name)
+            if isinstance(value, (tuple, list)) and len(value) == 3 and all(
+                    _is_number(x) for x in value):
+                set_(self, name, _vec3(value))
+        if isinstance(self.bursts, (tuple, list)):
+            set_(self, "bursts", tuple(tuple(b) if isinstance(b, (tuple, list)) else b
+                                       for b in self.bursts))
+        if isinstance(self.mass_range, list):
+            set_(self, "mass_range", tuple(self.mass_range))
         _check(self, "emitter")
+        for key, shapes in EMITTER_SHAPE_KEYS.items():
+            if getattr(self, _snake(key)) is not None and self.shape not in shapes:
+                which = " or ".join(f'"{x}"' for x in shapes)
+                raise _problem((key,), f"key only for a {which} emitter, this one's shape is "
+                               f'"{self.shape}"', self.to_json()[key],
+                               f'no {key}, or "shape": {which}')
+        if self.shape == "line" and self.end is None:
+            raise _problem(("end",), 'missing required key "end" of a "line" emitter', None,
+                           "the line's other end [x, y, z]")
+        for key in ("normal", "direction"):
+            vector = getattr(self, key)
+            if vector is not None and all(_static(x) for x in vector) and not any(vector):
+                raise _problem((key,), f"a zero {key} has no direction", list(vector),
+                               "a nonzero vector [x, y, z]")
+        if self.direction is None and (not _static(self.spread) or self.spread != 0.0):
+            raise _problem(("spread",), "spread is the cone around a direction",
+                           number_to_json(self.spread), "no spread, or a direction [x, y, z]")
+        if self.mass_range is not None:
+            if not _static(self.mass) or self.mass != 1.0:
+                raise _problem(("massRange",), "mass and massRange together",
+                               list(self.mass_range), "either mass or massRange")
+            lo, hi = self.mass_range
+            if lo > hi:
+                raise _problem(("massRange", 0), "massRange low end is greater than its "
+                               f"high end ({_bound(hi)})", lo, f"a number <= {_bound(hi)}")
 
     @property
     def mortal(self) -> bool:
         """Whether any particle of this emitter can die."""
-        return self.lifetime >= 0.0 or self.lifetime_noise > 0.0
+        return most(self.lifetime) >= 0.0 or most(self.lifetime_noise) > 0.0
+
+    def shape_value(self, key: str) -> Any:
+        """A shape key's value, its default when absent."""
+        value = getattr(self, _snake(key))
+        return EMITTER_SHAPE_DEFAULTS.get(key) if value is None else value
 
     @classmethod
     def from_json(cls, block: Mapping[str, Any]) -> Emitter:
-        kwargs = {attr: float(block[key]) for key, attr in EMITTER_KEYS.items() if key in block}
+        kwargs: dict[str, Any] = {attr: number_from_json(block[key])
+                                  for key, attr in EMITTER_KEYS.items() if key in block}
+        for key, attr in EMITTER_VECTORS.items():
+            if key in block:
+                kwargs[attr] = tuple(number_from_json(x) for x in block[key])
+        if "massRange" in block:
+            kwargs["mass_range"] = (float(block["massRange"][0]), float(block["massRange"][1]))
+        for key in ("shape", "surface"):
+            if key in block:
+                kwargs[key] = block[key]
+        if "bursts" in block:
+            kwargs["bursts"] = tuple((int(b["frame"]), int(b["count"])) for b in block["bursts"])
         point = block.get("particle") or {}
-        return cls(**kwargs, position=(float(point.get("x", 0.0)), float(point.get("y", 0.0)),
-                                       float(point.get("z", 0.0))))
+        kwargs["position"] = tuple(number_from_json(point.get(a, 0.0)) for a in "xyz")
+        return cls(**kwargs)
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {key: getattr(self, attr) for key, attr in EMITTER_KEYS.items()}
-        x, y, z = self.position
+        out: dict[str, Any] = {}
+        for key, attr in EMITTER_KEYS.items():
+            value = getattr(self, attr)
+            if value is not None:
+                out[key] = number_to_json(value)
+        x, y, z = (number_to_json(c) for c in self.position) if isinstance(
+            self.position, tuple) else (self.position, None, None)
         out["particle"] = {"x": x, "y": y, "z": z}
+        for key, attr in EMITTER_VECTORS.items():
+            value = getattr(self, attr)
+            if value is not None:
+                out[key] = number_to_json(value) if isinstance(value, tuple) else value
+        if self.mass_range is not None:
+            out["massRange"] = list(self.mass_range) if isinstance(
+                self.mass_range, tuple) else self.mass_range
+        out["shape"] = self.shape
+        if self.surface is not None:
+            out["surface"] = self.surface
+        out["bursts"] = [{"frame": b[0], "count": b[1]} if isinstance(b, tuple) and len(b) == 2
+                         else b for b in self.bursts] if isinstance(self.bursts, tuple) else \
+            self.bursts
         return out
+
+
+def _snake(name: str) -> str:
+    out = ""
+    for ch in name:
+        out += "_" + ch.lower() if ch.isupper() else ch
+    return out
 
 
 # --------------------------------------------------------------------------- colliders
@@ -519,7 +668,7 @@ class Render:
 
     mode: str = "smooth"
     epsilon: float = 0.1
-    exposure: float = 1.0
+    exposure: Number = 1.0
     resolution: tuple[int, int] = (512, 512)  # (width, height) in pixels
     center: tuple[float, float] = (0.0, 0.25)
     width: float = 3.5  # scene units across the image
@@ -533,13 +682,25 @@ class Render:
         return self.width / self.resolution[0]
 
     @property
+    def static(self) -> Render:
+        """These settings with an animated exposure at its peak (the renderer is built for
+        it; each frame's image is then scaled by exposure(frame) / peak, exact as both
+        modes are linear in the exposure)."""
+        if _static(self.exposure):
+            return self
+        return Render(mode=self.mode, epsilon=self.epsilon, exposure=most(self.exposure),
+                      resolution=self.resolution, center=self.center, width=self.width,
+                      method=self.method)
+
+    @property
     def camera(self):
         from particles.render.camera import OrthographicCamera
 
         return OrthographicCamera(center=self.center, width=self.width)
 
     def to_json(self) -> dict[str, Any]:
-        return {"mode": self.mode, "epsilon": self.epsilon, "exposure": self.exposure,
+        return {"mode": self.mode, "epsilon": self.epsilon,
+                "exposure": number_to_json(self.exposure),
                 "resolution": list(self.resolution), "center": list(self.center),
                 "width": self.width, "method": self.method}
 

@@ -5,6 +5,12 @@ their registries (``"x-enum-from"`` names one of :data:`ENUM_SOURCES`), and the
 ``force`` definition is generated from :mod:`particles.forces`: one ``force-<kind>``
 definition per kind with exactly that kind's keys, chosen by ``kernel``. So a new force
 kind, integrator or render mode changes the schema without touching this file.
+
+A number marked ``"x-animatable": true`` (and every plain number key of a force kind)
+may be a curve instead (:mod:`particles.scene.curves`): :func:`_animate` turns it into
+"a curve if it is an object, else the number", the curve's key values held to the
+number's own rules, so a bad key value is reported at its place
+(``emitters[0].birthRate.keys[2][1]``).
 """
 
 from __future__ import annotations
@@ -55,7 +61,60 @@ ENUM_SOURCES: dict[str, Callable[[], tuple[str, ...]]] = {
     "SOFTENING_LAWS": _model("SOFTENING_LAWS"),
     "FALLOFF_SHAPES": _model("FALLOFF_SHAPES"),
     "RENDER_METHODS": _model("RENDER_METHODS"),
+    "EMITTER_SHAPES": _model("EMITTER_SHAPES"),
+    "INTERPOLATIONS": lambda: __import__("particles.scene.curves",
+                                         fromlist=["INTERPOLATIONS"]).INTERPOLATIONS,
 }
+
+#: What a curve is, in words (error messages).
+CURVE_WORDS = 'a curve {"keys": [[frame, value], ...]}'
+
+
+def curve_schema(value: dict[str, Any]) -> dict[str, Any]:
+    """The schema of a curve standing for a number of schema ``value``: inline keys (each
+    value checked as ``value``), or ``{"curve": "file.json"}`` (resolved by the loader)."""
+    frame = {"type": "number", "x-expected": "a frame (a number)"}
+    handle = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
+              "x-expected": "a handle [frame, value]"}
+    key_object = {"type": "object", "additionalProperties": False,
+                  "required": ["frame", "value"],
+                  "properties": {"frame": frame, "value": value, "left": handle,
+                                 "right": handle}}
+    key_pair = {"type": "array", "prefixItems": [frame, value], "minItems": 2, "maxItems": 2,
+                "x-expected": "a key [frame, value]"}
+    inline = {
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["keys"],
+        "properties": {
+            "keys": {"type": "array", "minItems": 1,
+                     "items": {"if": {"type": "object"}, "then": key_object,
+                               "else": key_pair},
+                     "x-expected": "a list of at least one key [frame, value]"},
+            "interpolation": {"type": "string", "x-enum-from": "INTERPOLATIONS",
+                              "default": "linear"},
+        },
+        "x-expected": CURVE_WORDS,
+    }
+    file = {"type": "object", "additionalProperties": False, "required": ["curve"],
+            "properties": {"curve": {"type": "string",
+                                     "x-expected": "the path of a curve file, relative to "
+                                                   "the scene's folder"}}}
+    return {"if": {"type": "object", "required": ["curve"]}, "then": file, "else": inline}
+
+
+def _animate(node: Any) -> Any:
+    """Every ``"x-animatable": true`` number of ``node`` as "a curve, or the number"."""
+    if isinstance(node, list):
+        return [_animate(child) for child in node]
+    if not isinstance(node, dict):
+        return node
+    node = {key: _animate(value) for key, value in node.items()}
+    if not node.pop("x-animatable", False):
+        return node
+    outer = {k: node.pop(k) for k in ("description", "default") if k in node}
+    number = {**node, "x-or-curve": True}
+    return {**outer, "if": {"type": "object"}, "then": curve_schema(node), "else": number}
 
 
 def _inject(node: Any) -> None:
@@ -116,6 +175,7 @@ def _static_root() -> dict[str, Any]:
     text = (resources.files("particles.scene") / "psys.schema.json").read_text(encoding="utf-8")
     loaded: dict[str, Any] = json.loads(text)
     loaded["$defs"].update(_collider_definitions())
+    loaded = _animate(loaded)
     _inject(loaded)
     return loaded
 
@@ -124,7 +184,7 @@ def _static_root() -> dict[str, Any]:
 def schema_root() -> dict[str, Any]:
     """The whole schema (cached; never modify it: :func:`schema` returns copies)."""
     root = copy.deepcopy(_static_root())
-    forces = _force_definitions()
+    forces = _animate(_force_definitions())
     _inject(forces)
     root["$defs"].update(forces)
     return root

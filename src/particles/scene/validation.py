@@ -309,6 +309,10 @@ def _translate(err: jsonschema.ValidationError, source: str | None, root: Mappin
 
     expected = describe(sub, root)
     if keyword == "type":
+        if isinstance(sub, Mapping) and sub.get("x-or-curve"):
+            from particles.scene.schema import CURVE_WORDS
+
+            expected = f"{expected}, or {CURVE_WORDS}"
         got = f"{format_value(value)} ({json_type(value)})"
         return [(path, scene_error(source, path, "wrong type", value=value, got=got,
                                    expected=expected))]
@@ -379,6 +383,47 @@ def check_object(instance: Any, definition: str, source: str | None = None) -> N
     error = first_error([(plain, (), checker)], plain, source, checker.schema)
     if error is not None:
         raise error
+
+
+def curve_bounds(instance: Any, definition: str) -> dict[int, tuple]:
+    """For each curve in a scene object's (valid) JSON form, the bounds of the number it
+    stands for, by the curve's ``id``: each curve is put back as a string, and the
+    schema's complaint about it is the number's own schema."""
+    from particles.scene.curves import CurveJson, bounds_of
+    from particles.scene.schema import definition_validator
+
+    found: dict[tuple, Any] = {}
+
+    def strip(node: Any, path: tuple) -> Any:
+        if isinstance(node, CurveJson):
+            found[path] = node.curve
+            return "\0curve"
+        if isinstance(node, Mapping):
+            return {k: strip(v, (*path, k)) for k, v in node.items()}
+        if isinstance(node, (list, tuple)):
+            return [strip(v, (*path, i)) for i, v in enumerate(node)]
+        return node
+
+    stripped = strip(instance, ())
+    if not found:
+        return {}
+    out: dict[int, tuple] = {}
+    for err in definition_validator(definition).iter_errors(normalise(stripped, None)):
+        path = tuple(err.absolute_path)
+        if path in found and err.validator == "type" and isinstance(err.schema, Mapping):
+            curve = found[path]
+            bounds = bounds_of(err.schema)
+            if id(curve) in out:  # one curve in two places: the tighter limits of both
+                bounds = _tighter(out[id(curve)], bounds)
+            out[id(curve)] = bounds
+    return out
+
+
+def _tighter(a: tuple, b: tuple) -> tuple:
+    lo = max((x for x in (a[0], b[0]) if x is not None), default=None)
+    hi = min((x for x in (a[1], b[1]) if x is not None), default=None)
+    return (lo, hi, (a[2] and a[0] == lo) or (b[2] and b[0] == lo),
+            (a[3] and a[1] == hi) or (b[3] and b[1] == hi))
 
 
 # --------------------------------------------------------------------------- particles
