@@ -66,7 +66,7 @@ def test_original_scenes_run_unchanged(runtime):
 
 
 #: The effect scenes, each checked over its whole default length (the CLI's 120 frames).
-LOOKS = ["fountain.psys", "smoke.psys", "flock.psys"]
+LOOKS = ["fountain.psys", "smoke.psys", "flock.psys", "sweep.psys", "pulse.psys"]
 
 
 @pytest.mark.parametrize("name", LOOKS)

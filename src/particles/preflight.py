@@ -14,6 +14,8 @@ import warnings
 
 import numpy as np
 
+from particles.scene.model import reach
+
 from particles.errors import PrecisionWarning, SceneError
 from particles.initial import InitialState
 from particles.plan import FramePlan
@@ -76,12 +78,14 @@ def warn_precision(plan: FramePlan, init: InitialState, timestep: float) -> None
         return
     system = plan.system
     points = [init.position.reshape(-1, 3)]
-    points += [np.array([e.position]) for e in system.emitters]
-    points += [np.array([f.position]) for f in system.forces if f.kind.has_place]
+    points += [np.array([[reach(c) for c in e.position]]) for e in system.emitters]
+    points += [np.array([[reach(c) for c in f.position]]) for f in system.forces
+               if f.kind.has_place]
     far = max(float(np.abs(p).max(initial=0.0)) for p in points)
     spacing = float(np.spacing(np.float32(far)))
     speeds = [float(np.linalg.norm(init.velocity, axis=1).max(initial=0.0))]
-    speeds += [abs(e.initial_velocity) + e.initial_velocity_noise for e in system.emitters]
+    speeds += [reach(e.initial_velocity) + reach(e.initial_velocity_noise)
+               for e in system.emitters]
     step = max(speeds) * timestep
     if spacing > FLOAT32_SPACING or (step > 0 and spacing > FLOAT32_STEP_FRACTION * step):
         warnings.warn(

@@ -463,6 +463,26 @@ class Simulation:
         return a[:, :3].astype(np.float64)
 
     @property
+    def ids(self) -> np.ndarray:
+        """Each live particle's id (int64; unique, and the same for its whole life),
+        in the order of :attr:`positions`: the initial particles 0, 1, ..., then every
+        newborn the next number. Kept on the host: reading it copies nothing back."""
+        return self.emitters.slots.slot_id[: self.count][self.alive_mask].copy()
+
+    @property
+    def ages(self) -> np.ndarray:
+        """Each live particle's age in frames since its birth (fractional: births happen
+        through a frame; the initial particles were born at frame 0)."""
+        birth = self.emitters.slots.slot_birth[: self.count][self.alive_mask]
+        return float(self.frame) - birth
+
+    @property
+    def emitter_indices(self) -> np.ndarray:
+        """Which emitter each live particle came from (its index in ``emitters``; -1 for
+        an initial particle), int32."""
+        return self.emitters.slots.slot_emitter[: self.count][self.alive_mask].copy()
+
+    @property
     def masses(self) -> np.ndarray:
         """Masses of the live particles, (n,) float64 copy."""
         return self.download("particle_mass")[self.alive_mask].astype(np.float64)

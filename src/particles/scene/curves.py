@@ -109,6 +109,12 @@ class Curve:
         self._check()
         set_(self, "_table", _Table(self))
 
+    def __repr__(self) -> str:
+        bezier = self.interpolation == "bezier"
+        keys = ", ".join(repr(tuple(k.to_json(bezier))) if isinstance(k.to_json(bezier), list)
+                         else repr(k) for k in self.keys)
+        return f"Curve([{keys}], {self.interpolation!r})"
+
     # -- checks ------------------------------------------------------------------------
 
     def _check(self) -> None:

@@ -104,6 +104,85 @@ def _parse(text: str, source: str) -> Any:
                           expected="a number a double can hold (below 1.8e308)") from None
 
 
+# --------------------------------------------------------------------------- curve files
+
+
+class _CurveFromFile(dict[str, Any]):
+    """A curve read from its own file: ``source`` names the file in later errors."""
+
+    source: str
+    file_path: Path
+
+
+def _read_json(path: Path, source: str) -> Any:
+    """A JSON file parsed as strictly as a scene (OSError when it cannot be read)."""
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise scene_error(source, TOP_LEVEL, f"not UTF-8 text (byte {exc.start} on line {line})",
+                          value=raw[exc.start : exc.end], got=repr(raw[exc.start : exc.end]),
+                          expected="a UTF-8 encoded JSON file") from None
+    return normalise(_parse(text, source), source, text)
+
+
+def _resolve_curve_files(node: Any, folder: Path | None, source: str, path: JsonPath = ()
+                         ) -> tuple[Any, dict[JsonPath, str]]:
+    """``node`` with every ``{"curve": "file.json"}`` replaced by the curve in that file
+    (relative to ``folder``, the scene's), and where each came from, by JSON path.
+
+    A file that cannot be read is an error at the reference (``...strength.curve``);
+    errors inside one are reported in that file's terms by :func:`_in_curve_file`."""
+    files: dict[JsonPath, str] = {}
+
+    def walk(item: Any, at: JsonPath) -> Any:
+        if isinstance(item, dict):
+            if set(item) == {"curve"} and isinstance(item["curve"], str):
+                name = item["curve"]
+                if folder is None:
+                    raise scene_error(source, (*at, "curve"),
+                                      "a curve file needs a scene file to be relative to",
+                                      value=name, expected="the curve inline, or a scene "
+                                      "loaded from a file")
+                file = folder / name
+                try:
+                    content = _read_json(file, str(file))
+                except OSError as exc:
+                    reason = exc.strerror or type(exc).__name__
+                    raise scene_error(source, (*at, "curve"),
+                                      f"cannot read the curve file ({reason})", value=name,
+                                      expected="a readable curve file, relative to the "
+                                               f"scene's folder ({folder})") from None
+                if not isinstance(content, dict):
+                    raise scene_error(str(file), TOP_LEVEL, "wrong type", value=content,
+                                      got=f"{format_value(content)} ({json_type(content)})",
+                                      expected='a curve {"keys": [[frame, value], ...]}')
+                files[at] = str(file)
+                marked = _CurveFromFile(content)
+                marked.source = str(file)
+                return marked
+            return {k: walk(v, (*at, k)) for k, v in item.items()}
+        if isinstance(item, list):
+            return [walk(v, (*at, i)) for i, v in enumerate(item)]
+        return item
+
+    return walk(node, path), files
+
+
+def _in_curve_file(error: SceneError, files: Mapping[JsonPath, str]) -> SceneError:
+    """An error inside a curve read from its own file, named by that file and the path
+    inside it (``curves/rate.json: keys[2][0]: ...``)."""
+    where = error.path_elements
+    if where is None or error.problem is None:
+        return error
+    for prefix, file in files.items():
+        if tuple(where[: len(prefix)]) == prefix:
+            return scene_error(file, where[len(prefix):], error.problem, value=error.value,
+                               expected=error.expected or "", got=error.got)
+    return error
+
+
 # --------------------------------------------------------------------------- validating
 
 
@@ -272,10 +351,17 @@ def _build(data: Mapping[str, Any], source: str) -> System:
 # --------------------------------------------------------------------------- public API
 
 
-def _from_parsed(data: Any, source: str, text: str | None) -> System:
+def _from_parsed(data: Any, source: str, text: str | None, folder: Path | None = None
+                 ) -> System:
     plain = normalise(data, source, text)
-    _validate(plain, source)
-    return _build(plain, source)
+    plain, files = _resolve_curve_files(plain, folder, source)
+    try:
+        _validate(plain, source)
+        return _build(plain, source)
+    except SceneError as exc:
+        if files:
+            raise _in_curve_file(exc, files) from None
+        raise
 
 
 def from_dict(data: dict[str, Any], source: str | None = None) -> System:
@@ -287,12 +373,15 @@ def from_dict(data: dict[str, Any], source: str | None = None) -> System:
     return _from_parsed(data, source if source is not None else "<dict>", None)
 
 
-def loads(text: str, source: str = "<string>") -> System:
-    """Parse ``.psys`` JSON text and build it; ``source`` names it in error messages."""
+def loads(text: str, source: str = "<string>", folder: str | os.PathLike[str] | None = None
+          ) -> System:
+    """Parse ``.psys`` JSON text and build it; ``source`` names it in error messages,
+    ``folder`` is where its curve files are (default: none may be used)."""
     if not isinstance(text, str):
         raise scene_error(source, TOP_LEVEL, "not text", value=text, got=json_type(text),
                           expected="a str of JSON text")
-    return _from_parsed(_parse(text, source), source, text)
+    return _from_parsed(_parse(text, source), source, text,
+                        Path(folder) if folder is not None else None)
 
 
 def load(path: str | os.PathLike[str]) -> System:
@@ -314,4 +403,4 @@ def load(path: str | os.PathLike[str]) -> System:
         raise scene_error(source, TOP_LEVEL, f"not UTF-8 text (byte {exc.start} on line {line})",
                           value=raw[exc.start : exc.end], got=repr(raw[exc.start : exc.end]),
                           expected="a UTF-8 encoded JSON file") from None
-    return replace(loads(text, source), source=file)
+    return replace(loads(text, source, folder=file.parent), source=file)

@@ -73,6 +73,14 @@ def _static(value: Any) -> bool:
     return not isinstance(value, Curve)
 
 
+def reach(value: Any) -> float:
+    """A number's magnitude, or the largest a curve's keys reach (scale checks)."""
+    if isinstance(value, Curve):
+        lo, hi = value.value_range
+        return max(abs(lo), abs(hi))
+    return abs(float(value))
+
+
 def most(value: Any) -> float:
     """A number's value, or a curve's highest key value (for checks such as "can this
     ever be above 0")."""
