@@ -14,11 +14,10 @@ import warnings
 
 import numpy as np
 
-from particles.scene.model import reach
-
 from particles.errors import PrecisionWarning, SceneError
 from particles.initial import InitialState
 from particles.plan import FramePlan
+from particles.scene.model import reach
 
 #: Part of the device's global memory the particle state may take (the rest is for the
 #: renderer, the driver and other programs).

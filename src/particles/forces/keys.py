@@ -12,7 +12,8 @@ from particles.scene.model import Falloff, Softening, Vec3
 
 def _point_from_json(block: Mapping[str, Any] | None) -> Vec3:
     block = block or {}
-    return tuple(number_from_json(block.get(axis, 0.0)) for axis in "xyz")  # type: ignore
+    return tuple(number_from_json(block.get(axis, 0.0), (axis,))  # type: ignore
+                 for axis in "xyz")
 
 
 def _point_to_json(point: Vec3) -> dict[str, Any]:
@@ -56,7 +57,7 @@ SOFTENING = Key("softening", "softening", {"$ref": "#/$defs/softening"}, Softeni
 
 
 def _vec3_from_json(values) -> Vec3:
-    return tuple(number_from_json(x) for x in values[:3])  # type: ignore
+    return tuple(number_from_json(x, (i,)) for i, x in enumerate(values[:3]))  # type: ignore
 
 
 def _nonzero(vector) -> tuple[str, str] | None:

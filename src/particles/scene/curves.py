@@ -294,7 +294,10 @@ class _Table:
             h01 = s * s * (3 - 2 * s)
             h11 = s * s * (s - 1)
             return h00 * v[i] + h10 * h * self.m[i] + h01 * v[i + 1] + h11 * h * self.m[i + 1]
-        return bezier_value(self.controls[i], tc)
+        # Held beyond the ends exactly (a flat handle makes the last key ill-conditioned
+        # for the parameter solve).
+        inner = bezier_value(self.controls[i], tc)
+        return np.where(t >= f[-1], v[-1], np.where(t <= f[0], v[0], inner))
 
 
 def bezier_controls(keys: Sequence[CurveKey], slopes: np.ndarray) -> np.ndarray:
@@ -329,11 +332,17 @@ def _bezier(c: np.ndarray, s: np.ndarray, axis: int) -> np.ndarray:
 def bezier_value(controls: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Values of the Bezier segments ``controls`` (n, 4, 2) at frames ``t`` (n,): the
     frame coordinate, monotone in the parameter, is solved by bisection."""
+    # Frames relative to each segment's start, so that near a key (where a flat handle
+    # makes the frame coordinate flat in the parameter) nothing cancels.
+    start = controls[:, 0, 0].copy()
+    relative = controls.copy()
+    relative[:, :, 0] -= start[:, None]
+    target = t - start
     lo = np.zeros_like(t)
     hi = np.ones_like(t)
     for _ in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        below = _bezier(controls, mid, 0) < t
+        below = _bezier(relative, mid, 0) < target
         lo = np.where(below, mid, lo)
         hi = np.where(below, hi, mid)
     return _bezier(controls, 0.5 * (lo + hi), 1)
@@ -412,10 +421,16 @@ class CurveJson(dict):
     curve: Curve
 
 
-def number_from_json(value: Any) -> Any:
-    """A number's file form as a scene value: a float, or a :class:`Curve` for an object."""
+def number_from_json(value: Any, at: tuple[str | int, ...] = ()) -> Any:
+    """A number's file form as a scene value: a float, or a :class:`Curve` for an object
+    (whose own errors are placed at ``at``, the value's path in its object)."""
     if isinstance(value, Mapping):
-        return Curve.from_json(value, source=getattr(value, "source", None))
+        from particles.errors import SceneError
+
+        try:
+            return Curve.from_json(value, source=getattr(value, "source", None))
+        except SceneError as exc:
+            raise exc.at(None, at) from None
     return float(value)
 
 

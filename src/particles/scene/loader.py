@@ -310,7 +310,8 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
 
     kwargs: dict[str, Any] = {k: float(block[k]) for k in ("epsilon",) if k in block}
     if "exposure" in block:
-        kwargs["exposure"] = number_from_json(block["exposure"])
+        kwargs["exposure"] = _built(source, ("render",),
+                                    lambda: number_from_json(block["exposure"], ("exposure",)))
     kwargs.update({k: block[k] for k in ("mode", "method") if k in block})
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))

@@ -146,7 +146,7 @@ class Falloff:
 
     @classmethod
     def from_json(cls, block: Mapping[str, Any]) -> Falloff:
-        kwargs: dict[str, Any] = {k: number_from_json(block[k])
+        kwargs: dict[str, Any] = {k: number_from_json(block[k], (k,))
                                   for k in ("strength", "min", "max") if k in block}
         if "shape" in block:
             kwargs["shape"] = block["shape"]
@@ -185,7 +185,8 @@ class Softening:
             raise _problem(("epsilon",), 'epsilon only applies to the "plummer" law',
                            block["epsilon"], 'no epsilon, or "law": "plummer"')
         return cls(**({"law": block["law"]} if "law" in block else {}),
-                   **({"epsilon": number_from_json(block["epsilon"])} if "epsilon" in block
+                   **({"epsilon": number_from_json(block["epsilon"], ("epsilon",))}
+                      if "epsilon" in block
                       else {}))
 
     def to_json(self) -> dict[str, Any]:
@@ -424,11 +425,12 @@ class Emitter:
 
     @classmethod
     def from_json(cls, block: Mapping[str, Any]) -> Emitter:
-        kwargs: dict[str, Any] = {attr: number_from_json(block[key])
+        kwargs: dict[str, Any] = {attr: number_from_json(block[key], (key,))
                                   for key, attr in EMITTER_KEYS.items() if key in block}
         for key, attr in EMITTER_VECTORS.items():
             if key in block:
-                kwargs[attr] = tuple(number_from_json(x) for x in block[key])
+                kwargs[attr] = tuple(number_from_json(x, (key, i))
+                                     for i, x in enumerate(block[key]))
         if "massRange" in block:
             kwargs["mass_range"] = (float(block["massRange"][0]), float(block["massRange"][1]))
         for key in ("shape", "surface"):
@@ -437,7 +439,8 @@ class Emitter:
         if "bursts" in block:
             kwargs["bursts"] = tuple((int(b["frame"]), int(b["count"])) for b in block["bursts"])
         point = block.get("particle") or {}
-        kwargs["position"] = tuple(number_from_json(point.get(a, 0.0)) for a in "xyz")
+        kwargs["position"] = tuple(number_from_json(point.get(a, 0.0), ("particle", a))
+                                   for a in "xyz")
         return cls(**kwargs)
 
     def to_json(self) -> dict[str, Any]:
