@@ -339,3 +339,18 @@ def test_a_curve_built_in_python_is_checked_where_it_is_used():
     with pytest.raises(ValueError, match=r"birthRate\.keys\[1\]\[1\]: too small"):
         Emitter(birth_rate=Curve([(0, 1), (5, -1)]))
     assert math.isclose(Emitter(birth_rate=Curve([(0, 1), (5, 3)])).birth_rate(2.5), 2.0)
+
+
+def test_the_format_reference_documents_curves_and_every_emitter_key():
+    from pathlib import Path
+
+    from particles.scene import schema
+    from particles.scene.curves import INTERPOLATIONS
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "psys-format.md").read_text()
+    curves = text.split("## Curves (NEW)")[1].split("\n## ")[0]
+    for name in INTERPOLATIONS:
+        assert f"`{name}`" in curves, name
+    emitters = text.split("## `emitters[i]`")[1].split("\n## ")[0]
+    for key in schema()["$defs"]["emitter"]["properties"]:
+        assert f"| `{key}` |" in emitters, key

@@ -312,3 +312,16 @@ def test_bad_emitter_keys_are_refused_where_they_are(block, json_path):
     with pytest.raises(SceneError) as err:
         loads(json.dumps({"emitters": [block]}))
     assert err.value.json_path == json_path, str(err.value)
+
+
+def test_a_named_emitter_keeps_its_stream_when_one_before_it_goes(runtime, seed):
+    named = Emitter(birth_rate=20, initial_velocity=1.0, initial_velocity_noise=0.8,
+                    name="sparks")
+    other = Emitter(birth_rate=9, initial_velocity=2.0, initial_velocity_noise=1.0)
+    runs = []
+    for emitters in ((other, named), (named,)):
+        sim = Simulation(System(emitters=emitters, seed=seed), runtime=runtime)
+        sim.step(5)
+        index = len(emitters) - 1
+        runs.append(sim.positions[sim.emitter_indices == index])
+    np.testing.assert_array_equal(runs[0], runs[1])

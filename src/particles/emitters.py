@@ -21,12 +21,13 @@ b <= t < b + L: its death index (``slot_death``, what the kernels compare the fr
 with) is ceil(b + L) - 1, the last time it is seen.
 
 Randomness. Each emitter draws from its own stream, seeded from the scene's seed and the
-emitter's index, so adding, removing or editing one emitter leaves the particles of the
-others unchanged.
+emitter's ``name`` (else its index), so adding, removing or editing one emitter leaves the
+particles of the others unchanged (of those before it in the list, or of every named one).
 """
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import math
 from dataclasses import dataclass
@@ -51,10 +52,16 @@ def round_up(n: int, granule: int = SLOT_GRANULE) -> int:
     return max(granule, -(-n // granule) * granule)
 
 
-def emitter_rng(seed: int, index: int) -> np.random.Generator:
-    """Emitter ``index``'s own random stream for the scene seed ``seed``."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(EMITTER_STREAM,
-                                                                         index)))
+def emitter_rng(seed: int, index: int, name: str | None = None) -> np.random.Generator:
+    """An emitter's own random stream for the scene seed ``seed``: from its ``name`` if it
+    has one (so that it survives other emitters being removed before it), else from its
+    ``index``."""
+    if name is None:
+        key: tuple[int, ...] = (EMITTER_STREAM, index)
+    else:
+        digest = hashlib.sha256(name.encode("utf-8")).digest()
+        key = (EMITTER_STREAM + 1, *np.frombuffer(digest[:16], dtype="<u4").tolist())
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 @dataclass(frozen=True)
@@ -198,7 +205,7 @@ class EmitterManager:
 
     def __init__(self, emitters: tuple[Emitter, ...], seed: int, initial_count: int) -> None:
         self.emitters = emitters
-        self.streams = [emitter_rng(seed, i) for i in range(len(emitters))]
+        self.streams = [emitter_rng(seed, i, e.name) for i, e in enumerate(emitters)]
         #: Each emitter's phase: the fraction of a particle carried into the next frame.
         self._accumulated = np.zeros(len(emitters))
         self.slots = SlotAllocator(initial_count, self.initial_capacity(emitters, initial_count))

@@ -347,7 +347,8 @@ class Emitter:
     the point to ``end``); ``direction`` (with ``spread``, a cone's half-angle) replaces the
     xy arc of the emission angles; ``inherit_velocity`` gives particles that fraction of
     a moving emitter's velocity; ``bursts`` are (frame, count) pairs; ``mass_range``
-    (lo, hi) replaces ``mass``. The shape keys are None when absent (their defaults are
+    (lo, hi) replaces ``mass``; ``name`` seeds the emitter's random stream (else its
+    index does). The shape keys are None when absent (their defaults are
     :data:`EMITTER_SHAPE_DEFAULTS`).
     """
 
@@ -373,6 +374,7 @@ class Emitter:
     spread: Number = 0.0
     inherit_velocity: Number = 0.0
     bursts: tuple[tuple[int, int], ...] = ()
+    name: str | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -433,7 +435,7 @@ class Emitter:
                                      for i, x in enumerate(block[key]))
         if "massRange" in block:
             kwargs["mass_range"] = (float(block["massRange"][0]), float(block["massRange"][1]))
-        for key in ("shape", "surface"):
+        for key in ("shape", "surface", "name"):
             if key in block:
                 kwargs[key] = block[key]
         if "bursts" in block:
@@ -462,6 +464,8 @@ class Emitter:
         out["shape"] = self.shape
         if self.surface is not None:
             out["surface"] = self.surface
+        if self.name is not None:
+            out["name"] = self.name
         out["bursts"] = [{"frame": b[0], "count": b[1]} if isinstance(b, tuple) and len(b) == 2
                          else b for b in self.bursts] if isinstance(self.bursts, tuple) else \
             self.bursts

@@ -95,6 +95,9 @@ def draw(curves: list[tuple[str, Any]], path: Path, frames: float | None = None)
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=110)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is not what a picture should have
         os.replace(tmp, path)
     finally:
         plt.close(fig)
