@@ -111,19 +111,23 @@ class _CurveFromFile(dict[str, Any]):
     """A curve read from its own file: ``source`` names the file in later errors."""
 
     source: str
-    file_path: Path
 
 
-def _read_json(path: Path, source: str) -> Any:
-    """A JSON file parsed as strictly as a scene (OSError when it cannot be read)."""
-    raw = path.read_bytes()
+def _decode(raw: bytes, source: str) -> str:
+    """A file's bytes as text (utf-8-sig: editors on Windows like to prepend a byte-order
+    mark), or the error naming the first byte that is not UTF-8."""
     try:
-        text = raw.decode("utf-8-sig")
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw.count(b"\n", 0, exc.start) + 1
         raise scene_error(source, TOP_LEVEL, f"not UTF-8 text (byte {exc.start} on line {line})",
                           value=raw[exc.start : exc.end], got=repr(raw[exc.start : exc.end]),
                           expected="a UTF-8 encoded JSON file") from None
+
+
+def _read_json(path: Path, source: str) -> Any:
+    """A JSON file parsed as strictly as a scene (OSError when it cannot be read)."""
+    text = _decode(path.read_bytes(), source)
     return normalise(_parse(text, source), source, text)
 
 
@@ -396,12 +400,4 @@ def load(path: str | os.PathLike[str]) -> System:
         raise scene_error(source, TOP_LEVEL, f"cannot read the file ({reason})", value=source,
                           got=format_value(source),
                           expected="an existing, readable .psys file") from None
-    try:
-        # utf-8-sig: editors on Windows like to prepend a byte-order mark.
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw.count(b"\n", 0, exc.start) + 1
-        raise scene_error(source, TOP_LEVEL, f"not UTF-8 text (byte {exc.start} on line {line})",
-                          value=raw[exc.start : exc.end], got=repr(raw[exc.start : exc.end]),
-                          expected="a UTF-8 encoded JSON file") from None
-    return replace(loads(text, source, folder=file.parent), source=file)
+    return replace(loads(_decode(raw, source), source, folder=file.parent), source=file)
