@@ -316,7 +316,7 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
     if "exposure" in block:
         kwargs["exposure"] = _built(source, ("render",),
                                     lambda: number_from_json(block["exposure"], ("exposure",)))
-    kwargs.update({k: block[k] for k in ("mode", "method") if k in block})
+    kwargs.update({k: block[k] for k in ("mode", "method", "tonemap") if k in block})
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))
     defaults = _built(source, ("render",), lambda: Render(**kwargs))

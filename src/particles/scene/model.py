@@ -688,6 +688,7 @@ class Render:
     center: tuple[float, float] = (0.0, 0.25)
     width: float = 3.5  # scene units across the image
     method: str = "auto"
+    tonemap: str = "clip"
 
     def __post_init__(self) -> None:
         _check(self, "render")
@@ -705,7 +706,7 @@ class Render:
             return self
         return Render(mode=self.mode, epsilon=self.epsilon, exposure=most(self.exposure),
                       resolution=self.resolution, center=self.center, width=self.width,
-                      method=self.method)
+                      method=self.method, tonemap=self.tonemap)
 
     @property
     def camera(self):
@@ -717,7 +718,7 @@ class Render:
         return {"mode": self.mode, "epsilon": self.epsilon,
                 "exposure": number_to_json(self.exposure),
                 "resolution": list(self.resolution), "center": list(self.center),
-                "width": self.width, "method": self.method}
+                "width": self.width, "method": self.method, "tonemap": self.tonemap}
 
 
 # --------------------------------------------------------------------------- the scene

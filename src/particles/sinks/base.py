@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 #: What a sink can ask the loop for, each frame.
 IMAGE = "image"  # the rendered frame (Simulation.render)
 STATE = "state"  # the simulation itself, to read what it needs (energies, positions)
+DEPTH = "depth"  # the per-pixel depth of the nearest particle (Simulation.render_depth)
 
 
 @dataclass
@@ -31,7 +32,11 @@ class FrameOutput:
 
     frame: int
     sim: Simulation
+    #: Linear light: (h, w) float32 for grey scenes, (h, w, 3) for colour ones.
     image: np.ndarray | None = None
+    #: Per pixel, the camera depth of the nearest particle drawn there (inf: none), for
+    #: formats that store depth (EXR's Z); None unless a sink needs DEPTH.
+    depth: np.ndarray | None = None
 
 
 @runtime_checkable

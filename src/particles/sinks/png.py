@@ -20,14 +20,13 @@ def _read_umask() -> int:
 _UMASK = _read_umask()
 
 
-def to_gray8(image: np.ndarray) -> np.ndarray:
-    """Luminance clipped to [0, 1] and mapped to 0..255, rounding halves up.
+def to_gray8(image: np.ndarray, tonemap: str = "clip") -> np.ndarray:
+    """Luminance through ``tonemap`` (particles.render.tonemap) to 0..255, rounding
+    halves up. NaN (which the renderer never produces) becomes black rather than an
+    undefined cast; +inf is white."""
+    from particles.render.tonemap import quantise, to_display
 
-    NaN (which the renderer never produces) becomes black rather than an undefined
-    cast; +inf clips to white.
-    """
-    img = np.nan_to_num(np.asarray(image, dtype=np.float64), nan=0.0)
-    return np.floor(np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+    return quantise(to_display(image, tonemap), 8)
 
 
 def write_png(path: str | os.PathLike[str], image: np.ndarray) -> None:
