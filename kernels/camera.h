@@ -3,20 +3,26 @@
  *
  * Screen coordinates are in pixels: column u and row v with pixel centres at integers,
  * row 0 at the top. The camera argument is a real16 of numbers (run time, so that a
- * camera may move); which projection is structure:
- *   CAMERA_ORTHOGRAPHIC  the paper's view onto xy, down -z with +y up:
- *                        s0, s1 the view centre (cx, cy), s2 = 1 / pixel size,
- *                        s3, s4 the pixel offsets w/2 - 1/2 and h/2 - 1/2,
- *                        s5 the disc radius in pixels (epsilon / pixel size);
- *                        depth is -z.
+ * camera may move): s0-s2 its position, s3-s5 its right, s6-s8 its up and s9-sb its
+ * forward unit vectors; sc pixels per unit, sd and se the pixel offsets (w - 1) / 2 and
+ * (h - 1) / 2, sf the disc radius in pixels (orthographic) or that times the depth
+ * (perspective); components past s9 are named in hex, as OpenCL does. With d = p - position: x_c = d.r, y_c = d.u, depth z_c = d.f. Which
+ * projection is structure:
+ *   CAMERA_ORTHOGRAPHIC  u = x_c sc + sd, v = -y_c sc + se, radius sf; with CAMERA_XY
+ *                        the original's view onto xy (the camera at (cx, cy, 0) looking
+ *                        down -z): x_c = dx, y_c = dy, depth -z exactly, and a particle
+ *                        whose z alone is not finite is still drawn;
+ *   CAMERA_PERSPECTIVE   u = x_c / z_c sc + sd, v = -y_c / z_c sc + se, radius
+ *                        sf / z_c; drawn only where z_c > epsilon (= sf / sc): in
+ *                        front of the camera by more than a disc's radius.
  */
 #ifndef PARTICLES_CAMERA_H
 #define PARTICLES_CAMERA_H
 
 #include "lanes.h"
 
-#if !defined(CAMERA_ORTHOGRAPHIC)
-#error "define the camera's projection (CAMERA_ORTHOGRAPHIC)"
+#if !defined(CAMERA_ORTHOGRAPHIC) && !defined(CAMERA_PERSPECTIVE)
+#error "define the camera's projection (CAMERA_ORTHOGRAPHIC or CAMERA_PERSPECTIVE)"
 #endif
 
 #ifdef PRECISION_DOUBLE
@@ -32,12 +38,57 @@ typedef float16 camera_t;
  * range tests reject those. */
 inline pvec camera_project(pvec p, camera_t c, lane_mask alive)
 {
-    const lane u = (p.x - c.s0) * c.s2 + c.s3;
-    const lane v = -(p.y - c.s1) * c.s2 + c.s4;
+    const lane dx = p.x - c.s0, dy = p.y - c.s1, dz = p.z - c.s2;
+#ifdef CAMERA_XY
+    const lane xc = dx, yc = dy, zc = -dz;
     const lane_mask finite = LANE_MASK(LANE_FINITE(p.x) & LANE_FINITE(p.y));
-    const lane w = LANE_SELECT((lane)(R(0)),
-                               LANE_SELECT((lane)(R(-1)), (lane)(c.s5), finite), alive);
-    return pvec_of(u, v, -p.z, w);
+#else
+    const lane xc = dx * c.s3 + dy * c.s4 + dz * c.s5;
+    const lane yc = dx * c.s6 + dy * c.s7 + dz * c.s8;
+    const lane zc = dx * c.s9 + dy * c.sa + dz * c.sb;
+    const lane_mask finite =
+        LANE_MASK(LANE_FINITE(p.x) & LANE_FINITE(p.y) & LANE_FINITE(p.z));
+#endif
+#ifdef CAMERA_PERSPECTIVE
+    const lane_mask seen = LANE_MASK(zc > c.sf / c.sc);
+    const lane safe = LANE_SELECT((lane)(R(1)), zc, seen);
+    const lane u = xc / safe * c.sc + c.sd;
+    const lane v = -yc / safe * c.sc + c.se;
+    const lane rad = LANE_SELECT((lane)(R(0)), c.sf / safe, seen);
+#else
+    const lane u = xc * c.sc + c.sd;
+    const lane v = -yc * c.sc + c.se;
+    const lane rad = (lane)(c.sf);
+#endif
+    const lane w = LANE_SELECT((lane)(R(0)), LANE_SELECT((lane)(R(-1)), rad, finite), alive);
+    return pvec_of(u, v, zc, w);
+}
+
+/* The same for one particle (a straddling group's lanes, the tint pass). */
+inline real4 camera_project_one(real4 p, camera_t c, int alive)
+{
+    const real dx = p.x - c.s0, dy = p.y - c.s1, dz = p.z - c.s2;
+#ifdef CAMERA_XY
+    const real xc = dx, yc = dy, zc = -dz;
+    const int finite = isfinite(p.x) && isfinite(p.y);
+#else
+    const real xc = dx * c.s3 + dy * c.s4 + dz * c.s5;
+    const real yc = dx * c.s6 + dy * c.s7 + dz * c.s8;
+    const real zc = dx * c.s9 + dy * c.sa + dz * c.sb;
+    const int finite = isfinite(p.x) && isfinite(p.y) && isfinite(p.z);
+#endif
+#ifdef CAMERA_PERSPECTIVE
+    const int seen = zc > c.sf / c.sc;
+    const real safe = seen ? zc : R(1);
+    const real u = xc / safe * c.sc + c.sd;
+    const real v = -yc / safe * c.sc + c.se;
+    const real rad = seen ? c.sf / safe : R(0);
+#else
+    const real u = xc * c.sc + c.sd;
+    const real v = -yc * c.sc + c.se;
+    const real rad = c.sf;
+#endif
+    return (real4)(u, v, zc, alive ? (finite ? rad : R(-1)) : R(0));
 }
 
 #endif

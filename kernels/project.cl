@@ -26,11 +26,7 @@ inline real4 project_one(__global const real4 *particle_pos,
     const int alive = PARTICLE_ALIVE(particle_death, i, frame);
     if (alive)
         check_one(p, limit, flags);
-    const real u = (p.x - c.s0) * c.s2 + c.s3;
-    const real v = -(p.y - c.s1) * c.s2 + c.s4;
-    const int finite = LANE_FINITE(p.x) && LANE_FINITE(p.y);
-    const real w = alive ? (finite ? c.s5 : R(-1)) : R(0);
-    return (real4)(u, v, -p.z, w);
+    return camera_project_one(p, c, alive);
 }
 #endif
 

@@ -1,14 +1,17 @@
 /* The exact rasteriser of the paper's section 3.5 renderer: every pixel centre within
- * a particle's disc gets the mode's profile, summed over the particles, into a C-channel
- * image (CHANNELS; 1, grey, today).
+ * a particle's disc gets the mode's profile times the particle's weight per channel,
+ * summed over the particles, into a CHANNELS-plane image (1 grey, 3 colour).
  *
  * It reads only the projection step's screen records (project.cl, camera.h): per slot
  * (u, v, depth, radius), u the column and v the row in pixels (pixel centres at
  * integers, row 0 at the top), w > 0 a disc to draw, w = 0 nothing, w < 0 a live
- * particle with a non-finite position (counted, skipped). Every disc has the same radius
- * (rad, an argument: today's orthographic camera). A particle at distance d < rad
- * pixels from a pixel centre adds exposure (RENDER_CLOUDY) or exposure * epsilon *
- * (1 - d / rad) (RENDER_SMOOTH, i.e. exposure * (epsilon - d) in scene units).
+ * particle with a non-finite position (counted, skipped); and, with TINT_CHANNELS, the
+ * tint pass's weights (tint.cl: colour, ramp and fade, each in [0, 1]). Discs have the
+ * radius rad (an argument: an orthographic camera) or their own (ENTRY_RADIUS: a
+ * perspective one). A particle at distance d < rad pixels from a pixel centre adds
+ * exposure (RENDER_CLOUDY) or exposure * epsilon * (1 - d / rad) (RENDER_SMOOTH, i.e.
+ * exposure * (epsilon - d) in scene units at the particle) times its weight in each
+ * channel (1 untinted).
  *
  * Not pixels x particles: particles are first binned into TILE_SIZE x TILE_SIZE pixel
  * tiles (bin_particles, counting then filling per-tile particle lists; the host scans the
@@ -30,7 +33,7 @@
  *
  * Every view quantity (radius, sizes) is a kernel argument; compile-time options are
  * RENDER_SMOOTH or RENDER_CLOUDY (the mode's define, particles/render/modes.py),
- * TILE_SIZE, PIXEL_VEC, CHANNELS and the shared PRECISION_DOUBLE of common.h.
+ * TILE_SIZE, PIXEL_VEC, TINT_CHANNELS, ENTRY_RADIUS, DEPTH_PASS and the shared PRECISION_DOUBLE of common.h.
  */
 #include "common.h"
 
@@ -41,7 +44,31 @@
 #ifndef TILE_SIZE
 #define TILE_SIZE 16
 #endif
-#ifndef CHANNELS
+
+/* What a tile-list entry holds, by structure: always the particle's (u, v); with
+ * ENTRY_RADIUS its own disc radius in pixels (a perspective camera: discs shrink with
+ * depth; else every disc has the argument rad); with DEPTH_PASS its camera depth (the
+ * depth image, gather_depth); with TINT_CHANNELS (1 or 3) its weights per channel from
+ * the tint pass (tint.cl), each in [0, 1]. The image has CHANNELS planes: 3 for colour,
+ * else 1. */
+#ifndef TINT_CHANNELS
+#define TINT_CHANNELS 0
+#endif
+#ifdef ENTRY_RADIUS
+#define ENTRY_R 1
+#else
+#define ENTRY_R 0
+#endif
+#ifdef DEPTH_PASS
+#define ENTRY_D 1
+#else
+#define ENTRY_D 0
+#endif
+#define ENTRY_TINT (2 + ENTRY_R + ENTRY_D)
+#define ENTRY_REALS (ENTRY_TINT + TINT_CHANNELS)
+#if TINT_CHANNELS == 3
+#define CHANNELS 3
+#else
 #define CHANNELS 1
 #endif
 
@@ -52,8 +79,9 @@
 /* The fixed-point unit of one full-weight contribution: 2^30 for smooth (a weight in
  * [0, 1] then converts to a 32-bit int exactly and cheaply, vectorised even without
  * 64-bit conversions in the SIMD unit, before its 64-bit sum), 1 for cloudy (a hit
- * counts 1, exactly). */
-#ifdef RENDER_SMOOTH
+ * counts 1, exactly). A tinted hit (TINT_CHANNELS) is weighted, so it is 2^30 there
+ * for cloudy too: the weight times the tint, in [0, 1], then in units of 2^-30. */
+#if defined(RENDER_SMOOTH) || TINT_CHANNELS > 0
 #define FIXED_ONE R(1073741824.0)
 #else
 #define FIXED_ONE R(1)
@@ -82,7 +110,8 @@ __kernel void bin_particles(__global const real4 *particle_screen,
                             __global uint *tile_counts,
                             __global uint *tile_cursor,
                             __global const uint *tile_offsets,
-                            __global real *tile_list)
+                            __global real *tile_list,
+                            __global const real4 *particle_tint)
 {
     const uint gid = get_global_id(0);
     if (gid >= n)
@@ -123,9 +152,24 @@ __kernel void bin_particles(__global const real4 *particle_screen,
             } else {
                 const uint slot = atomic_inc(&tile_cursor[tile]);
                 if (slot < tile_counts[tile]) {
-                    const size_t at = 2 * ((size_t)tile_offsets[tile] + slot);
-                    tile_list[at] = u;
-                    tile_list[at + 1] = v;
+                    __global real *e =
+                        tile_list + ENTRY_REALS * ((size_t)tile_offsets[tile] + slot);
+                    e[0] = u;
+                    e[1] = v;
+#ifdef ENTRY_RADIUS
+                    e[2] = sp.w;
+#endif
+#ifdef DEPTH_PASS
+                    e[2 + ENTRY_R] = sp.z;
+#endif
+#if TINT_CHANNELS > 0
+                    const real4 t = particle_tint[start + gid];
+                    e[ENTRY_TINT] = t.x;
+#if TINT_CHANNELS == 3
+                    e[ENTRY_TINT + 1] = t.y;
+                    e[ENTRY_TINT + 2] = t.z;
+#endif
+#endif
                 }
             }
         }
@@ -157,6 +201,7 @@ typedef int vint;
 typedef long vlong;
 #define LANES R(0)
 #define PICK(mask, value) ((mask) ? (value) : R(0))
+#define CHOOSE(mask, a, b) ((mask) ? (a) : (b))
 #define convert_vint_rte convert_int_rte
 #define convert_vlong convert_long
 #define STORE_LANES(v, out) ((out)[0] = (v))
@@ -176,6 +221,7 @@ typedef CAT(long, PIXEL_VEC) vlong;
 #error "PIXEL_VEC must be 1, 2, 4, 8 or 16"
 #endif
 #define PICK(mask, value) select((vreal)R(0), (value), (mask))
+#define CHOOSE(mask, a, b) select((b), (a), (mask))
 #define convert_vint_rte CAT(CAT(convert_int, PIXEL_VEC), _rte)
 #define convert_vlong CAT(convert_long, PIXEL_VEC)
 #define STORE_LANES(v, out) CAT(vstore, PIXEL_VEC)((v), 0, (out))
@@ -190,8 +236,8 @@ void gather(__global const uint *tile_counts,
             __global const uint *tile_cursor,
             __global const uint *tile_offsets,
             __global const real *tile_list,
-            const real rad,
-            const real inv_rad,
+            const real rad_arg,
+            const real inv_rad_arg,
             const int w,
             const int h,
             const int tiles_x,
@@ -200,7 +246,7 @@ void gather(__global const uint *tile_counts,
     const int c0 = (int)get_group_id(0) * TILE_SIZE + (int)get_local_id(0) * PIXEL_VEC;
     const int r = (int)get_global_id(1);
     const int tile = (int)get_group_id(1) * tiles_x + (int)get_group_id(0);
-    __global const real *entry = tile_list + 2 * (size_t)tile_offsets[tile];
+    __global const real *entry = tile_list + ENTRY_REALS * (size_t)tile_offsets[tile];
     /* min() guards against a fill that found fewer entries than the count. */
     const uint n = min(tile_counts[tile], tile_cursor[tile]);
     /* This work item's pixel columns; the first and last again as scalars for the
@@ -209,12 +255,22 @@ void gather(__global const uint *tile_counts,
     const real col_first = (real)c0;
     const real col_last = (real)(c0 + PIXEL_VEC - 1);
     const real row = (real)r;
+#ifndef ENTRY_RADIUS
+    const real rad = rad_arg, inv_rad = inv_rad_arg;
     const real rad2 = rad * rad;
-    vlong sum = (vlong)(0);
+#endif
+    vlong sum[CHANNELS];
+    for (int c = 0; c < CHANNELS; ++c)
+        sum[c] = (vlong)(0);
     for (uint k = 0; k < n; ++k) {
-        const real u = entry[2 * k];
-        const real dv = entry[2 * k + 1] - row;
+        __global const real *e = entry + ENTRY_REALS * (size_t)k;
+        const real u = e[0];
+        const real dv = e[1] - row;
         const real dv2 = dv * dv;
+#ifdef ENTRY_RADIUS
+        const real rad = e[2];
+        const real rad2 = rad * rad;
+#endif
         /* Skip a particle whose disc misses this row, or this work item's segment of
          * it: exact (never skips a hit), since rounding is monotone, a lane's du is at
          * least the nearer end's and d2 >= du * du, dv2. */
@@ -223,6 +279,9 @@ void gather(__global const uint *tile_counts,
         const vreal du = (vreal)(u) - cols;
         const vreal d2 = du * du + (vreal)(dv2);
 #ifdef RENDER_SMOOTH
+#ifdef ENTRY_RADIUS
+        const real inv_rad = R(1) / rad;  /* rad > 0: only discs are binned */
+#endif
         /* With a correctly rounded sqrt, d2 < rad2 keeps rad - d >= 0; fmax keeps a
          * device's merely faithful sqrt from making a hit negative. */
         const vreal weight = PICK(
@@ -230,17 +289,80 @@ void gather(__global const uint *tile_counts,
 #else
         const vreal weight = PICK(d2 < (vreal)(rad2), (vreal)(R(1)));
 #endif
-        sum += convert_vlong(convert_vint_rte(weight * FIXED_ONE));
+#if TINT_CHANNELS == 0
+        sum[0] += convert_vlong(convert_vint_rte(weight * FIXED_ONE));
+#else
+        for (int c = 0; c < CHANNELS; ++c)
+            sum[c] += convert_vlong(convert_vint_rte(weight * (e[ENTRY_TINT + c] * FIXED_ONE)));
+#endif
     }
     if (r >= h)
         return;
-    long out[PIXEL_VEC];
-    STORE_LANES(sum, out);
+    const size_t pixels = (size_t)w * (size_t)h;
+    const size_t at = (size_t)r * (size_t)w;
+    for (int c = 0; c < CHANNELS; ++c) {
+        long out[PIXEL_VEC];
+        STORE_LANES(sum[c], out);
+        for (int j = 0; j < PIXEL_VEC; ++j)
+            if (c0 + j < w)
+                accum[(size_t)c * pixels + at + (size_t)(c0 + j)] += out[j];
+    }
+}
+
+#ifdef DEPTH_PASS
+/* The depth image: per pixel the least camera depth of the particles whose disc covers
+ * its centre (the same test as gather's), min'ed into depth (+inf where none; kept
+ * across the host's chunks, one owner per pixel). A minimum is order-independent, so
+ * the image is deterministic without fixed point. */
+__kernel __attribute__((reqd_work_group_size(TILE_SIZE / PIXEL_VEC, TILE_SIZE, 1)))
+void gather_depth(__global const uint *tile_counts,
+                  __global const uint *tile_cursor,
+                  __global const uint *tile_offsets,
+                  __global const real *tile_list,
+                  const real rad_arg,
+                  const int w,
+                  const int h,
+                  const int tiles_x,
+                  __global real *depth)
+{
+    const int c0 = (int)get_group_id(0) * TILE_SIZE + (int)get_local_id(0) * PIXEL_VEC;
+    const int r = (int)get_global_id(1);
+    const int tile = (int)get_group_id(1) * tiles_x + (int)get_group_id(0);
+    __global const real *entry = tile_list + ENTRY_REALS * (size_t)tile_offsets[tile];
+    const uint n = min(tile_counts[tile], tile_cursor[tile]);
+    const vreal cols = (vreal)((real)c0) + LANES;
+    const real col_first = (real)c0;
+    const real col_last = (real)(c0 + PIXEL_VEC - 1);
+    const real row = (real)r;
+    vreal nearest = (vreal)(INFINITY);
+    for (uint k = 0; k < n; ++k) {
+        __global const real *e = entry + ENTRY_REALS * (size_t)k;
+        const real u = e[0];
+        const real dv = e[1] - row;
+        const real dv2 = dv * dv;
+#ifdef ENTRY_RADIUS
+        const real rad = e[2];
+#else
+        const real rad = rad_arg;
+#endif
+        const real rad2 = rad * rad;
+        if (!(dv2 < rad2) || !(u - col_last < rad) || !(col_first - u < rad))
+            continue;
+        const vreal du = (vreal)(u) - cols;
+        const vreal d2 = du * du + (vreal)(dv2);
+        const vreal z = (vreal)(e[2 + ENTRY_R]);
+        nearest = CHOOSE(d2 < (vreal)(rad2), fmin(nearest, z), nearest);
+    }
+    if (r >= h)
+        return;
+    real out[PIXEL_VEC];
+    STORE_LANES(nearest, out);
     const size_t at = (size_t)r * (size_t)w;
     for (int j = 0; j < PIXEL_VEC; ++j)
         if (c0 + j < w)
-            accum[at + (size_t)(c0 + j)] += out[j];
+            depth[at + (size_t)(c0 + j)] = fmin(depth[at + (size_t)(c0 + j)], out[j]);
 }
+#endif
 
 /* The fixed-point accumulator (CHANNELS planes of pixels) to float luminance, pixel by
  * pixel with its channels interleaved, scale = exposure (cloudy) or

@@ -37,7 +37,7 @@
  * position, counted; w = 0: nothing).
  *
  * Every view quantity is a kernel argument; compile-time options are DEPOSIT_ATOMIC,
- * SPLAT_FLOAT_GRID and the shared PRECISION_DOUBLE of common.h.
+ * SPLAT_FLOAT_GRID, TINT_CHANNELS and the shared PRECISION_DOUBLE of common.h.
  */
 #include "lanes.h"
 
@@ -59,6 +59,31 @@
  * gw * gh, which the host keeps under SKIPPED. */
 #define SKIPPED 0xffffffffu
 #define NONFINITE 0xfffffffeu
+
+/* TINT_CHANNELS (1 or 3): particles are weighted per channel by the tint pass
+ * (tint.cl), each weight in [0, 1] quantised by locate to TINT_ONE levels (at most
+ * 1 / 2046 of a particle's contribution off) and packed 10 bits a channel into one uint;
+ * scatter adds a particle's four cell weights times its level into each channel's plane
+ * of the grid (planes of plane_cells nodes, stacked like rows: channel c's row r is row
+ * c * gh + r), in units of 2^-30 / TINT_ONE particles, so a cell overflows only past
+ * 2^23 full-weight particles. */
+#ifndef TINT_CHANNELS
+#define TINT_CHANNELS 0
+#endif
+#define TINT_ONE 1023
+#define TINT_BITS 10
+
+#if TINT_CHANNELS > 0
+inline uint pack_tint(real4 t)
+{
+    uint out = (uint)(int)(t.x * R(TINT_ONE) + R(0.5));
+#if TINT_CHANNELS == 3
+    out |= (uint)(int)(t.y * R(TINT_ONE) + R(0.5)) << TINT_BITS;
+    out |= (uint)(int)(t.z * R(TINT_ONE) + R(0.5)) << (2 * TINT_BITS);
+#endif
+    return out;
+}
+#endif
 
 /* One work item per particle: where it is deposited, as (index of the top-left node of
  * its cell, qu << 16 | qv), qu and qv its position within the cell in units of 1/SUB;
@@ -139,17 +164,27 @@ __kernel void locate(__global const real4 *particle_screen,
                      const real margin,
                      const int gw,
                      const int gh,
-                     __global uint2 *cells)
+                     __global uint2 *cells,
+                     __global const real4 *particle_tint,
+                     __global uint *tints)
 {
 #if LANES == 1
     const uint i = get_global_id(0);
     if (i >= count)
         return;
     cells[i] = locate_one(particle_screen, i, inv_k, margin, gw, gh);
+#if TINT_CHANNELS > 0
+    tints[i] = pack_tint(particle_tint[i]);
+#endif
 #else
     const uint base = get_global_id(0) * LANES;
     if (base >= count)
         return;
+#if TINT_CHANNELS > 0
+    /* The tint pass wrote every slot (zero where nothing is drawn). */
+    for (uint i = base; i < min(count, base + LANES); ++i)
+        tints[i] = pack_tint(particle_tint[i]);
+#endif
     if (count - base < LANES) {
         for (uint i = base; i < count; ++i)
             cells[i] = locate_one(particle_screen, i, inv_k, margin, gw, gh);
@@ -197,7 +232,9 @@ __kernel void scatter(__global const uint2 *cells,
                       const int gw,
                       const uint grid_cells,
                       __global long *grids,
-                      __global uint *nonfinite)
+                      __global uint *nonfinite,
+                      const uint plane_cells,
+                      __global const uint *tints)
 {
     const uint gid = get_global_id(0);
     const ulong first = (ulong)gid * per_item;
@@ -228,10 +265,24 @@ __kernel void scatter(__global const uint2 *cells,
         const long qu = (long)(c.y >> 16);
         const long qv = (long)(c.y & 0xffffu);
         __global long *cell = grid + c.x;
+#if TINT_CHANNELS == 0
         ADD(cell, (SUB - qu) * (SUB - qv));
         ADD(cell + 1, qu * (SUB - qv));
         ADD(cell + gw, (SUB - qu) * qv);
         ADD(cell + gw + 1, qu * qv);
+#else
+        const uint packed = tints[i];
+        for (int ch = 0; ch < TINT_CHANNELS; ++ch) {
+            const long level = (long)((packed >> (TINT_BITS * ch)) & TINT_ONE);
+            if (level) {
+                __global long *at = cell + (size_t)ch * plane_cells;
+                ADD(at, (SUB - qu) * (SUB - qv) * level);
+                ADD(at + 1, qu * (SUB - qv) * level);
+                ADD(at + gw, (SUB - qu) * qv * level);
+                ADD(at + gw + 1, qu * qv * level);
+            }
+        }
+#endif
     }
     if (bad) {
 #ifdef DEPOSIT_ATOMIC

@@ -3,7 +3,9 @@
  * The emitter manager on the host chooses the slots (reusing dead ones first) and
  * uploads only the newborns: per particle one real4 position (w: mass), one real4 of
  * motion (the previous position for position Verlet, else the velocity) and an
- * (slot, death frame) int pair. Nothing else of the state crosses to the device.
+ * (slot, death frame) int pair; for scenes whose look needs them (particles/render/
+ * look.py), its emitter's colour and index (PARTICLE_COLORS) and its birth time
+ * (PARTICLE_BIRTHS). Nothing else of the state crosses to the device.
  */
 #include "common.h"
 
@@ -14,7 +16,11 @@ __kernel void spawn(__global real4 *particle_pos,
                     __global const real4 *new_pos_mass,
                     __global const real4 *new_motion,
                     __global const int2 *new_slot_death,
-                    const uint n_new)
+                    const uint n_new,
+                    __global real4 *particle_color,
+                    __global const real4 *new_color,
+                    __global real *particle_birth,
+                    __global const real *new_birth)
 {
     const uint gid = get_global_id(0);
     if (gid >= n_new)
@@ -26,5 +32,11 @@ __kernel void spawn(__global real4 *particle_pos,
     particle_mass[sd.x] = pm.w;
 #ifdef HAS_LIFETIME
     particle_death[sd.x] = sd.y;
+#endif
+#ifdef PARTICLE_COLORS
+    particle_color[sd.x] = new_color[gid];
+#endif
+#ifdef PARTICLE_BIRTHS
+    particle_birth[sd.x] = new_birth[gid];
 #endif
 }

@@ -159,7 +159,11 @@ def _run_and_compare(runtime, system: System, frames: int) -> None:
                                        for k, v in plan.launches_per_frame().items()}
     assert sim.bytes_up - up0 == plan.bytes_per_frame("host->device", writing=False) * frames
     assert sim.bytes_down == down0  # nothing written, nothing copied back
-    # A written frame: the check and the render, exactly as planned.
+    # A written frame: the check and the render, exactly as planned (by the plan of the
+    # view and exposure a pre-roll chose, where the scene leaves them to one).
+    sim.build_output_programs()
+    plan = sim.plan
+    assert plan == plan_frame(sim.system, fresh.traits)
     sim.launch_counts.clear()
     up0, down0 = sim.bytes_up, sim.bytes_down
     sim.render()

@@ -7,6 +7,7 @@ import pytest
 
 import particles
 from conftest import SHARED_SYSTEMS, SYSTEMS
+from particles.render.tonemap import to_display
 from particles.simulation import Simulation
 
 SCENES = sorted(p.name for p in SYSTEMS.glob("*.psys"))
@@ -24,7 +25,8 @@ def test_scene_runs_and_renders(runtime, name):
     assert np.isfinite(pos).all()
     assert len(pos) == sim.live_count >= len(start)
     image = sim.render()
-    assert image.shape == tuple(reversed(system.render.resolution))
+    channels = (3,) if system.colored else ()
+    assert image.shape == (*reversed(system.render.resolution), *channels)
     assert image.dtype == np.float32 and np.isfinite(image).all()
     if sim.live_count:
         assert image.max() > 0
@@ -65,22 +67,26 @@ def test_original_scenes_run_unchanged(runtime):
         assert np.isfinite(sim.positions).all(), path.name
 
 
-#: The effect scenes, each checked over its whole default length (the CLI's 120 frames).
-LOOKS = ["fountain.psys", "smoke.psys", "flock.psys", "sweep.psys", "pulse.psys"]
+#: Every shipped scene is checked over its default length (the CLI's 120 frames).
+LOOK_FRAMES: dict[str, tuple[int, ...]] = {}
 
 
-@pytest.mark.parametrize("name", LOOKS)
-def test_effect_scenes_look_right_at_their_default_length(runtime, name):
-    """Framed, not blank, not clipped: every 20th frame lights a good part of the picture,
-    saturates almost none of it, and leaves its border nearly dark (nothing cut off)."""
+@pytest.mark.parametrize("name", SCENES)
+def test_shipped_scenes_look_right_at_their_default_length(runtime, name):
+    """Framed, not blank, not clipped: every 20th frame draws something, saturates almost
+    none of the picture and leaves its border nearly dark (nothing cut off); by the last
+    frame a fair part of the picture is lit (scenes that start empty fill up)."""
     system = particles.load(SYSTEMS / name)
     sim = Simulation(system, runtime=runtime)
-    for frame in range(20, 121, 20):
-        sim.step(20)
-        image = np.clip(sim.render(), 0.0, 1.0)
-        lit = image > 10 / 255
-        assert lit.mean() > 0.01, (name, frame, "blank")
-        assert (image >= 254 / 255).mean() < 0.01, (name, frame, "clipped to white")
+    frames = LOOK_FRAMES.get(name, range(20, 121, 20))
+    for frame in frames:
+        sim.step(frame - sim.frame)
+        display = to_display(sim.render(), sim.system.render.tonemap)
+        grey = display.max(axis=2) if display.ndim == 3 else display
+        lit = grey > 10 / 255
+        assert lit.any(), (name, frame, "blank")
+        assert (grey >= 254 / 255).mean() < 0.01, (name, frame, "clipped to white")
         border = np.concatenate([lit[:4].ravel(), lit[-4:].ravel(),
                                  lit[:, :4].ravel(), lit[:, -4:].ravel()])
         assert border.mean() < 0.05, (name, frame, "cut off at the frame's edge")
+    assert lit.mean() > 0.01, (name, frame, "too little lit by the last frame")

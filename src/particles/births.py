@@ -59,6 +59,7 @@ class Spawner:
         self.sim = sim
         self._capacity = 0
         self._buffers: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
+        self._extras: dict[str, tuple[int, cl.Buffer]] = {}
 
     def spawn(self) -> None:
         """The newborns of the frame just stepped (from ``sim.frame - 1`` to ``sim.frame``;
@@ -90,9 +91,29 @@ class Spawner:
         for buf, host in zip(staging, (pos_mass, motion, slot_death), strict=True):
             sim.launcher.upload(buf, host)
         s = sim.state
+        color = birth = None
+        if s.particle_color is not None:
+            rgb = np.ones((n, 4), dtype=sim.real)
+            rgb[:, :3] = births.color
+            rgb[:, 3] = births.emitter
+            color = self._extra("color", n, 4 * sim.plan.real_bytes)
+            sim.launcher.upload(color, rgb)
+        if s.particle_birth is not None:
+            birth = self._extra("birth", n, sim.plan.real_bytes)
+            sim.launcher.upload(birth, births.birth_time.astype(sim.real))
         sim.launcher.launch("spawn", sim.kernel("spawn.cl", "spawn"), n, s.particle_pos,
                             s.particle_motion, s.particle_mass, s.particle_death, *staging,
-                            np.uint32(n))
+                            np.uint32(n), s.particle_color, color, s.particle_birth, birth)
+
+    def _extra(self, name: str, n: int, row: int) -> cl.Buffer:
+        """An upload buffer for the look's per-particle extras, grown and reused."""
+        held = self._extras.get(name)
+        if held is None or held[0] < n:
+            size = max(n, 2 * (held[0] if held else 0))
+            held = (size, cl.Buffer(self.sim.runtime.context, cl.mem_flags.READ_ONLY,
+                                    size * row))
+            self._extras[name] = held
+        return held[1]
 
     def _staging(self, n: int) -> tuple[cl.Buffer, cl.Buffer, cl.Buffer]:
         """Upload buffers for ``n`` newborns, grown geometrically and reused across frames."""

@@ -80,6 +80,7 @@ class Births:
     advance: np.ndarray  # (n,) float64, frames
     birth_time: np.ndarray  # (n,) float64, frames
     emitter: np.ndarray  # (n,) int32
+    color: np.ndarray  # (n, 3) float64: the emitter's colour (white without one)
 
     def __len__(self) -> int:
         return len(self.slots)
@@ -232,15 +233,16 @@ class EmitterManager:
         if not parts:
             empty = np.empty(0)
             return Births(np.empty(0, np.int32), np.empty((0, 3)), np.empty((0, 3)), empty,
-                          np.empty(0, np.int32), empty, empty, np.empty(0, np.int32))
-        cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
-        position, velocity, mass, death, advance, birth_time, emitter = cat
+                          np.empty(0, np.int32), empty, empty, np.empty(0, np.int32),
+                          np.empty((0, 3)))
+        cat = [np.concatenate([p[k] for p in parts]) for k in range(8)]
+        position, velocity, mass, death, advance, birth_time, emitter, color = cat
         death = death.astype(np.int32)
         slots = self.slots.allocate(death)
         self.slots.slot_birth[slots] = birth_time
         self.slots.slot_emitter[slots] = emitter
         return Births(slots, position, velocity, mass, death, advance, birth_time,
-                      emitter.astype(np.int32))
+                      emitter.astype(np.int32), color)
 
     def _birth_times(self, index: int, e: Emitter, frame: int, rng) -> np.ndarray:
         """When emitter ``index`` gives birth during the frame from ``frame`` to
@@ -289,7 +291,8 @@ class EmitterManager:
             death = np.where((lifetime < 0) & (noise == 0), -1, death)
         else:
             death = np.full(n, -1, dtype=np.int64)
-        return (position, velocity, mass, death, (frame + 1) - t, t, np.full(n, index))
+        color = np.tile(np.asarray(e.color if e.color is not None else (1.0, 1.0, 1.0)), (n, 1))
+        return (position, velocity, mass, death, (frame + 1) - t, t, np.full(n, index), color)
 
     @staticmethod
     def _shape_offsets(e: Emitter, t: np.ndarray, place: np.ndarray, rng) -> np.ndarray:

@@ -174,6 +174,7 @@ class FramePlan:
             f"{substeps} substep(s) per frame, {s.integration.precision}; "
             f"{self.bytes_per_particle} B of device state per particle",
             f"rendering: {self.render_method} ({self.render_reason})",
+            *self._preroll_lines(),
             "",
             "compiled:",
         ]
@@ -202,6 +203,18 @@ class FramePlan:
             f"{written:,.0f} B down"
         )
         return "\n".join(lines)
+
+    def _preroll_lines(self) -> list[str]:
+        from particles.render.auto import needs_view, preroll_frames
+
+        frames = preroll_frames(self.system)
+        if not frames:
+            return []
+        why = " and ".join(w for w, on in (
+            ("the default view (no render.center, width or camera)", needs_view(self.system)),
+            ('exposure "auto"', self.system.render.auto_exposure)) if on)
+        return [f"pre-roll: {frames} frames simulated once before the first written frame, "
+                f"for {why} (particles.render.auto)"]
 
 
 #: The kernels that compute pairwise forces, in the order a pair evaluation runs them.
@@ -278,22 +291,35 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     if varies_in_time(system):
         transfers.append(Transfer("force parameters, animated", "host->device",
                                   params.size * real_bytes, SUBSTEP))
+    from particles.render.look import look_of
+
+    look = look_of(system)
+    # What the look keeps per particle (its emitter's colour and index, its birth time).
+    look_bytes = (state_bytes if look.needs_color_buffer else 0) + (
+        real_bytes if look.births else 0)
+    look_words = ", ".join(w for w, on in (("colour", look.needs_color_buffer),
+                                           ("birth time", look.births)) if on)
     if n0:
-        per_initial = 2 * state_bytes + real_bytes
+        per_initial = 2 * state_bytes + real_bytes + look_bytes
         per_initial += 4 if system.has_mortal_particles else 0
         per_initial += 1 if system.has_fixed_particles else 0
         transfers.append(Transfer(f"initial particles ({n0:,} x {per_initial} B: position, "
-                                  f"{motion}, mass)", "host->device", n0 * per_initial, START))
+                                  f"{motion}, mass{', ' + look_words if look_words else ''})",
+                                  "host->device", n0 * per_initial, START))
     if system.emitters:
-        programs.append(build("spawn.cl", dict(shared)))
+        spawn_defines = dict(shared) | {k: v for k, v in look.defines(verlet).items()
+                                        if k in ("PARTICLE_COLORS", "PARTICLE_BIRTHS")}
+        programs.append(build("spawn.cl", spawn_defines))
         launches.append(Launch("spawn", "spawn.cl", FRAME,
                                "the particles born during the frame, after its steps",
                                condition="frames without births skip it"))
         births = sum(most(e.birth_rate) for e in system.emitters)
         animated_rate = any(not isinstance(e.birth_rate, float) for e in system.emitters)
-        per_particle = 2 * state_bytes + 2 * 4  # pos+mass, prev pos or velocity, (slot, death)
+        # pos+mass, prev pos or velocity, (slot, death), and what the look keeps.
+        per_particle = 2 * state_bytes + 2 * 4 + look_bytes
         transfers.append(Transfer(
-            f"newborn particles ({per_particle} B each: position+mass, {motion}, slot+death;"
+            f"newborn particles ({per_particle} B each: position+mass, {motion}, slot+death"
+            f"{', ' + look_words if look_words else ''};"
             f" {births:g} per frame{' at the highest rate' if animated_rate else ''})",
             "host->device", births * per_particle, FRAME,
             "frames with births"))
@@ -329,7 +355,9 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     # Written frames check the state on the projection's pass (render.pipeline); this
     # program serves Simulation.check() and the end of a run that writes nothing.
     programs.append(build("check.cl", dict(shared), CHECK_ONLY))
-    render = render_plan(system.render.static, traits, shared)
+    from particles.render.look import tint_defines
+
+    render = render_plan(system.render.static, traits, shared, look, tint_defines(system))
     programs += render.part.programs
     launches += render.part.launches
     transfers += render.part.transfers

@@ -10,7 +10,6 @@ module dispatches them through a table of handlers (:attr:`Simulation._handlers`
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 import pyopencl as cl
@@ -188,6 +187,12 @@ class Simulation:
             up(s.particle_death, np.full(n, -1, np.int32))
         if s.particle_fixed is not None:
             up(s.particle_fixed, init.fixed.astype(np.uint8))
+        if s.particle_color is not None:  # white, emitter -1: an initial particle
+            color = np.ones((n, 4), dtype=self.real)
+            color[:, 3] = -1
+            up(s.particle_color, color)
+        if s.particle_birth is not None:
+            up(s.particle_birth, np.zeros(n, dtype=self.real))
 
     def _upload_params(self, time: float) -> None:
         """The scene's numbers at ``time`` (frames) into the persistent parameter buffer."""
@@ -483,6 +488,15 @@ class Simulation:
         return self.emitters.slots.slot_emitter[: self.count][self.alive_mask].copy()
 
     @property
+    def colors(self) -> np.ndarray | None:
+        """Each live particle's own colour, (n, 3) float64 linear RGB (its emitter's
+        ``color``; white for initial particles and emitters without one), in the order of
+        :attr:`positions`; None for a grey scene, which stores no colour."""
+        if self.state.particle_color is None:
+            return None
+        return self.download("particle_color")[self.alive_mask, :3].astype(np.float64)
+
+    @property
     def masses(self) -> np.ndarray:
         """Masses of the live particles, (n,) float64 copy."""
         return self.download("particle_mass")[self.alive_mask].astype(np.float64)
@@ -508,18 +522,37 @@ class Simulation:
         """The renderer of the scene's ``render`` settings (built on first use)."""
         if self._renderer is None:
             from particles.render import Renderer
+            from particles.render.auto import preroll_frames, resolve
+            from particles.render.look import look_of, look_params, tint_defines
+
+            if preroll_frames(self.system):
+                # The default view and exposure "auto", chosen from a pre-roll of the run
+                # (particles.render.auto), before the first frame is drawn.
+                from dataclasses import replace
+
+                resolved = resolve(self.system, self.runtime, self.seed)
+                self.system = replace(self.system,
+                                      render=replace(resolved, auto_view=False))
+                # The chosen view can change what rendering runs (auto's method).
+                self.plan = plan_frame(self.system, self.runtime.traits)
 
             self._renderer = Renderer(self.runtime, self.system.render.static,
-                                      shared_defines(self.system), launcher=self.launcher)
+                                      shared_defines(self.system), launcher=self.launcher,
+                                      look=look_of(self.system),
+                                      look_values=look_params(self.system),
+                                      tint_defines=tint_defines(self.system))
         return self._renderer
 
     def build_output_programs(self) -> None:
         """Build the render programs now rather than at the first written frame."""
         renderer = self.renderer
         renderer._project_kernel("HAS_LIFETIME" in renderer.defines)
+        if renderer.tint_channels:
+            self.runtime.kernel("tint.cl", renderer._tint_defines, "tint")
 
     def render(self) -> np.ndarray:
-        """The current frame as (h, w) float32 luminance, before clipping.
+        """The current frame in linear light, before any tonemap: (h, w) float32 for a
+        grey scene, (h, w, 3) for a colour one (:attr:`System.colored`).
 
         Raises :class:`SimulationError` (and draws nothing) when a live particle is not
         finite or has exploded: the projection step checks the state on its pass over
@@ -528,11 +561,33 @@ class Simulation:
         renderer = self.renderer
         if not self.count:
             return renderer.rasterise(None, 0).image
+        screen = self._project()
+        s = self.state
+        verlet = s.motion != "particle_vel"
+        tint = renderer.tint(screen, self.count, pos=s.particle_pos,
+                             motion=getattr(s, s.motion), death=s.particle_death,
+                             color=s.particle_color, birth=s.particle_birth,
+                             now=float(self.frame),
+                             inv_dt_prev=1.0 / float(self.dt_prev) if verlet else 0.0)
+        return self._exposed(renderer.rasterise(screen, self.count, tint).image)
+
+    def render_depth(self) -> np.ndarray:
+        """(h, w) float32: per pixel the camera depth (scene units along the view) of the
+        nearest particle whose disc covers the pixel's centre, +inf where none; what an
+        EXR's Z channel stores. An exact pass of its own, whatever ``render.method``."""
+        renderer = self.renderer
+        if not self.count:
+            return renderer.depth(None, 0)
+        return renderer.depth(self._project(), self.count)
+
+    def _project(self):
+        """The projection step over the slots in use (and the state check on its pass)."""
+        renderer = self.renderer
         screen = renderer.project(self.state.particle_pos, self.count, self.state.particle_death,
                                   self._shown_frame, "HAS_LIFETIME" in renderer.defines,
                                   self._limit)
         self._raise_if_broken(*renderer.state_flags())
-        return self._exposed(renderer.rasterise(screen, self.count).image)
+        return screen
 
     def _exposed(self, image: np.ndarray) -> np.ndarray:
         """An animated exposure's frame: the image made at its peak, scaled to this frame."""
@@ -543,25 +598,36 @@ class Simulation:
         return (image * np.float32(scale)).astype(np.float32, copy=False)
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
-            progress: bool = False, overwrite: bool = False,
-            energy_log: str | os.PathLike | None = None):
-        """Simulate ``frames`` frames, writing ``frame_0001.png``... into ``out`` (None: none).
+            format: str = "png8", video: str | os.PathLike | None = None, fps: float = 24,
+            cache: str | os.PathLike | None = None, cache_format: str | None = None,
+            overwrite: bool = False, energy_log: str | os.PathLike | None = None,
+            progress: bool = False):
+        """Simulate ``frames`` frames and write them (``particles-sim run``; see
+        docs/outputs.md):
 
-        ``energy_log``: a CSV file getting frame, time, energies and angular momentum
-        after every frame (a download and a host evaluation per frame).
+        - ``out``: a folder for ``frame_0001.png``... (None: no frame files), in
+          ``format`` ``"png8"`` (default), ``"png16"`` or ``"exr"`` (the ``exr`` extra);
+        - ``video``: an ``.mp4`` or ``.webm`` encoded during the run at ``fps`` frames
+          per second (the ``video`` extra);
+        - ``cache``: the particles of every frame, a USD file (``.usd``, ``.usdc``,
+          ``.usda``: the ``usd`` extra; its time codes run at ``fps``) or a folder of PLY
+          files (the ``ply`` extra); ``cache_format`` (``"usd"``, ``"ply"``) overrides the
+          guess from the path;
+        - ``energy_log``: a CSV file getting frame, time, energies and angular momentum
+          after every frame (a download and a host evaluation per frame).
+
+        Nothing an earlier run wrote is replaced without ``overwrite``. Bad choices and
+        missing extras are refused before anything is created or simulated; a video or a
+        cache is in place only when the run ends well.
         """
         from particles.frames import run_frames
-        from particles.sinks import EnergyLogSink, PngSink
+        from particles.sinks.outputs import build_sinks
 
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
             raise TypeError(f"run() takes a whole number of frames, not {frames!r}")
-        sinks = []
-        if out is not None:
-            if str(out) == "":
-                raise ValueError("run(out=...) needs a folder name (None: write no frames)")
-            sinks.append(PngSink(Path(out), overwrite=overwrite))
-        if energy_log is not None:
-            sinks.append(EnergyLogSink(Path(energy_log), overwrite=overwrite))
+        sinks = build_sinks(out, format=format, video=video, fps=fps, cache=cache,
+                            cache_format=cache_format, overwrite=overwrite,
+                            energy_log=energy_log)
         return run_frames(self, int(frames), sinks, progress=progress)
 
     @property

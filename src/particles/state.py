@@ -72,7 +72,18 @@ ATTRIBUTES: tuple[Attribute, ...] = (
     Attribute("particle_kill_list", "uint32", 1,
               "the slots kill colliders took this frame (read back by the host)",
               lambda s: any(c.action == "kill" for c in s.colliders)),
+    Attribute("particle_color", "real", 4,
+              "the emitter's colour (r, g, b) and index (w; -1: an initial particle)",
+              lambda s: _look(s).needs_color_buffer),
+    Attribute("particle_birth", "real", 1, "the birth time in frames (age, fades)",
+              lambda s: _look(s).births),
 )
+
+
+def _look(system: System):
+    from particles.render.look import look_of
+
+    return look_of(system)
 
 
 def needed_attributes(system: System) -> tuple[Attribute, ...]:

@@ -54,3 +54,41 @@ def render_reference(xy: np.ndarray, settings: Render) -> np.ndarray:
             else:
                 image += np.where(inside, settings.exposure * (eps - d), 0.0).sum(axis=0)
     return image.reshape(h, w).astype(np.float32)
+
+
+def render_screen_reference(u: np.ndarray, v: np.ndarray, radius: np.ndarray,
+                            settings: Render, weights: np.ndarray | None = None
+                            ) -> np.ndarray:
+    """The image of particles already projected (any camera), float64 per pixel pair.
+
+    ``u``, ``v``: columns and rows in pixels (pixel centres at integers, row 0 on top);
+    ``radius``: each disc's radius in pixels (0: not drawn); ``weights``: (n, c) per
+    channel (None: one channel of 1). A particle at d < radius pixels from a pixel centre
+    adds exposure (cloudy) or exposure * epsilon * (1 - d / radius) (smooth: exposure *
+    (epsilon - d) in scene units at the particle) times its weight in each channel.
+    Returns float32 (h, w) for one channel, (h, w, c) for more."""
+    u = np.asarray(u, np.float64)
+    v = np.asarray(v, np.float64)
+    radius = np.asarray(radius, np.float64)
+    n = len(u)
+    wts = np.ones((n, 1)) if weights is None else np.asarray(weights, np.float64).reshape(n, -1)
+    w, h = settings.resolution
+    cols = np.arange(w, dtype=np.float64)
+    rows = np.arange(h, dtype=np.float64)
+    image = np.zeros((h, w, wts.shape[1]))
+    ok = np.isfinite(u) & np.isfinite(v) & (radius > 0)
+    for i in np.flatnonzero(ok):
+        r = radius[i]
+        c0, c1 = max(0, int(np.ceil(u[i] - r))), min(w - 1, int(np.floor(u[i] + r)))
+        r0, r1 = max(0, int(np.ceil(v[i] - r))), min(h - 1, int(np.floor(v[i] + r)))
+        if c0 > c1 or r0 > r1:
+            continue
+        d = np.hypot(cols[None, c0:c1 + 1] - u[i], rows[r0:r1 + 1, None] - v[i])
+        inside = d < r
+        if settings.mode == "cloudy":
+            value = np.where(inside, settings.exposure, 0.0)
+        else:
+            value = np.where(inside, settings.exposure * settings.epsilon * (1 - d / r), 0.0)
+        image[r0:r1 + 1, c0:c1 + 1] += value[:, :, None] * wts[i]
+    out = image.astype(np.float32)
+    return out[:, :, 0] if out.shape[2] == 1 else out

@@ -2,17 +2,28 @@
 
 The render pipeline is camera, then projection, then rasteriser: ``kernels/project.cl``
 writes, per particle, its screen position (column u, row v, pixel centres at integers,
-row 0 at the top), its depth and its disc radius in pixels; the exact and the splat
-rasterisers read only that. :meth:`Camera.project` is the same projection in NumPy
-(float64), the reference the device projection and the renderers are tested against.
+row 0 at the top), its depth and its disc radius in pixels; the rasterisers read only
+that. :meth:`Camera.project` is the same projection in NumPy (float64), the reference the
+device projection and the renderers are tested against.
 
-Today's view is the :class:`OrthographicCamera`: the paper's orthographic projection
-onto xy, looking down -z with +y up, ``width`` scene units across the image around
-``center``.
+A camera sits at ``position`` with an orthonormal frame: forward f = normalise(lookAt -
+position), right r = normalise(f x up), up u = r x f. A point q at d = q - position has
+camera coordinates x_c = d.r, y_c = d.u and depth z_c = d.f. With the image w x h pixels:
+
+- ``perspective`` (a pinhole, vertical field of view ``fov``, t = tan(fov / 2), aspect =
+  w / h): column = (x_c / (z_c t aspect) + 1) / 2 w - 1/2, row = (1 - y_c / (z_c t)) / 2
+  h - 1/2; a disc of radius epsilon (scene units) is epsilon / (z_c t) h / 2 pixels;
+  particles nearer than epsilon in front of the camera, or behind it, are not drawn;
+- ``orthographic`` (``width`` scene units across): column = x_c w / width + (w - 1) / 2,
+  row = -y_c w / width + (h - 1) / 2; every disc epsilon w / width pixels.
+
+The original's view (``render.center`` and ``width``) is the orthographic camera at
+(cx, cy, 0) looking down -z with +y up: x_c = x - cx, y_c = y - cy, depth -z.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -26,46 +37,151 @@ FRAME_MARGIN = 0.1
 CAMERA_REALS = 16
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 0 else v
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A camera at one instant (see the module docstring): its projection, position,
+    unit frame (right, up, forward) and ``fov`` (degrees, perspective) or ``width``
+    (scene units, orthographic)."""
+
+    projection: str
+    position: tuple[float, float, float]
+    right: tuple[float, float, float]
+    up: tuple[float, float, float]
+    forward: tuple[float, float, float]
+    fov: float | None = None
+    width: float | None = None
+    #: Distance to the point looked at: where :meth:`pixel_size` is measured.
+    focus: float = 1.0
+    #: The original's view onto xy (CAMERA_XY: x_c = x - cx, y_c = y - cy, depth -z,
+    #: computed without the frame, so that z alone never spoils x and y).
+    xy: bool = False
+
+    @classmethod
+    def looking(cls, projection: str, position, look_at, up, fov: float | None = None,
+                width: float | None = None) -> Camera:
+        p = np.asarray(position, dtype=np.float64)
+        f = np.asarray(look_at, dtype=np.float64) - p
+        focus = float(np.linalg.norm(f))
+        f = _unit(f)
+        r = _unit(np.cross(f, np.asarray(up, dtype=np.float64)))
+        u = np.cross(r, f)
+        return cls(projection, tuple(p), tuple(r), tuple(u), tuple(f), fov, width,
+                   focus if focus > 0 else 1.0)
+
+    @property
+    def perspective(self) -> bool:
+        return self.projection == "perspective"
+
+    def pixel_size(self, resolution: tuple[int, int]) -> float:
+        """Scene units per pixel (at the focus distance for a perspective camera)."""
+        w, h = resolution
+        if self.perspective:
+            return 2.0 * self.focus * math.tan(math.radians(self.fov) / 2.0) / h
+        return self.width / w
+
+    def defines(self) -> dict[str, Define]:
+        if self.perspective:
+            return {"CAMERA_PERSPECTIVE": True}
+        return {"CAMERA_ORTHOGRAPHIC": True, **({"CAMERA_XY": True} if self.xy else {})}
+
+    def _focal(self, resolution: tuple[int, int]) -> float:
+        """Pixels per unit of x_c / z_c (perspective) or of x_c (orthographic)."""
+        w, h = resolution
+        if self.perspective:
+            return h / (2.0 * math.tan(math.radians(self.fov) / 2.0))
+        return w / self.width
+
+    def kernel_values(self, resolution: tuple[int, int], epsilon: float) -> np.ndarray:
+        """The 16 numbers of project.cl's ``camera`` argument (float64; the caller casts):
+        position, right, up, forward, pixels per unit, the two pixel offsets, and the disc
+        radius (in pixels, orthographic; times the depth, perspective)."""
+        w, h = resolution
+        focal = self._focal(resolution)
+        out = np.zeros(CAMERA_REALS)
+        out[0:3], out[3:6], out[6:9], out[9:12] = (self.position, self.right, self.up,
+                                                   self.forward)
+        out[12:16] = (focal, (w - 1) * 0.5, (h - 1) * 0.5, epsilon * focal)
+        return out
+
+    def project(self, pos: np.ndarray, resolution: tuple[int, int], epsilon: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Columns u, rows v, depths and disc radii in pixels of ``pos`` (n, 3), float64;
+        radius 0 for a particle the camera does not draw (behind it, or nearer than
+        epsilon)."""
+        p = np.asarray(pos, dtype=np.float64)[:, :3]
+        if p.shape[1] < 3:
+            p = np.pad(p, ((0, 0), (0, 3 - p.shape[1])))
+        w, h = resolution
+        focal = self._focal(resolution)
+        d = p - np.asarray(self.position)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            if self.xy:
+                xc, yc, zc = d[:, 0], d[:, 1], -d[:, 2]
+            else:
+                xc, yc, zc = (d @ np.asarray(self.right), d @ np.asarray(self.up),
+                              d @ np.asarray(self.forward))
+            if self.perspective:
+                seen = zc > epsilon
+                safe = np.where(seen, zc, 1.0)
+                u = xc / safe * focal + (w - 1) * 0.5
+                v = -yc / safe * focal + (h - 1) * 0.5
+                radius = np.where(seen, epsilon * focal / safe, 0.0)
+            else:
+                u = xc * focal + (w - 1) * 0.5
+                v = -yc * focal + (h - 1) * 0.5
+                radius = np.full(len(p), epsilon * focal)
+        return u, v, zc, radius
+
+
+def original_view(center: Sequence[float], width: float) -> Camera:
+    """The original's view: orthographic at (cx, cy, 0) looking down -z, +y up."""
+    return Camera("orthographic", (float(center[0]), float(center[1]), 0.0), (1.0, 0.0, 0.0),
+                  (0.0, 1.0, 0.0), (0.0, 0.0, -1.0), None, float(width), 1.0, xy=True)
+
+
+def camera_at(settings, frame: float) -> Camera:
+    """The camera of a scene's ``render`` settings at ``frame`` (curves evaluated)."""
+    spec = settings.camera
+    if spec is None:
+        return original_view(settings.center, settings.width)
+    from particles.scene.curves import evaluated
+
+    s = evaluated(spec, frame)
+    return Camera.looking(s.projection, s.position, s.look_at, s.up,
+                          fov=float(s.field_of_view) if s.projection == "perspective" else None,
+                          width=float(s.width) if s.width is not None else None)
+
+
 @dataclass(frozen=True)
 class OrthographicCamera:
-    """Orthographic onto xy: pixel (row r, column c) of a w x h image has its centre at
-    ``x = cx + (c + 0.5 - w/2) * s``, ``y = cy - (r + 0.5 - h/2) * s``, ``s = width / w``.
-
-    Depth is ``-z`` (larger z is nearer); a disc's radius is ``epsilon / s`` pixels."""
+    """The original's view as the loader frames it: ``width`` scene units across the
+    image around ``center``, looking down -z (see :func:`original_view`)."""
 
     center: tuple[float, float]
     width: float
 
     projection = "orthographic"
 
+    @property
+    def camera(self) -> Camera:
+        return original_view(self.center, self.width)
+
     def pixel_size(self, resolution: tuple[int, int]) -> float:
         return self.width / resolution[0]
 
     def defines(self) -> dict[str, Define]:
-        return {"CAMERA_ORTHOGRAPHIC": True}
+        return self.camera.defines()
 
     def kernel_values(self, resolution: tuple[int, int], epsilon: float) -> np.ndarray:
-        """The 16 numbers of project.cl's ``camera`` argument (float64; the caller casts).
+        return self.camera.kernel_values(resolution, epsilon)
 
-        Orthographic: cx, cy, 1/s, u offset, v offset, radius in pixels (camera.h)."""
-        w, h = resolution
-        inv_s = 1.0 / self.pixel_size(resolution)
-        out = np.zeros(CAMERA_REALS)
-        out[:6] = (self.center[0], self.center[1], inv_s, w * 0.5 - 0.5, h * 0.5 - 0.5,
-                   epsilon * inv_s)
-        return out
-
-    def project(self, pos: np.ndarray, resolution: tuple[int, int], epsilon: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Columns u, rows v, depths and radii in pixels of ``pos`` (n, 3 or more), float64."""
-        p = np.asarray(pos, dtype=np.float64)
-        w, h = resolution
-        inv_s = 1.0 / self.pixel_size(resolution)
-        with np.errstate(over="ignore", invalid="ignore"):
-            u = (p[:, 0] - self.center[0]) * inv_s + (w * 0.5 - 0.5)
-            v = -(p[:, 1] - self.center[1]) * inv_s + (h * 0.5 - 0.5)
-        depth = -p[:, 2] if p.shape[1] > 2 else np.zeros(len(p))
-        return u, v, depth, np.full(len(p), epsilon * inv_s)
+    def project(self, pos, resolution, epsilon):
+        return self.camera.project(pos, resolution, epsilon)
 
     @classmethod
     def framing(cls, points: Sequence[tuple[float, float]], resolution: tuple[int, int],
@@ -88,7 +204,3 @@ class OrthographicCamera:
             w_px, h_px = resolution
             width = max(2.0 * half_w, 2.0 * half_h * w_px / h_px)
         return cls(center=(float(center[0]), float(center[1])), width=float(width))
-
-
-#: The cameras a scene can have (only today's view so far).
-Camera = OrthographicCamera

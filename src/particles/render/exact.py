@@ -53,8 +53,6 @@ PIXEL_VECS = (1, 2, 4, 8, 16)
 #: atomic append per particle per tile touched) costs more than the rows a bigger tile
 #: makes gather skip (measured on PoCL).
 LARGE_DISC_PX = 64.0
-#: Channels of the image (1: grey).
-CHANNELS = 1
 
 _INDEX = np.dtype(np.uint32)
 
@@ -85,15 +83,40 @@ def choose_layout(settings: Render, traits: DeviceTraits, tile: int | None = Non
     raise DeviceError(f"{traits.label} cannot run a render tile of {candidates[-1]} pixels")
 
 
-def program_defines(settings: Render, shared: Mapping[str, Define], tile: int, vec: int
-                    ) -> dict[str, Define]:
+def per_particle_radius(settings: Render) -> bool:
+    """Whether discs have sizes of their own (a perspective camera's shrink with depth)."""
+    return settings.camera is not None and settings.camera.projection == "perspective"
+
+
+def image_channels(tint_channels: int) -> int:
+    """Planes of the image: 3 for colour, else 1 (grey, tinted or not)."""
+    return 3 if tint_channels == 3 else 1
+
+
+def program_defines(settings: Render, shared: Mapping[str, Define], tile: int, vec: int,
+                    tint_channels: int = 0, depth_pass: bool = False) -> dict[str, Define]:
     defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
-    defines[MODES[settings.mode].define] = True
+    # The depth pass tests coverage only: any disc profile will do (the preview has none).
+    defines["RENDER_CLOUDY" if depth_pass else MODES[settings.mode].define] = True
     defines["TILE_SIZE"] = tile
     defines["PIXEL_VEC"] = vec
-    if CHANNELS != 1:
-        defines["CHANNELS"] = CHANNELS
+    if tint_channels:
+        defines["TINT_CHANNELS"] = tint_channels
+    if per_particle_radius(settings):
+        defines["ENTRY_RADIUS"] = True
+    if depth_pass:
+        defines["DEPTH_PASS"] = True
     return defines
+
+
+def entry_reals(settings: Render, tint_channels: int = 0, depth_pass: bool = False) -> int:
+    """Reals per tile-list entry (render.cl's ENTRY_REALS)."""
+    return 2 + per_particle_radius(settings) + depth_pass + tint_channels
+
+
+def fixed_one(settings: Render, tint_channels: int) -> float:
+    """The fixed-point unit of a full-weight hit (render.cl's FIXED_ONE)."""
+    return 2.0**30 if tint_channels else MODES[settings.mode].fixed_one
 
 
 def tile_grid(settings: Render, tile: int) -> tuple[int, int]:
@@ -106,14 +129,18 @@ class ExactRasteriser:
 
     ``list_budget_bytes`` bounds the tile lists (a chunked render is exact, only
     slower); ``tile_size`` forces a tile edge and ``pixel_vector`` the pixels per
-    gather work item (else :func:`choose_layout`'s); neither changes the image."""
+    gather work item (else :func:`choose_layout`'s); neither changes the image.
+    ``tint_channels`` (0, 1 or 3): the particles' weights per channel come from the
+    tint pass (:mod:`particles.render.look`). ``depth_pass``: this rasteriser makes the
+    depth image (:meth:`rasterise_depth`) instead."""
 
     method = "exact"
 
     def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
                  shared: Mapping[str, Define], *,
                  list_budget_bytes: int = DEFAULT_LIST_BUDGET_BYTES,
-                 tile_size: int | None = None, pixel_vector: int | None = None) -> None:
+                 tile_size: int | None = None, pixel_vector: int | None = None,
+                 tint_channels: int = 0, depth_pass: bool = False) -> None:
         self.runtime = runtime
         self.launcher = launcher
         self.settings = settings
@@ -121,11 +148,16 @@ class ExactRasteriser:
         self.width, self.height = settings.resolution
         self.pixels = self.width * self.height
         self.shared = dict(shared)
+        self.tint_channels = 0 if depth_pass else tint_channels
+        self.depth_pass = depth_pass
+        self.channels = image_channels(self.tint_channels)
         self.tile_size, self.pixel_vector = self._checked_layout(tile_size, pixel_vector)
         self.tiles_x, self.tiles_y = tile_grid(settings, self.tile_size)
         self.tiles = self.tiles_x * self.tiles_y
-        # A list entry is a particle's screen (u, v).
-        self._entry_bytes = 2 * self.real.itemsize
+        # A list entry is a particle's screen (u, v), and its radius, depth and weights
+        # where the variant needs them.
+        self._entry_bytes = entry_reals(settings, self.tint_channels,
+                                        depth_pass) * self.real.itemsize
         # One particle touches at most every tile once, so a list of `tiles` entries
         # always fits a chunk of one particle: the chunk loop always makes progress.
         # Offsets are uint32, hence the last bound.
@@ -133,8 +165,11 @@ class ExactRasteriser:
         budget_entries = list_budget_bytes // self._entry_bytes
         self.list_capacity = max(min(budget_entries, max_entries, 2**32 - 1), self.tiles)
         ctx, mf = runtime.context, cl.mem_flags
-        self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * 8 * CHANNELS)
-        self._image = cl.Buffer(ctx, mf.WRITE_ONLY, self.pixels * 4 * CHANNELS)
+        if depth_pass:
+            self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * self.real.itemsize)
+        else:
+            self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * 8 * self.channels)
+            self._image = cl.Buffer(ctx, mf.WRITE_ONLY, self.pixels * 4 * self.channels)
         # tile_counts has one extra slot at the end: the non-finite counter.
         self._counts = cl.Buffer(ctx, mf.READ_WRITE, (self.tiles + 1) * _INDEX.itemsize)
         self._cursor = cl.Buffer(ctx, mf.READ_WRITE, self.tiles * _INDEX.itemsize)
@@ -145,12 +180,15 @@ class ExactRasteriser:
         # steady scene does not re-count an oversized first chunk every frame.
         self._chunk_hint: int | None = None
         self.chunks_last_frame = 0
+        names = ("bin_particles", "gather_depth") if depth_pass else ("bin_particles",
+                                                                         "gather", "finish")
         self._kernels = {name: runtime.kernel("render.cl", self.defines, name)
-                         for name in ("bin_particles", "gather", "finish")}
+                         for name in names}
 
     @property
     def defines(self) -> dict[str, Define]:
-        return program_defines(self.settings, self.shared, self.tile_size, self.pixel_vector)
+        return program_defines(self.settings, self.shared, self.tile_size, self.pixel_vector,
+                               self.tint_channels, self.depth_pass)
 
     def _checked_layout(self, tile: int | None, vec: int | None) -> tuple[int, int]:
         """:func:`choose_layout`, then the built gather kernel's own limit (registers can
@@ -159,9 +197,10 @@ class ExactRasteriser:
         device = self.runtime.device
         for t2 in (t, *(x for x in TILE_SIZES if x < t)) if tile is None else (t,):
             v2 = min(v, t2)
-            kernel = self.runtime.kernel("render.cl",
-                                         program_defines(self.settings, self.shared, t2, v2),
-                                         "gather")
+            kernel = self.runtime.kernel(
+                "render.cl", program_defines(self.settings, self.shared, t2, v2,
+                                             self.tint_channels, self.depth_pass),
+                "gather_depth" if self.depth_pass else "gather")
             limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
                                                device)
             if (t2 // v2) * t2 <= limit:
@@ -169,14 +208,16 @@ class ExactRasteriser:
         raise DeviceError(f"{self.runtime.device_name} cannot run a render tile of {t} pixels")
 
     @classmethod
-    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define]
-                  ) -> PlanPart:
+    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
+                  tint_channels: int = 0) -> PlanPart:
         tile, vec = choose_layout(settings, traits)
         tiles_x, tiles_y = tile_grid(settings, tile)
         tiles = tiles_x * tiles_y
         w, h = settings.resolution
+        channels = image_channels(tint_channels)
         source = "render.cl"
-        defines = tuned_defines(traits, source, program_defines(settings, shared, tile, vec))
+        defines = tuned_defines(traits, source, program_defines(settings, shared, tile, vec,
+                                                                tint_channels))
         chunk = "per chunk of the particles (one unless the tile lists exceed 64 MiB)"
         launches = (
             Launch("bin_particles", source, WRITTEN, "slots in use (count, then fill, "
@@ -191,27 +232,58 @@ class ExactRasteriser:
                      WRITTEN, chunk),
             Transfer(f"tile list offsets ({tiles} x 4 B)", "host->device", tiles * 4, WRITTEN,
                      f"{chunk}; only when a disc is in view"),
-            Transfer(f"rendered image ({w}x{h}x{CHANNELS} float32)", "device->host",
-                     w * h * 4 * CHANNELS, WRITTEN),
+            Transfer(f"rendered image ({w}x{h}x{channels} float32)", "device->host",
+                     w * h * 4 * channels, WRITTEN),
         )
         return PlanPart((ProgramBuild(source, defines, "on the first written frame"),),
                         launches, transfers)
 
     def blank(self) -> np.ndarray:
-        shape = (self.height, self.width) if CHANNELS == 1 else (self.height, self.width,
-                                                                 CHANNELS)
+        shape = (self.height, self.width) if self.channels == 1 else (
+            self.height, self.width, self.channels)
         return np.zeros(shape, np.float32)
 
-    def rasterise(self, screen: cl.Buffer, count: int) -> tuple[np.ndarray, int]:
-        """The image of ``count`` screen records, and the non-finite count."""
+    def rasterise(self, screen: cl.Buffer, count: int, tint: cl.Buffer | None = None
+                  ) -> tuple[np.ndarray, int]:
+        """The image of ``count`` screen records (weighted by ``tint``, the tint pass's
+        records, when the rasteriser has tint channels), and the non-finite count."""
+        if self.tint_channels and tint is None:
+            raise ValueError("this rasteriser weighs particles by the tint pass: pass tint")
+        self._bin_and_gather(screen, count, tint)
+        st = self.settings
+        scale = st.exposure * MODES[st.mode].peak(st.epsilon) / fixed_one(st, self.tint_channels)
+        self.launcher.launch("finish", self._kernels["finish"], self.pixels, self._accum,
+                             self.real.type(scale), np.uint32(self.pixels), self._image)
+        image = self.blank()
+        self.launcher.download(image, self._image)
+        return image, self._nonfinite_last
+
+    def rasterise_depth(self, screen: cl.Buffer, count: int) -> np.ndarray:
+        """(h, w) float32: the least camera depth of the discs over each pixel centre
+        (+inf where none); a ``depth_pass`` rasteriser's."""
+        if not self.depth_pass:
+            raise ValueError("built without depth_pass")
+        self._bin_and_gather(screen, count, None)
+        depth = np.empty((self.height, self.width), self.real)
+        self.launcher.download(depth, self._accum)
+        return depth.astype(np.float32)
+
+    def _bin_and_gather(self, screen: cl.Buffer, count: int, tint: cl.Buffer | None) -> None:
+        """Steps 1 - 3 of the module docstring into the accumulator (the depth image for
+        a depth pass), chunked to the list budget."""
         self.chunks_last_frame = 0
         launcher = self.launcher
         st = self.settings
         real = self.real.type
         radius_px = st.epsilon / st.pixel_size
         t, v = self.tile_size, self.pixel_vector
-        launcher.fill(self._accum, np.int64(0), self.pixels * 8 * CHANNELS)
-        bin_kernel, gather = self._kernels["bin_particles"], self._kernels["gather"]
+        if self.depth_pass:
+            launcher.fill(self._accum, real(np.inf), self.pixels * self.real.itemsize)
+            gather = self._kernels["gather_depth"]
+        else:
+            launcher.fill(self._accum, np.int64(0), self.pixels * 8 * self.channels)
+            gather = self._kernels["gather"]
+        bin_kernel = self._kernels["bin_particles"]
         nonfinite = 0
         counts = np.empty(self.tiles + 1, _INDEX)
         offsets = np.empty(self.tiles, _INDEX)
@@ -223,7 +295,7 @@ class ExactRasteriser:
                         np.int32(self.height), np.int32(self.tiles_x), np.int32(self.tiles))
             launcher.fill(self._counts, np.uint32(0), (self.tiles + 1) * _INDEX.itemsize)
             launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(0),
-                            self._counts, None, None, None)
+                            self._counts, None, None, None, None)
             launcher.download(counts, self._counts)
             total = int(counts[: self.tiles].sum(dtype=np.int64))
             if total > self.list_capacity and n > 1:
@@ -240,24 +312,21 @@ class ExactRasteriser:
                 tile_list = self._ensure_list(total)
                 launcher.fill(self._cursor, np.uint32(0), self.tiles * _INDEX.itemsize)
                 launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(1),
-                                self._counts, self._cursor, self._offsets, tile_list)
+                                self._counts, self._cursor, self._offsets, tile_list, tint)
+                radii = ((real(radius_px),) if self.depth_pass
+                         else (real(radius_px), real(1.0 / radius_px)))
                 launcher.launch_shaped(
-                    "gather", gather, (self.tiles_x * (t // v), self.tiles_y * t), (t // v, t),
-                    self._counts, self._cursor, self._offsets, tile_list,
-                    real(radius_px), real(1.0 / radius_px), np.int32(self.width),
-                    np.int32(self.height), np.int32(self.tiles_x), self._accum)
+                    "gather_depth" if self.depth_pass else "gather", gather,
+                    (self.tiles_x * (t // v), self.tiles_y * t), (t // v, t),
+                    self._counts, self._cursor, self._offsets, tile_list, *radii,
+                    np.int32(self.width), np.int32(self.height), np.int32(self.tiles_x),
+                    self._accum)
             start += n
             # Grow the chunk again when this one used under half the budget.
             if total * 2 < self.list_capacity and n == chunk:
                 chunk = min(2 * chunk, count)
         self._chunk_hint = chunk if chunk < count else None
-        mode = MODES[st.mode]
-        scale = st.exposure * mode.peak(st.epsilon) / mode.fixed_one
-        launcher.launch("finish", self._kernels["finish"], self.pixels, self._accum,
-                        real(scale), np.uint32(self.pixels), self._image)
-        image = self.blank()
-        launcher.download(image, self._image)
-        return image, nonfinite
+        self._nonfinite_last = nonfinite
 
     def _ensure_list(self, entries: int) -> cl.Buffer:
         """The tile-list buffer with room for ``entries``, grown geometrically."""

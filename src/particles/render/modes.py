@@ -4,6 +4,8 @@ One entry per mode, read by the schema (the list of modes), the rasterisers (the
 ``-D`` define that selects the kernel's profile and its fixed-point unit), ``auto``'s
 choice of method and the NumPy reference. Distances ``d`` and ``epsilon`` are in scene
 units at the particle; a mode's ``profile`` is the contribution per unit ``exposure``.
+``preview`` is not a disc: every particle is one red dot of a fixed size in pixels (the
+paper's preview), drawn by its own rasteriser (:mod:`particles.render.preview`).
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ class RenderMode:
     splat_ok: bool
     #: Why not, when it may not.
     splat_reason: str = ""
+    #: The rasteriser this mode always takes (None: the disc rasterisers, by method).
+    rasteriser: str | None = None
 
 
 MODES: dict[str, RenderMode] = {
@@ -55,6 +59,18 @@ MODES: dict[str, RenderMode] = {
         splat_ok=False,
         splat_reason="cloudy discs have hard edges, where the splat can be off by a whole "
                      "exposure per particle",
+    ),
+    "preview": RenderMode(
+        name="preview",
+        summary="each particle one red dot of a fixed size in pixels, whatever epsilon: "
+                "the paper's quick preview",
+        define="RENDER_PREVIEW",
+        profile=lambda d, eps: np.ones_like(d),
+        peak=lambda eps: 1.0,
+        fixed_one=1.0,
+        splat_ok=False,
+        splat_reason="the preview draws dots, not discs",
+        rasteriser="preview",
     ),
 }
 

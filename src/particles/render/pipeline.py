@@ -1,12 +1,15 @@
-"""The render pipeline: a camera, one projection step, then a rasteriser.
+"""The render pipeline: a camera, one projection step, a tint pass, then a rasteriser.
 
 :class:`Renderer` projects the particles on the device (``kernels/project.cl``: per slot
 its screen position, depth and disc radius in pixels, or a mark for a slot with
-nothing to draw) into a screen buffer, and hands that buffer to the rasteriser
-:func:`choose_method` picks for the settings: :class:`~particles.render.exact.
-ExactRasteriser` or :class:`~particles.render.splat.SplatRasteriser`. The rasterisers
-read only the screen buffer, so a new camera changes neither; each supplies its own
-entries of the frame plan (:func:`render_plan`), and the renderer runs exactly those.
+nothing to draw) into a screen buffer; a scene with colours or fades then runs the tint
+pass (``kernels/tint.cl``, :mod:`particles.render.look`: each drawn particle's weights
+per channel); and hands those buffers to the rasteriser :func:`choose_method` picks for
+the settings: :class:`~particles.render.exact.ExactRasteriser`,
+:class:`~particles.render.splat.SplatRasteriser` or, for ``mode: preview``,
+:class:`~particles.render.preview.PreviewRasteriser`. The rasterisers read only those
+buffers, so a new camera changes none; each supplies its own entries of the frame plan
+(:func:`render_plan`), and the renderer runs exactly those.
 """
 
 from __future__ import annotations
@@ -20,19 +23,25 @@ import pyopencl as cl
 
 from particles.errors import SceneError
 from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.render.camera import camera_at
 from particles.render.exact import ExactRasteriser
+from particles.render.look import Look
+from particles.render.modes import MODES
+from particles.render.preview import PreviewRasteriser
 from particles.render.splat import SplatRasteriser, choose_splat
 from particles.runtime.defines import Define
 from particles.runtime.launch import GrowingBuffer, Launcher
 from particles.runtime.programs import Runtime, round_up
 from particles.runtime.traits import DeviceTraits
+from particles.scene.curves import animated
 from particles.scene.model import Render
 from particles.tuning import tuned_defines
 
 #: Slots of the screen buffer come in multiples of this (every LANES divides it).
 SCREEN_GRANULE = 64
 
-RASTERISERS = {"exact": ExactRasteriser, "splat": SplatRasteriser}
+RASTERISERS = {"exact": ExactRasteriser, "splat": SplatRasteriser,
+               "preview": PreviewRasteriser}
 
 
 @dataclass(frozen=True)
@@ -56,18 +65,31 @@ class RenderPlan:
 
 
 def choose_method(settings: Render) -> tuple[str, str]:
-    """The rasteriser for ``settings`` (``exact`` or ``splat``) and why (device-independent)."""
+    """The rasteriser for ``settings`` (``exact``, ``splat`` or ``preview``) and why
+    (device-independent)."""
+    fixed = MODES[settings.mode].rasteriser
+    if fixed is not None:
+        return fixed, f"render.mode is {settings.mode}"
     return choose_splat(settings)
+
+
+def tint_channels(settings: Render, look: Look | None) -> int:
+    """Channels the tint pass weighs (0: no tint pass; the preview takes none)."""
+    if look is None or not look.tinted or MODES[settings.mode].rasteriser is not None:
+        return 0
+    return look.channels
 
 
 def projection_defines(settings: Render, shared: Mapping[str, Define]) -> dict[str, Define]:
     """project.cl's defines: the scene's shared ones and the camera's projection."""
-    return dict(shared) | settings.camera.defines()
+    return dict(shared) | camera_at(settings, 0.0).defines()
 
 
-def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Define]
+def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
+                look: Look | None = None, tint_defines: Mapping[str, Define] | None = None
                 ) -> RenderPlan:
-    """What writing a frame compiles, launches and copies, on a device with ``traits``."""
+    """What writing a frame compiles, launches and copies, on a device with ``traits``
+    (``tint_defines``: the tint pass's, when the scene has one)."""
     method, reason = choose_method(settings)
     when = "on the first written frame"
     project = ProgramBuild("project.cl", tuned_defines(traits, "project.cl",
@@ -76,9 +98,16 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
     launch = Launch("project", "project.cl", WRITTEN,
                     "slots in use (screen position, depth and disc radius of each; the "
                     "state check on the same pass)")
-    part = RASTERISERS[method].plan_part(settings, traits, shared)
+    channels = tint_channels(settings, look)
+    programs, launches = [project], [launch]
+    if channels:
+        programs.append(ProgramBuild("tint.cl", tuned_defines(traits, "tint.cl",
+                                                              dict(tint_defines or {})), when))
+        launches.append(Launch("tint", "tint.cl", WRITTEN,
+                               f"slots in use ({channels} weight(s) each: colour, ramp, fade)"))
+    part = RASTERISERS[method].plan_part(settings, traits, shared, channels)
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
-    return RenderPlan(PlanPart((project, *part.programs), (launch, *part.launches),
+    return RenderPlan(PlanPart((*programs, *part.programs), (*launches, *part.launches),
                                (flags, *part.transfers)), method, reason)
 
 
@@ -112,7 +141,9 @@ class Renderer:
 
     def __init__(self, runtime: Runtime, settings: Render,
                  defines: Mapping[str, Define] | None = None, *,
-                 launcher: Launcher | None = None, **tuning) -> None:
+                 launcher: Launcher | None = None, look: Look | None = None,
+                 look_values: np.ndarray | None = None,
+                 tint_defines: Mapping[str, Define] | None = None, **tuning) -> None:
         self.runtime = runtime
         self.settings = settings
         self.defines: dict[str, Define] = {k: v for k, v in (defines or {}).items()
@@ -121,14 +152,31 @@ class Renderer:
         _check_representable(settings, self.real)
         self.launcher = launcher or Launcher(runtime)
         self.width, self.height = settings.resolution
-        self.camera = settings.camera
+        self.camera = camera_at(settings, 0.0)
+        #: Whether the camera moves (its argument is recomputed for every frame drawn).
+        self.moving_camera = settings.camera is not None and animated(settings.camera)
         self.method, self.method_reason = choose_method(settings)
         shared = {k: v for k, v in self.defines.items() if k in ("PRECISION_DOUBLE",
                                                                 "HAS_LIFETIME")}
+        #: Channels of the tint pass (0: none) and of the image.
+        self.tint_channels = tint_channels(settings, look)
         self.rasteriser = RASTERISERS[self.method](runtime, self.launcher, settings,
-                                                   self.real, shared, **tuning)
+                                                   self.real, shared,
+                                                   tint_channels=self.tint_channels, **tuning)
+        self.channels = self.rasteriser.channels
+        self._tint_defines = dict(tint_defines or {})
+        if self.real == np.float64:
+            self._tint_defines["PRECISION_DOUBLE"] = True
+        if look_values is None:
+            look_values = np.zeros(16)
+        self._look = cl.Buffer(runtime.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                               hostbuf=np.ascontiguousarray(look_values, dtype=self.real))
+        self._tint = GrowingBuffer(runtime.context, 4 * self.real.itemsize, SCREEN_GRANULE)
+        self._depth_rasteriser: ExactRasteriser | None = None
+        self._last_screen: tuple[cl.Buffer, int] | None = None
         self._camera_values = self.camera.kernel_values(settings.resolution,
                                                         settings.epsilon).astype(self.real)
+        self._camera_frame = 0.0
         # Screen records and host uploads: real4 slots, whole lane groups.
         record = 4 * self.real.itemsize
         self._screen = GrowingBuffer(runtime.context, record, SCREEN_GRANULE)
@@ -157,6 +205,12 @@ class Renderer:
         The same pass checks the state: live particles with a non-finite position or a
         coordinate beyond ``limit`` are counted (:meth:`state_flags`)."""
         kernel = self._project_kernel(lifetime)
+        if self.moving_camera and frame + 1 != self._camera_frame:
+            # The camera at the frame drawn (state time frame + 1, see Simulation).
+            self._camera_frame = frame + 1
+            self.camera = camera_at(self.settings, float(frame + 1))
+            self._camera_values = self.camera.kernel_values(
+                self.settings.resolution, self.settings.epsilon).astype(self.real)
         screen = self._screen.get(count)
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
@@ -166,7 +220,22 @@ class Renderer:
             bound = self.real.type(limit)
         self.launcher.launch("project", kernel, items, pos, death, np.uint32(count),
                              np.int32(frame), self._camera_values, bound, self._flags, screen)
+        self._last_screen = (screen, count)
         return screen
+
+    def tint(self, screen: cl.Buffer, count: int, *, pos: cl.Buffer, motion: cl.Buffer | None,
+             death: cl.Buffer | None, color: cl.Buffer | None, birth: cl.Buffer | None,
+             now: float, inv_dt_prev: float = 0.0) -> cl.Buffer | None:
+        """The tint pass over ``count`` slots (None when the scene has none): each drawn
+        slot's weights per channel (:mod:`particles.render.look`)."""
+        if not self.tint_channels:
+            return None
+        kernel = self.runtime.kernel("tint.cl", self._tint_defines, "tint")
+        out = self._tint.get(count)
+        real = self.real.type
+        self.launcher.launch("tint", kernel, count, pos, motion, death, color, birth, screen,
+                             np.uint32(count), real(now), real(inv_dt_prev), self._look, out)
+        return out
 
     def state_flags(self) -> tuple[int, int]:
         """The last projection's counts of live particles with a non-finite position and
@@ -176,12 +245,26 @@ class Renderer:
             self.launcher.download(flags, self._flags)
         return int(flags[0]), int(flags[1])
 
-    def rasterise(self, screen: cl.Buffer, count: int) -> RenderResult:
-        """The rasteriser's image of ``count`` screen records."""
+    def rasterise(self, screen: cl.Buffer, count: int, tint: cl.Buffer | None = None
+                  ) -> RenderResult:
+        """The rasteriser's image of ``count`` screen records (weighted by ``tint``)."""
         if count <= 0:
             return RenderResult(self.rasteriser.blank(), 0)
-        image, nonfinite = self.rasteriser.rasterise(screen, count)
+        image, nonfinite = self.rasteriser.rasterise(screen, count, tint)
         return RenderResult(image, nonfinite)
+
+    def depth(self, screen: cl.Buffer, count: int) -> np.ndarray:
+        """(h, w) float32: per pixel the camera depth of the nearest disc over its centre
+        (+inf where none), from ``count`` screen records (an exact depth pass, whatever
+        the image's rasteriser)."""
+        if self._depth_rasteriser is None:
+            shared = {"PRECISION_DOUBLE": True} if self.real == np.float64 else {}
+            self._depth_rasteriser = ExactRasteriser(self.runtime, self.launcher,
+                                                     self.settings, self.real, shared,
+                                                     depth_pass=True)
+        if count <= 0:
+            return np.full((self.height, self.width), np.inf, np.float32)
+        return self._depth_rasteriser.rasterise_depth(screen, count)
 
     # -- rendering ----------------------------------------------------------------------
 
@@ -216,6 +299,9 @@ class Renderer:
         if count <= 0:
             return RenderResult(self.rasteriser.blank(), 0)
         screen = self.project(pos, count, death if lifetime else None, frame, lifetime)
+        if self.tint_channels:
+            raise ValueError("a tinted scene renders through Simulation.render (the tint pass "
+                             "reads the simulation's buffers)")
         return self.rasterise(screen, count)
 
     def render_positions(self, positions: np.ndarray) -> np.ndarray:

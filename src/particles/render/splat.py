@@ -67,6 +67,9 @@ PIXELS_PER_COARSE_STEP = 192.0
 
 #: A particle's four deposit weights sum to exactly 2^30 (SUB^2 in render_splat.cl).
 DEPOSIT_ONE = 2.0**30
+#: Levels of a tinted particle's weight per channel (TINT_ONE in render_splat.cl): a
+#: tinted particle at full weight deposits DEPOSIT_ONE * TINT_ONE.
+TINT_ONE = 1023
 
 #: Values below this fraction of (total deposited weight x the kernel's peak) are FFT
 #: roundoff (~1e-16 of that times a few log2 N), not light: they are set to zero so
@@ -88,7 +91,11 @@ def radius_pixels(settings: Render) -> float:
 def choose_splat(settings: Render) -> tuple[str, str]:
     """The rasteriser for ``settings`` (``exact`` or ``splat``), and why: ``render.method``,
     or ``auto``'s choice (see the module docstring), exact wherever the grid would be
-    too big (:func:`unfit_reason`)."""
+    too big (:func:`unfit_reason`) and for a perspective camera (discs of many sizes;
+    the loader refuses ``splat`` with one)."""
+    if settings.camera is not None and settings.camera.projection == "perspective":
+        return "exact", f"render.method is {settings.method}: a perspective camera's discs " \
+                        "have many sizes, the splat draws one"
     method, reason = _choose(settings)
     if method == "splat" and (why := unfit_reason(settings)):
         return "exact", f"{reason}, but {why}"
@@ -248,10 +255,10 @@ class SplatLayout:
     float_grid: bool  # the device sums into the FFT's float64 rows (fp64 devices)
 
     @classmethod
-    def of(cls, settings: Render, traits: DeviceTraits) -> SplatLayout:
+    def of(cls, settings: Render, traits: DeviceTraits, planes: int = 1) -> SplatLayout:
         _, _, gw, gh = grid_layout(settings)
         atomic = not traits.is_cpu and traits.int64_atomics
-        by_memory = max(1, traits.max_alloc_bytes // (gw * gh * 8))
+        by_memory = max(1, traits.max_alloc_bytes // (gw * gh * 8 * planes))
         copies = 1 if atomic else max(1, min(traits.compute_units, by_memory))
         return cls(atomic, copies, traits.fp64)
 
@@ -259,8 +266,11 @@ class SplatLayout:
         return 1 if self.atomic else max(1, min(self.max_copies, -(-count // PARTICLES_PER_COPY)))
 
 
-def program_defines(shared: Mapping[str, Define], layout: SplatLayout) -> dict[str, Define]:
+def program_defines(shared: Mapping[str, Define], layout: SplatLayout,
+                    tint_channels: int = 0) -> dict[str, Define]:
     defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+    if tint_channels:
+        defines["TINT_CHANNELS"] = tint_channels
     if layout.atomic:
         defines["DEPOSIT_ATOMIC"] = True
     if layout.float_grid:
@@ -274,8 +284,12 @@ class SplatRasteriser:
     method = "splat"
 
     def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
-                 shared: Mapping[str, Define], **ignored) -> None:
+                 shared: Mapping[str, Define], *, tint_channels: int = 0, **ignored) -> None:
         self.runtime = runtime
+        #: Weights per channel from the tint pass (0: none), and the image's planes.
+        self.tint_channels = tint_channels
+        self.channels = 3 if tint_channels == 3 else 1
+        self.deposit_one = DEPOSIT_ONE * (TINT_ONE if tint_channels else 1)
         self.launcher = launcher
         self.settings = settings
         self.real = real
@@ -284,11 +298,12 @@ class SplatRasteriser:
         self.radius_px = radius_pixels(st)
         self.k, self.margin, self.gw, self.gh = grid_layout(st)
         self.cells = self.gw * self.gh
-        if self.cells * 8 > runtime.device.max_mem_alloc_size:
+        if self.cells * 8 * self.channels > runtime.device.max_mem_alloc_size:
             raise DeviceError(f"{runtime.device_name} cannot hold a {self.gw} x {self.gh} "
-                              f"splat grid ({self.cells * 8:,} bytes in one buffer)")
+                              f"splat grid ({self.cells * 8 * self.channels:,} bytes in one "
+                              "buffer)")
         self.fft_shape = (_fft_size(self.gh), _fft_size(self.gw))
-        layout = SplatLayout.of(st, runtime.traits)
+        layout = SplatLayout.of(st, runtime.traits, self.channels)
         self.atomic = layout.atomic
         self.max_copies = layout.max_copies
         self.float_grid = layout.float_grid
@@ -298,6 +313,7 @@ class SplatRasteriser:
         # Per particle, its cell and weights (locate's output, scatter's input).
         self._located: cl.Buffer | None = None
         self._located_slots = 0
+        self._tints: cl.Buffer | None = None
         self._nonfinite = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE,
                                     4 * self.max_copies)
         self._kernels: dict[str, cl.Kernel] | None = None
@@ -307,12 +323,14 @@ class SplatRasteriser:
         self._transform: np.ndarray | None = None
 
     @classmethod
-    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define]
-                  ) -> PlanPart:
-        layout = SplatLayout.of(settings, traits)
+    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
+                  tint_channels: int = 0) -> PlanPart:
+        planes = 3 if tint_channels == 3 else 1
+        layout = SplatLayout.of(settings, traits, planes)
         _, _, gw, gh = grid_layout(settings)
+        gh *= planes  # the channels' planes stack like rows
         source = "render_splat.cl"
-        defines = tuned_defines(traits, source, program_defines(shared, layout))
+        defines = tuned_defines(traits, source, program_defines(shared, layout, tint_channels))
         deposit = ("slots in use, one per work item, 64-bit atomic adds into one grid"
                    if layout.atomic else
                    f"one work item per grid copy (up to {layout.max_copies}, one per core; one "
@@ -346,35 +364,47 @@ class SplatRasteriser:
             # Built with exactly these defines, so that the launch below uses the LANES
             # the program was compiled for (the environment may change in between).
             layout = SplatLayout(self.atomic, self.max_copies, self.float_grid)
-            defines = self.runtime.tuned("render_splat.cl", program_defines(self.shared, layout))
+            defines = self.runtime.tuned("render_splat.cl", program_defines(
+                self.shared, layout, self.tint_channels))
             self._locate_lanes = int(defines.get("LANES", 1))
             self._kernels = {n: self.runtime.kernel("render_splat.cl", defines, n)
                              for n in ("locate", "scatter", "sum_copies")}
         return self._kernels[name]
 
-    def deposit(self, screen: cl.Buffer, count: int) -> tuple[np.ndarray, int]:
-        """The grid in units of 2^-30 particles, and the non-finite count: float64 rows
-        zero-padded to the FFT's width ``(gh, fft_shape[1])`` where the device has fp64
-        (:attr:`float_grid`), else int64 ``(gh, gw)``."""
+    def deposit(self, screen: cl.Buffer, count: int, tint: cl.Buffer | None = None
+                ) -> tuple[np.ndarray, int]:
+        """The grid in units of 1 / :attr:`deposit_one` particles, and the non-finite
+        count: float64 rows zero-padded to the FFT's width ``(planes * gh,
+        fft_shape[1])`` where the device has fp64 (:attr:`float_grid`), else int64
+        ``(planes * gh, gw)``; one plane of ``gh`` rows per channel."""
+        if self.tint_channels and tint is None:
+            raise ValueError("this rasteriser weighs particles by the tint pass: pass tint")
         launcher = self.launcher
         real = self.real.type
+        planes = self.channels
+        copy_cells = self.cells * planes
         copies = SplatLayout(self.atomic, self.max_copies, self.float_grid).copies(count)
         if self._grids is None or copies > self._grid_copies:
             self._grid_copies = copies
             self._grids = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
-                                    copies * self.cells * 8)
+                                    copies * copy_cells * 8)
         if self._located is None or count > self._located_slots:
             self._located_slots = max(count, 2 * self._located_slots)
             self._located = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
                                       8 * self._located_slots)
-        launcher.fill(self._grids, np.int64(0), copies * self.cells * 8)
+            if self.tint_channels:
+                self._tints = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                        4 * self._located_slots)
+        launcher.fill(self._grids, np.int64(0), copies * copy_cells * 8)
         launcher.fill(self._nonfinite, np.uint32(0), 4 * self.max_copies)
         locate = self._kernel("locate")
         launcher.launch("locate", locate, -(-count // self._locate_lanes),
                         screen, np.uint32(count), real(1.0 / self.k), real(self.margin),
-                        np.int32(self.gw), np.int32(self.gh), self._located)
+                        np.int32(self.gw), np.int32(self.gh), self._located,
+                        tint if self.tint_channels else None, self._tints)
         scatter_args = (self._located, np.uint32(count))
-        tail = (np.int32(self.gw), np.uint32(self.cells), self._grids, self._nonfinite)
+        tail = (np.int32(self.gw), np.uint32(copy_cells), self._grids, self._nonfinite,
+                np.uint32(self.cells), self._tints)
         if self.atomic:
             launcher.launch("scatter", self._kernel("scatter"), count, *scatter_args,
                             np.uint32(1), *tail)
@@ -386,22 +416,23 @@ class SplatRasteriser:
         wg = self.runtime.work_group_size
         if self.float_grid:
             pitch = self.fft_shape[1]
+            rows = self.gh * planes
             if self._float is None:
                 self._float = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
-                                        self.gh * pitch * 8)
+                                        rows * pitch * 8)
                 # Columns gw..pitch stay zero: sum_copies writes only columns < gw.
-                launcher.fill(self._float, np.float64(0), self.gh * pitch * 8)
+                launcher.fill(self._float, np.float64(0), rows * pitch * 8)
             launcher.launch_shaped(
-                "sum_copies", self._kernel("sum_copies"), (round_up(self.gw, wg), self.gh),
-                (wg, 1), self._grids, np.uint32(copies), np.uint32(self.cells),
+                "sum_copies", self._kernel("sum_copies"), (round_up(self.gw, wg), rows),
+                (wg, 1), self._grids, np.uint32(copies), np.uint32(copy_cells),
                 np.uint32(self.gw), np.uint32(pitch), self._float)
-            grid = np.empty((self.gh, pitch), np.float64)
+            grid = np.empty((rows, pitch), np.float64)
             launcher.download(grid, self._float, blocking=False)
         else:
             if copies > 1:
-                launcher.launch("sum_copies", self._kernel("sum_copies"), self.cells,
-                                self._grids, np.uint32(copies), np.uint32(self.cells))
-            grid = np.empty((self.gh, self.gw), np.int64)
+                launcher.launch("sum_copies", self._kernel("sum_copies"), copy_cells,
+                                self._grids, np.uint32(copies), np.uint32(copy_cells))
+            grid = np.empty((self.gh * planes, self.gw), np.int64)
             launcher.download(grid, self._grids, blocking=False)
         bad = np.empty(self.max_copies, np.uint32)
         launcher.download(bad, self._nonfinite)
@@ -436,12 +467,20 @@ class SplatRasteriser:
             wrapped[np.ix_(idx_y, idx_x)] = samples
             # The kernel is even in both axes, so its transform is real (to roundoff):
             # multiplying by a real array is cheaper.
-            self._transform = np.ascontiguousarray((np.fft.rfft2(wrapped).real / DEPOSIT_ONE).T)
+            self._transform = np.ascontiguousarray(
+                (np.fft.rfft2(wrapped).real / self.deposit_one).T)
             self._peak = float(samples.max(initial=0.0))
         return self._transform
 
     def convolve(self, grid: np.ndarray) -> np.ndarray:
-        """The float32 image from a deposited grid (steps 2 and 3 of the method)."""
+        """The float32 image from a deposited grid (steps 2 and 3 of the method), one
+        plane per channel: (h, w), or (h, w, 3) for colour."""
+        if self.channels == 1:
+            return self._convolve_plane(grid)
+        return np.stack([self._convolve_plane(grid[c * self.gh:(c + 1) * self.gh])
+                         for c in range(self.channels)], axis=2)
+
+    def _convolve_plane(self, grid: np.ndarray) -> np.ndarray:
         transform = self._kernel_transform()
         ny, nx = self.fft_shape
         p, k = self.margin, self.k
@@ -460,13 +499,16 @@ class SplatRasteriser:
             t = conv[:, c0] * (1 - fc) + conv[:, c0 + 1] * fc
             image = t[r0] * (1 - fr)[:, None] + t[r0 + 1] * fr[:, None]
         out = image.astype(np.float32)
-        out[out <= _ROUNDOFF * total / DEPOSIT_ONE * self._peak] = 0.0
+        out[out <= _ROUNDOFF * total / self.deposit_one * self._peak] = 0.0
         return out
 
     def blank(self) -> np.ndarray:
-        return np.zeros((self.height, self.width), np.float32)
+        shape = (self.height, self.width) if self.channels == 1 else (
+            self.height, self.width, self.channels)
+        return np.zeros(shape, np.float32)
 
-    def rasterise(self, screen: cl.Buffer, count: int) -> tuple[np.ndarray, int]:
+    def rasterise(self, screen: cl.Buffer, count: int, tint: cl.Buffer | None = None
+                  ) -> tuple[np.ndarray, int]:
         """The float32 image and the count of live particles with a non-finite position."""
-        grid, nonfinite = self.deposit(screen, count)
+        grid, nonfinite = self.deposit(screen, count, tint)
         return self.convolve(grid), nonfinite

@@ -25,7 +25,10 @@ from typing import Any
 from particles.errors import TOP_LEVEL, SceneError
 from particles.scene.curves import Curve, number_from_json
 from particles.scene.model import (
+    CameraSpec,
     Collider,
+    ColorRamp,
+    Fade,
     Emitter,
     ExplicitParticle,
     Force,
@@ -314,19 +317,33 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
 
     kwargs: dict[str, Any] = {k: float(block[k]) for k in ("epsilon",) if k in block}
     if "exposure" in block:
-        kwargs["exposure"] = _built(source, ("render",),
-                                    lambda: number_from_json(block["exposure"], ("exposure",)))
+        exposure = block["exposure"]
+        kwargs["exposure"] = exposure if isinstance(exposure, str) else _built(
+            source, ("render",), lambda: number_from_json(exposure, ("exposure",)))
     kwargs.update({k: block[k] for k in ("mode", "method", "tonemap") if k in block})
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))
+    for key, cls in (("camera", CameraSpec), ("color", ColorRamp), ("fade", Fade)):
+        if key in block:
+            kwargs[key] = _built(source, ("render", key),
+                                 lambda b=block[key], c=cls: c.from_json(b))
+    if "camera" in block:
+        for key in ("center", "width"):
+            if key in block:
+                raise scene_error(source, ("render", key), "a camera replaces center and "
+                                  "width", value=block[key], expected="either camera, or "
+                                  "center and width")
+        return _built(source, ("render",), lambda: Render(**kwargs))
     defaults = _built(source, ("render",), lambda: Render(**kwargs))
     view = OrthographicCamera.framing(
         points, defaults.resolution, defaults.epsilon,
         center=(float(block["center"][0]), float(block["center"][1])) if "center" in block
         else None,
         width=float(block["width"]) if "width" in block else None)
+    auto_view = "center" not in block and "width" not in block
     return _built(source, ("render",), lambda: Render(**{**kwargs, "center": view.center,
-                                                         "width": view.width}))
+                                                         "width": view.width,
+                                                         "auto_view": auto_view}))
 
 
 def _build(data: Mapping[str, Any], source: str) -> System:

@@ -48,6 +48,24 @@ FALLOFF_SHAPES = ("sphere", "tube", "plane")
 RENDER_METHODS = ("auto", "exact", "splat")
 #: Where on an emitter particles are born (particles.emitters samples each).
 EMITTER_SHAPES = ("point", "sphere", "box", "disc", "line")
+#: What render.color can map through its ramp (computed per particle on the device).
+COLOR_ATTRIBUTES = ("age", "speed", "depth", "emitter")
+#: The 3-D cameras of render.camera (particles.render.camera).
+CAMERA_PROJECTIONS = ("perspective", "orthographic")
+
+Color = tuple[float, float, float]
+
+
+def parse_color(value: Any) -> Color:
+    """A colour's file form as (r, g, b): ``"#rrggbb"`` is (rr, gg, bb) / 255, values as
+    they are written to 8-bit files (no transfer curve), or a list of three numbers."""
+    if isinstance(value, str):
+        return tuple(int(value[i:i + 2], 16) / 255.0 for i in (1, 3, 5))  # type: ignore
+    return (float(value[0]), float(value[1]), float(value[2]))
+
+
+def color_to_json(color: Color) -> list[float]:
+    return [float(c) for c in color]
 
 Vec3 = tuple[float, float, float]
 #: A number of a scene that may be animated: a float, or a :class:`Curve` of frames.
@@ -375,6 +393,7 @@ class Emitter:
     inherit_velocity: Number = 0.0
     bursts: tuple[tuple[int, int], ...] = ()
     name: str | None = None
+    color: Color | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -388,6 +407,12 @@ class Emitter:
                                        for b in self.bursts))
         if isinstance(self.mass_range, list):
             set_(self, "mass_range", tuple(self.mass_range))
+        if isinstance(self.color, (str, list)) and (not isinstance(self.color, str)
+                                                    or self.color.startswith("#")):
+            try:
+                set_(self, "color", parse_color(self.color))
+            except (ValueError, IndexError, TypeError):
+                pass  # left for the schema to name
         _check(self, "emitter")
         for key, shapes in EMITTER_SHAPE_KEYS.items():
             if getattr(self, _snake(key)) is not None and self.shape not in shapes:
@@ -438,6 +463,8 @@ class Emitter:
         for key in ("shape", "surface", "name"):
             if key in block:
                 kwargs[key] = block[key]
+        if "color" in block:
+            kwargs["color"] = parse_color(block["color"])
         if "bursts" in block:
             kwargs["bursts"] = tuple((int(b["frame"]), int(b["count"])) for b in block["bursts"])
         point = block.get("particle") or {}
@@ -466,6 +493,9 @@ class Emitter:
             out["surface"] = self.surface
         if self.name is not None:
             out["name"] = self.name
+        if self.color is not None:
+            out["color"] = (color_to_json(self.color) if isinstance(self.color, tuple)
+                            else self.color)
         out["bursts"] = [{"frame": b[0], "count": b[1]} if isinstance(b, tuple) and len(b) == 2
                          else b for b in self.bursts] if isinstance(self.bursts, tuple) else \
             self.bursts
@@ -674,51 +704,245 @@ class Integration:
 
 
 @dataclass(frozen=True)
-class Render:
-    """How frames are rendered: the paper's section 3.5 renderer, orthographic onto xy.
+class CameraSpec:
+    """``render.camera``: a ``perspective`` pinhole (vertical field of view ``fov`` in
+    degrees) or an ``orthographic`` view (``width`` scene units across), at ``position``
+    looking at ``look_at`` with ``up`` (see :mod:`particles.render.camera`). Every
+    number may be a curve, every vector per component."""
 
-    ``center``/``width`` are the view (scene units); ``camera`` is that view as a
-    :class:`particles.render.camera.Camera`.
+    projection: str = "perspective"
+    position: Vec3 = (0.0, 0.0, 5.0)
+    look_at: Vec3 = (0.0, 0.0, 0.0)
+    up: Vec3 = (0.0, 1.0, 0.0)
+    fov: Number | None = None
+    width: Number | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("position", "look_at", "up"):
+            value = getattr(self, name)
+            if isinstance(value, (tuple, list)) and len(value) == 3 and all(
+                    _is_number(x) for x in value):
+                object.__setattr__(self, name, _vec3(value))
+        _check(self, "camera")
+        if self.projection == "perspective" and self.width is not None:
+            raise _problem(("width",), "width is an orthographic camera's", number_to_json(
+                self.width), 'no width (fov sets a perspective view), or "projection": '
+                '"orthographic"')
+        if self.projection == "orthographic":
+            if self.fov is not None:
+                raise _problem(("fov",), "fov is a perspective camera's",
+                               number_to_json(self.fov), 'no fov, or "projection": '
+                               '"perspective"')
+            if self.width is None:
+                raise _problem(("width",), 'missing required key "width" of an '
+                               'orthographic camera', None, "the view's width in scene units")
+        if all(_static(x) for x in (*self.position, *self.look_at, *self.up)):
+            forward = [a - b for a, b in zip(self.look_at, self.position, strict=True)]
+            if not any(forward):
+                raise _problem(("lookAt",), "the camera looks at its own position",
+                               list(self.look_at), "a point other than the camera's position")
+            cross = (forward[1] * self.up[2] - forward[2] * self.up[1],
+                     forward[2] * self.up[0] - forward[0] * self.up[2],
+                     forward[0] * self.up[1] - forward[1] * self.up[0])
+            if not any(abs(c) > 1e-12 * (1 + max(map(abs, forward))) for c in cross):
+                raise _problem(("up",), "up is along the view direction (no image plane)",
+                               list(self.up), "a vector not parallel to lookAt - position")
+
+    @property
+    def field_of_view(self) -> Number:
+        return 40.0 if self.fov is None else self.fov
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> CameraSpec:
+        kwargs: dict[str, Any] = {}
+        if "projection" in block:
+            kwargs["projection"] = block["projection"]
+        for key, attr in (("position", "position"), ("lookAt", "look_at"), ("up", "up")):
+            if key in block:
+                kwargs[attr] = tuple(number_from_json(x, (key, i))
+                                     for i, x in enumerate(block[key]))
+        for key in ("fov", "width"):
+            if key in block:
+                kwargs[key] = number_from_json(block[key], (key,))
+        return cls(**kwargs)
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"projection": self.projection,
+                               "position": number_to_json(self.position),
+                               "lookAt": number_to_json(self.look_at),
+                               "up": number_to_json(self.up)}
+        for key in ("fov", "width"):
+            value = getattr(self, key)
+            if value is not None:
+                out[key] = number_to_json(value)
+        return out
+
+
+@dataclass(frozen=True)
+class ColorRamp:
+    """``render.color``: each particle's ``by`` attribute (``age`` in frames, ``speed``,
+    camera ``depth``, ``emitter`` index) mapped from ``range`` to [0, 1] (clamped), then
+    through ``ramp``: stops (position, colour), linear between them, held past the
+    ends. Without ``range``: [0, 1], or for ``emitter`` [0, last emitter's index]."""
+
+    by: str
+    range: tuple[float, float] | None = None
+    ramp: tuple[tuple[float, Color], ...] = ((0.0, (1.0, 1.0, 1.0)), (1.0, (1.0, 1.0, 1.0)))
+
+    def __post_init__(self) -> None:
+        if isinstance(self.range, list):
+            object.__setattr__(self, "range", tuple(self.range))
+        if isinstance(self.ramp, (list, tuple)):
+            stops = []
+            for stop in self.ramp:
+                if (isinstance(stop, (tuple, list)) and len(stop) == 2
+                        and isinstance(stop[1], (str, list, tuple))):
+                    try:
+                        stops.append((stop[0], parse_color(stop[1])))
+                        continue
+                    except (ValueError, IndexError, TypeError):
+                        pass
+                stops.append(stop)
+            object.__setattr__(self, "ramp", tuple(stops))
+        _check(self, "colorRamp")
+        if self.range is not None and self.range[0] == self.range[1]:
+            raise _problem(("range", 1), "an empty range", self.range[1],
+                           f"a number other than {_bound(self.range[0])}")
+        for i in range(1, len(self.ramp)):
+            if self.ramp[i][0] < self.ramp[i - 1][0]:
+                raise _problem(("ramp", i, 0), "ramp stops not in increasing order",
+                               self.ramp[i][0],
+                               f"a position >= {_bound(self.ramp[i - 1][0])} (the previous "
+                               "stop's)")
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> ColorRamp:
+        kwargs: dict[str, Any] = {"by": block["by"]}
+        if "range" in block:
+            kwargs["range"] = (float(block["range"][0]), float(block["range"][1]))
+        if "ramp" in block:
+            kwargs["ramp"] = tuple((float(t), parse_color(c)) for t, c in block["ramp"])
+        return cls(**kwargs)
+
+    def to_json(self) -> dict[str, Any]:
+        def stop_json(stop: Any) -> Any:
+            if isinstance(stop, tuple) and len(stop) == 2 and isinstance(stop[1], tuple):
+                return [stop[0], color_to_json(stop[1])]
+            return list(stop) if isinstance(stop, tuple) else stop
+
+        out: dict[str, Any] = {"by": self.by, "ramp": [stop_json(x) for x in self.ramp]
+                               if isinstance(self.ramp, tuple) else self.ramp}
+        if self.range is not None:
+            out["range"] = list(self.range) if isinstance(self.range, tuple) else self.range
+        return out
+
+
+@dataclass(frozen=True)
+class Fade:
+    """``render.fade``: particles fade in over their first ``fade_in`` frames and out
+    over their last ``fade_out`` frames (of a lifetime), linearly, instead of popping."""
+
+    fade_in: float = 0.0
+    fade_out: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(self, "fade")
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Fade:
+        return cls(float(block.get("in", 0.0)), float(block.get("out", 0.0)))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"in": self.fade_in, "out": self.fade_out}
+
+
+@dataclass(frozen=True)
+class Render:
+    """How frames are rendered: the paper's section 3.5 renderer.
+
+    The view: ``center``/``width`` (the original's orthographic view down -z, +y up), or
+    ``camera`` (a :class:`CameraSpec`, 3-D). ``auto_view`` (not a file key) marks a view
+    the file did not give: the loader framed it from the scene's places, and a
+    simulation frames it from a pre-roll of the run (:mod:`particles.render.auto`);
+    ``exposure`` may be ``"auto"`` likewise. ``color`` (a :class:`ColorRamp`) and the
+    emitters' colours make a colour scene; ``fade`` fades particles in and out.
     """
 
     mode: str = "smooth"
     epsilon: float = 0.1
-    exposure: Number = 1.0
+    exposure: Number | str = 1.0
     resolution: tuple[int, int] = (512, 512)  # (width, height) in pixels
     center: tuple[float, float] = (0.0, 0.25)
     width: float = 3.5  # scene units across the image
     method: str = "auto"
     tonemap: str = "clip"
+    camera: CameraSpec | None = None
+    color: ColorRamp | None = None
+    fade: Fade | None = None
+    auto_view: bool = field(default=False, compare=False)
 
     def __post_init__(self) -> None:
         _check(self, "render")
+        if self.camera is not None and self.camera.projection == "perspective":
+            if self.method == "splat":
+                raise _problem(("method",), "the splat draws one disc size, a perspective "
+                               "camera many", self.method, '"exact" or "auto" with a '
+                               'perspective camera')
+        if self.color is not None and self.color.by == "depth" and self.camera is None \
+                and self.color.range is None:
+            raise _problem(("color", "range"), 'missing "range" of a color by depth', None,
+                           "the depths [near, far] the ramp spans")
 
     @property
     def pixel_size(self) -> float:
-        return self.width / self.resolution[0]
+        """Scene units per pixel at the view's focus (the look-at point for a camera)."""
+        if self.camera is None:
+            return self.width / self.resolution[0]
+        from particles.render.camera import camera_at
+
+        return camera_at(self, 0.0).pixel_size(self.resolution)
+
+    @property
+    def auto_exposure(self) -> bool:
+        return isinstance(self.exposure, str)
 
     @property
     def static(self) -> Render:
         """These settings with an animated exposure at its peak (the renderer is built for
         it; each frame's image is then scaled by exposure(frame) / peak, exact as both
         modes are linear in the exposure)."""
+        if self.auto_exposure:
+            # Until a pre-roll chooses it (particles.render.auto): the plan's stand-in.
+            return self.with_exposure(1.0)
         if _static(self.exposure):
             return self
-        return Render(mode=self.mode, epsilon=self.epsilon, exposure=most(self.exposure),
-                      resolution=self.resolution, center=self.center, width=self.width,
-                      method=self.method, tonemap=self.tonemap)
+        return self.with_exposure(most(self.exposure))
+
+    def with_exposure(self, exposure: float) -> Render:
+        from dataclasses import replace
+
+        return replace(self, exposure=float(exposure))
 
     @property
-    def camera(self):
-        from particles.render.camera import OrthographicCamera
-
-        return OrthographicCamera(center=self.center, width=self.width)
+    def colored(self) -> bool:
+        """Whether frames have three channels (a ramp; emitters' colours are checked by
+        :attr:`System.colored`)."""
+        return self.color is not None or self.mode == "preview"
 
     def to_json(self) -> dict[str, Any]:
-        return {"mode": self.mode, "epsilon": self.epsilon,
-                "exposure": number_to_json(self.exposure),
-                "resolution": list(self.resolution), "center": list(self.center),
-                "width": self.width, "method": self.method, "tonemap": self.tonemap}
+        out: dict[str, Any] = {"mode": self.mode, "epsilon": self.epsilon,
+                               "exposure": number_to_json(self.exposure),
+                               "resolution": list(self.resolution), "method": self.method,
+                               "tonemap": self.tonemap}
+        if self.camera is None:
+            out.update(center=list(self.center), width=self.width)
+        else:
+            out["camera"] = self.camera.to_json()
+        if self.color is not None:
+            out["color"] = self.color.to_json()
+        if self.fade is not None:
+            out["fade"] = self.fade.to_json()
+        return out
 
 
 # --------------------------------------------------------------------------- the scene
@@ -787,6 +1011,11 @@ class System:
     @property
     def has_fixed_particles(self) -> bool:
         return any(p.fixed for p in self.initial_particles.particles)
+
+    @property
+    def colored(self) -> bool:
+        """Whether frames have three channels: an emitter's colour, a ramp, the preview."""
+        return self.render.colored or any(e.color is not None for e in self.emitters)
 
     @property
     def has_mortal_particles(self) -> bool:

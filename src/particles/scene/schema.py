@@ -62,6 +62,8 @@ ENUM_SOURCES: dict[str, Callable[[], tuple[str, ...]]] = {
     "FALLOFF_SHAPES": _model("FALLOFF_SHAPES"),
     "RENDER_METHODS": _model("RENDER_METHODS"),
     "EMITTER_SHAPES": _model("EMITTER_SHAPES"),
+    "COLOR_ATTRIBUTES": _model("COLOR_ATTRIBUTES"),
+    "CAMERA_PROJECTIONS": _model("CAMERA_PROJECTIONS"),
     "TONEMAPS": lambda: __import__("particles.render.tonemap", fromlist=["TONEMAPS"]).TONEMAPS,
     "INTERPOLATIONS": lambda: __import__("particles.scene.curves",
                                          fromlist=["INTERPOLATIONS"]).INTERPOLATIONS,

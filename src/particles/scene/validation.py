@@ -397,7 +397,7 @@ def curve_bounds(instance: Any, definition: str) -> dict[int, tuple]:
     def strip(node: Any, path: tuple) -> Any:
         if isinstance(node, CurveJson):
             found[path] = node.curve
-            return "\0curve"
+            return None  # neither a number nor a curve: the number's schema complains
         if isinstance(node, Mapping):
             return {k: strip(v, (*path, k)) for k, v in node.items()}
         if isinstance(node, (list, tuple)):
