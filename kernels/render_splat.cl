@@ -63,12 +63,20 @@
 /* TINT_CHANNELS (1 or 3): particles are weighted per channel by the tint pass
  * (tint.cl), each weight in [0, 1] quantised by locate to TINT_ONE levels (at most
  * 1 / 2046 of a particle's contribution off) and packed 10 bits a channel into one uint;
- * scatter adds a particle's four cell weights times its level into each channel's plane
- * of the grid (planes of plane_cells nodes, stacked like rows: channel c's row r is row
- * c * gh + r), in units of 2^-30 / TINT_ONE particles, so a cell overflows only past
- * 2^23 full-weight particles. */
+ * scatter adds a particle's four cell weights times its level into each channel, in
+ * units of 2^-30 / TINT_ONE particles, so a cell overflows only past 2^23 full-weight
+ * particles. The channels of a node are interleaved (node n's channel c at n * PLANES +
+ * c): a particle's adds land in the same cache lines as one channel's would, where
+ * separate planes measured 5x the grey deposit on PoCL. sum_copies (SPLAT_FLOAT_GRID)
+ * writes them out as planes stacked like rows (channel c's row r is row c * gh + r),
+ * what the host's FFT reads. */
 #ifndef TINT_CHANNELS
 #define TINT_CHANNELS 0
+#endif
+#if TINT_CHANNELS == 3
+#define PLANES 3
+#else
+#define PLANES 1
 #endif
 #define TINT_ONE 1023
 #define TINT_BITS 10
@@ -233,7 +241,6 @@ __kernel void scatter(__global const uint2 *cells,
                       const uint grid_cells,
                       __global long *grids,
                       __global uint *nonfinite,
-                      const uint plane_cells,
                       __global const uint *tints)
 {
     const uint gid = get_global_id(0);
@@ -264,7 +271,7 @@ __kernel void scatter(__global const uint2 *cells,
         }
         const long qu = (long)(c.y >> 16);
         const long qv = (long)(c.y & 0xffffu);
-        __global long *cell = grid + c.x;
+        __global long *cell = grid + (size_t)c.x * PLANES;
 #if TINT_CHANNELS == 0
         ADD(cell, (SUB - qu) * (SUB - qv));
         ADD(cell + 1, qu * (SUB - qv));
@@ -272,15 +279,15 @@ __kernel void scatter(__global const uint2 *cells,
         ADD(cell + gw + 1, qu * qv);
 #else
         const uint packed = tints[i];
+        const long w00 = (SUB - qu) * (SUB - qv), w10 = qu * (SUB - qv);
+        const long w01 = (SUB - qu) * qv, w11 = qu * qv;
+        __global long *below = cell + (size_t)gw * PLANES;
         for (int ch = 0; ch < TINT_CHANNELS; ++ch) {
             const long level = (long)((packed >> (TINT_BITS * ch)) & TINT_ONE);
-            if (level) {
-                __global long *at = cell + (size_t)ch * plane_cells;
-                ADD(at, (SUB - qu) * (SUB - qv) * level);
-                ADD(at + 1, qu * (SUB - qv) * level);
-                ADD(at + gw, (SUB - qu) * qv * level);
-                ADD(at + gw + 1, qu * qv * level);
-            }
+            ADD(cell + ch, w00 * level);
+            ADD(cell + PLANES + ch, w10 * level);
+            ADD(below + ch, w01 * level);
+            ADD(below + PLANES + ch, w11 * level);
         }
 #endif
     }
@@ -307,11 +314,14 @@ __kernel void sum_copies(__global const long *grids, const uint copies, const ui
     const uint col = get_global_id(0), row = get_global_id(1);
     if (col >= gw)
         return;
-    const uint gid = row * gw + col;
-    long total = grids[gid];
-    for (uint c = 1; c < copies; ++c)
-        total += grids[(size_t)c * cells + gid];
-    float_grid[(size_t)row * pitch + col] = (double)total;
+    const uint gh = get_global_size(1);
+    const size_t gid = ((size_t)row * gw + col) * PLANES;
+    for (int ch = 0; ch < PLANES; ++ch) {
+        long total = grids[gid + ch];
+        for (uint c = 1; c < copies; ++c)
+            total += grids[(size_t)c * cells + gid + ch];
+        float_grid[((size_t)ch * gh + row) * pitch + col] = (double)total;
+    }
 }
 #else
 __kernel void sum_copies(__global long *grids, const uint copies, const uint cells)

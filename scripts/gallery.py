@@ -6,8 +6,7 @@ For each scene, frames 1, frames/2 and frames (the CLI's default length, 120) ar
 rendered through the scene's own tonemap and written side by side as
 ``<out>/<scene>.png`` (each frame scaled to 256 pixels across); a line per frame reports
 the share of lit pixels, of pixels clipped to white and of lit pixels in the 4-pixel
-border (what tests/test_systems.py holds the scenes to). Scenes whose frames cost
-seconds each on a CPU (all pairs over many particles) take ``--heavy-frames`` instead.
+border (what tests/test_systems.py holds the scenes to). About a minute on two CPU cores.
 """
 
 from __future__ import annotations
@@ -25,8 +24,6 @@ from particles.render.tonemap import quantise, to_display
 from particles.simulation import Simulation
 
 REPO = Path(__file__).resolve().parents[1]
-#: Scenes whose every frame is all pairs over 16,384 particles or more.
-HEAVY = {"n-body.psys"}
 THUMB = 256
 
 
@@ -71,12 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("scenes", nargs="*", help="scene files (default: every systems/*.psys)")
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "gallery")
     ap.add_argument("--frames", type=int, default=120)
-    ap.add_argument("--heavy-frames", type=int, default=3)
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     paths = [Path(s) for s in args.scenes] or sorted((REPO / "systems").glob("*.psys"))
     for path in paths:
-        n = args.heavy_frames if path.name in HEAVY else args.frames
+        n = args.frames
         render_scene(path, sorted({1, max(1, n // 2), n}), args.out)
     return 0
 

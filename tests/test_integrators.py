@@ -241,10 +241,12 @@ def test_time_reversibility(runtime, seed, kernel, precision):
     sim.reverse()
     sim.step(5)
     error = np.abs(sim.positions - start).max()
-    # Round-off grows at worst linearly with the 500 steps each way (Verlet's p - p_prev
-    # differences correlate their rounding): bound by 10 x steps x machine epsilon.
+    # Exactly reversible in exact arithmetic; the round-off of 500 steps each way is
+    # amplified by the cluster's chaotic divergence, by how much depends on the draw
+    # (measured up to 14 x steps x machine epsilon for Verlet over random clusters):
+    # bound by 100 x steps x epsilon, which Euler (irreversible) misses by 80x or more.
     eps = np.finfo(np.float32 if precision == "float32" else np.float64).eps
-    bound = 10 * 500 * eps * max(1.0, np.abs(start).max())
+    bound = 100 * 500 * eps * max(1.0, np.abs(start).max())
     assert travelled > 0.1, f"seed {seed}"
     if kernel == "euler":
         assert error > 10 * bound, f"seed {seed}: Euler returned ({error:.3g})"

@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import SYSTEMS
 from particles.reference.render import render_screen_reference
 from particles.render import Renderer
 from particles.render.camera import camera_at
@@ -432,3 +433,18 @@ def test_auto_exposure_is_one_value_for_the_run(runtime):
     sim.step(5)
     sim.render()
     assert sim.system.render.exposure == chosen
+
+
+def test_run_preview_writes_red_dots(tmp_path):
+    from particles.cli import main
+
+    out = tmp_path / "frames"
+    assert main(["run", str(SYSTEMS / "fountain.psys"), "--frames", "3", "-o", str(out),
+                 "--preview", "-q"]) == 0
+    from PIL import Image
+
+    image = np.asarray(Image.open(out / "frame_0003.png"))
+    assert image.ndim == 3 and image[..., 0].max() == 255
+    colours = {tuple(c) for c in image.reshape(-1, 3)}
+    assert colours == {(0, 0, 0), tuple(np.floor(np.minimum(PREVIEW_COLOR, 1) * 255 + 0.5)
+                                        .astype(int))}

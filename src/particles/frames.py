@@ -1,9 +1,11 @@
 """The frame loop behind ``particles-sim run`` and :meth:`Simulation.run`.
 
 Each frame is simulated on the device; a frame is rendered only when some output sink
-needs the image (:mod:`particles.sinks`), and nothing is copied back that no sink
-reads. Every sink checks, before anything is created or simulated, that it can write;
-then they are opened, fed every frame and closed (also when the run stops early).
+needs the image (:mod:`particles.sinks`), its depth only when some sink needs that, and
+nothing is copied back that no sink reads. Every sink checks, before anything is
+created or simulated, that it can write; then they are opened, fed every frame and
+closed, every one of them, also when the run stops early (``completed`` tells them
+which: a video or a cache is put in place only after a whole run).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from particles.errors import SceneError
-from particles.sinks import IMAGE, FrameOutput, Sink, frame_name
+from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
 
 __all__ = ["RunSummary", "frame_name", "run_frames"]
 
@@ -61,7 +63,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     for sink in sinks:
         sink.check(sim, first, last)
     _check_clashes(sinks)
-    renders = any(IMAGE in s.needs for s in sinks)
+    depth = any(DEPTH in s.needs for s in sinks)
+    renders = depth or any(IMAGE in s.needs for s in sinks)
     if renders:
         sim.build_output_programs()  # compile before the clock: the summary times frames
     opened: list[Sink] = []
@@ -80,6 +83,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         for _ in range(frames):
             sim.step()
             out = FrameOutput(sim.frame, sim, sim.render() if renders else None)
+            if depth:
+                out.depth = sim.render_depth()  # after render(): the same projection
             for sink in sinks:
                 sink.write(out)
             if bar is not None:
@@ -91,11 +96,26 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     finally:
         if bar is not None:
             bar.close()
-        for sink in reversed(opened):
-            sink.close(completed)
+        failure = _close_all(opened, completed)
+    if failure is not None:  # the run itself went well: its first closing error
+        raise failure
     seconds = time.perf_counter() - start
-    png = next((getattr(s, "folder", None) for s in sinks if IMAGE in s.needs), None)
+    folders = (getattr(s, "folder", None) for s in sinks if IMAGE in s.needs)
+    png = next((f for f in folders if f is not None), None)
     return RunSummary(frames, sim.live_count, seconds, png, tuple(s.summary() for s in sinks))
+
+
+def _close_all(opened: Sequence[Sink], completed: bool) -> BaseException | None:
+    """Close every opened sink, the last opened first, even when one fails (each must
+    finish or clean up its files); the first failure is returned, not raised, so that an
+    error that stopped the run is the one reported."""
+    failure = None
+    for sink in reversed(opened):
+        try:
+            sink.close(completed)
+        except BaseException as exc:
+            failure = failure or exc
+    return failure
 
 
 def _progress_bar(total: int):

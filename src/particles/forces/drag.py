@@ -30,8 +30,11 @@ def params(force) -> list[float]:
 def samples(rng) -> dict:
     from particles.scene.model import Falloff, Force
 
+    # The tests take one step of dt = 0.5 with two such forces: a total linear coefficient
+    # k near 1 / dt would stop every particle dead in that step (Verlet's update scales
+    # the motion by 1 - k dt), leaving nothing to compare, so k dt stays at most 0.6.
     return {
-        "linear": Force("drag", strength=rng.uniform(0.5, 2), linear=rng.uniform(0.5, 1.5)),
+        "linear": Force("drag", strength=rng.uniform(0.5, 1), linear=rng.uniform(0.2, 0.6)),
         "quadratic-sphere": Force("drag", linear=0.2, quadratic=rng.uniform(1, 3),
                                   position=tuple(rng.uniform(-1, 1, 3)),
                                   falloff=Falloff(1.0, 0.0, 1.5)),

@@ -404,7 +404,7 @@ class SplatRasteriser:
                         tint if self.tint_channels else None, self._tints)
         scatter_args = (self._located, np.uint32(count))
         tail = (np.int32(self.gw), np.uint32(copy_cells), self._grids, self._nonfinite,
-                np.uint32(self.cells), self._tints)
+                self._tints)
         if self.atomic:
             launcher.launch("scatter", self._kernel("scatter"), count, *scatter_args,
                             np.uint32(1), *tail)
@@ -422,8 +422,10 @@ class SplatRasteriser:
                                         rows * pitch * 8)
                 # Columns gw..pitch stay zero: sum_copies writes only columns < gw.
                 launcher.fill(self._float, np.float64(0), rows * pitch * 8)
+            # One work item per node (its channels interleaved), writing each channel's
+            # plane of rows (render_splat.cl).
             launcher.launch_shaped(
-                "sum_copies", self._kernel("sum_copies"), (round_up(self.gw, wg), rows),
+                "sum_copies", self._kernel("sum_copies"), (round_up(self.gw, wg), self.gh),
                 (wg, 1), self._grids, np.uint32(copies), np.uint32(copy_cells),
                 np.uint32(self.gw), np.uint32(pitch), self._float)
             grid = np.empty((rows, pitch), np.float64)
@@ -432,10 +434,13 @@ class SplatRasteriser:
             if copies > 1:
                 launcher.launch("sum_copies", self._kernel("sum_copies"), copy_cells,
                                 self._grids, np.uint32(copies), np.uint32(copy_cells))
-            grid = np.empty((self.gh * planes, self.gw), np.int64)
+            grid = np.empty((self.gh, self.gw, planes), np.int64)
             launcher.download(grid, self._grids, blocking=False)
         bad = np.empty(self.max_copies, np.uint32)
         launcher.download(bad, self._nonfinite)
+        if grid.ndim == 3:  # int64 nodes with their channels interleaved: planes of rows
+            grid = np.ascontiguousarray(grid.transpose(2, 0, 1)).reshape(planes * self.gh,
+                                                                         self.gw)
         return grid, int(bad.sum(dtype=np.int64))
 
     # -- host -----------------------------------------------------------------------

@@ -1,119 +1,130 @@
-"""PNG frames: ``frame_0001.png`` ... into a folder, encoded off the simulation's thread.
+"""Frame sequences: ``frame_0001.png`` (8- or 16-bit PNG) or ``frame_0001.exr`` ... into
+a folder, one image per frame, encoded off the simulation's thread.
 
-Frame names are padded to four digits (ffmpeg's ``%04d``, Blender's ``####``), more
-only past 9999. Every file is written atomically (temporary name in the same folder,
-then rename), so an interrupted run leaves whole frames only. Frames an earlier run
-left are never replaced without ``overwrite``; with it, the folder ends up holding
-exactly this run's sequence (stale frames of the same pattern are removed when the
-run starts).
+One sink, :class:`FrameSequenceSink`, parametrised by a :class:`FrameFormat` (file
+extension, encoder, what it reads from the device); the folder rules (numbering,
+atomic files, never replacing an earlier run's frames without ``overwrite``, and with
+it leaving exactly this run's sequence) are :mod:`particles.sinks.sequence`'s.
+
+- ``png8`` (the default): 8-bit PNG through the scene's tonemap; greyscale (``L``) for
+  a grey scene, RGB for a colour one.
+- ``png16``: the same at 16 bits per sample.
+- ``exr``: OpenEXR, linear float32 ``Y`` or ``R``, ``G``, ``B``, plus ``Z`` (depth) when
+  the simulation renders depth (:mod:`particles.sinks.exr`; the ``exr`` extra).
 """
 
 from __future__ import annotations
 
-import re
-from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from particles.errors import SceneError
-from particles.sinks.base import IMAGE, FrameOutput
-from particles.sinks.png import write_png
+from particles.resources import require
+from particles.sinks.base import DEPTH, IMAGE, FrameOutput
+from particles.sinks.sequence import MAX_PENDING_FRAMES as MAX_PENDING_FRAMES
+from particles.sinks.sequence import NumberedFilesSink, numbered_name
 
 if TYPE_CHECKING:
     from particles.simulation import Simulation
 
-#: Frames that may wait for encoding before the simulation waits for the writers.
-MAX_PENDING_FRAMES = 4
-#: The names this sink writes.
-FRAME_PATTERN = re.compile(r"frame_(\d{4,})\.png")
+
+def _png(bits: int, path: Path, image, depth, tonemap: str) -> None:
+    from particles.sinks.png import write_png
+
+    write_png(path, image, bits=bits, tonemap=tonemap)
 
 
-def frame_name(number: int, last: int | None = None) -> str:
+def _exr(path: Path, image, depth, tonemap: str) -> None:
+    from particles.sinks.exr import write_exr
+
+    write_exr(path, image, depth)
+
+
+@dataclass(frozen=True)
+class FrameFormat:
+    """How one frame becomes one file."""
+
+    name: str
+    extension: str
+    #: encode(path, image, depth, tonemap): write the file whole (atomically).
+    encode: Callable[[Path, Any, Any, str], None]
+    needs: frozenset[str] = frozenset({IMAGE})
+    #: (module, extra) of an optional dependency, or None.
+    requires: tuple[str, str] | None = None
+    #: A few words for the summary ("16-bit PNG frames").
+    label: str = "frames"
+
+
+#: The frame formats, by the name ``run --format`` takes.
+FORMATS: dict[str, FrameFormat] = {
+    "png8": FrameFormat("png8", "png", partial(_png, 8)),
+    "png16": FrameFormat("png16", "png", partial(_png, 16), label="16-bit PNG frames"),
+    "exr": FrameFormat("exr", "exr", _exr, frozenset({IMAGE, DEPTH}), ("OpenEXR", "exr"),
+                       label="EXR frames"),
+}
+
+
+def frame_format(name: str) -> FrameFormat:
+    """The :class:`FrameFormat` called ``name``; a SceneError naming the choices else."""
+    if name not in FORMATS:
+        raise SceneError(f"format: got {name!r}; expected one of {', '.join(FORMATS)}.",
+                         value=name, expected=f"one of {', '.join(FORMATS)}")
+    return FORMATS[name]
+
+
+def require_format(fmt: FrameFormat) -> None:
+    """A one-line OptionalDependencyError when ``fmt``'s extra is not installed."""
+    if fmt.requires is not None:
+        module, extra = fmt.requires
+        require(module, extra, f"--format {fmt.name}")
+
+
+def frame_name(number: int, last: int | None = None, extension: str = "png") -> str:
     """``frame_0001.png``: zero-padded to four digits, more only past 9999 (``last`` is
     accepted for compatibility and does not change the width)."""
-    return f"frame_{number:04d}.png"
+    return numbered_name("frame", number, extension)
 
 
-class PngSink:
-    """One 8-bit greyscale PNG per frame into ``folder``."""
+class FrameSequenceSink(NumberedFilesSink):
+    """One image per frame into ``folder``, in ``format`` (a name of :data:`FORMATS`)."""
 
-    needs = frozenset({IMAGE})
-    wants_initial = False
+    prefix = "frame"
+    what = "frames"
+    option = "-o DIR"
 
-    def __init__(self, folder: Path, *, overwrite: bool = False) -> None:
-        self.folder = Path(folder)
-        self.overwrite = overwrite
-        self._first = self._last = 0
-        self._pool: ThreadPoolExecutor | None = None
-        self._pending: deque[Future] = deque()
-
-    def paths(self) -> tuple[Path, ...]:
-        return ()
-
-    def claims(self, path: Path) -> bool:
-        match = FRAME_PATTERN.fullmatch(path.name)
-        return (match is not None and path.resolve().parent == self.folder.resolve()
-                and self._first <= int(match.group(1)) <= self._last)
+    def __init__(self, folder: Path, format: str = "png8", *, overwrite: bool = False) -> None:
+        self.format = frame_format(format)
+        require_format(self.format)
+        self.extension = self.format.extension
+        self.needs = self.format.needs
+        self._tonemap = "clip"
+        super().__init__(folder, overwrite=overwrite)
 
     def check(self, sim: Simulation, first: int, last: int) -> None:
-        self._first, self._last = first, last
-        out = self.folder
-        if out.exists() and not out.is_dir():
-            raise SceneError(
-                f"{out}: the output path is a file; expected a folder for the frames (-o DIR).",
-                path=str(out), expected="a folder")
-        if not out.is_dir():
-            return
-        for n in range(first, last + 1):
-            path = out / frame_name(n)
-            if path.is_dir() or (path.exists() and not path.is_file()):
-                raise SceneError(
-                    f"{path}: a frame's name is taken by something that is not a file; "
-                    f"expected a plain file or nothing there.", path=str(path),
-                    expected="a plain file or nothing")
-        if not self.overwrite:
-            existing = {p.name for p in out.glob("frame_*.png")}
-            clash = [name for n in range(first, last + 1)
-                     if (name := frame_name(n)) in existing]
-            if clash:
-                raise SceneError(
-                    f"{out}: already holds {clash[0]} from an earlier run; expected an empty "
-                    f"or new folder. Pass --overwrite (overwrite=True) to replace those "
-                    f"frames, or choose another -o.",
-                    path=str(out), value=clash[0], expected="no existing frames")
+        require_format(self.format)
+        super().check(sim, first, last)
 
     def open(self, sim: Simulation, first: int, last: int) -> None:
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise SceneError(f"{self.folder}: cannot create the output folder: {exc.strerror}.",
-                             path=str(self.folder), expected="a writable folder") from None
-        if self.overwrite:
-            # After the run the folder holds exactly its sequence: frames of this
-            # pattern outside it (an earlier, longer run's) go now.
-            for path in self.folder.iterdir():
-                match = FRAME_PATTERN.fullmatch(path.name)
-                if match and path.is_file() and not first <= int(match.group(1)) <= last:
-                    path.unlink()
-        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="png")
+        self._tonemap = sim.system.render.tonemap
+        super().open(sim, first, last)
 
-    def write(self, out: FrameOutput) -> None:
-        assert self._pool is not None and out.image is not None
-        path = self.folder / frame_name(out.frame)
-        self._pending.append(self._pool.submit(write_png, path, out.image))
-        while len(self._pending) > MAX_PENDING_FRAMES:
-            self._pending.popleft().result()
+    def payload(self, out: FrameOutput):
+        assert out.image is not None
+        return out.image, out.depth
 
-    def close(self, completed: bool) -> None:
-        if self._pool is None:
-            return
-        try:
-            while self._pending:
-                self._pending.popleft().result()
-        finally:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+    def encode(self, path: Path, payload) -> None:
+        image, depth = payload
+        self.format.encode(path, image, depth, self._tonemap)
 
     def summary(self) -> str:
-        return f"frames in {self.folder}"
+        return f"{self.format.label} in {self.folder}"
+
+
+class PngSink(FrameSequenceSink):
+    """8-bit PNG frames (greyscale, or RGB for a colour scene) into ``folder``."""
+
+    def __init__(self, folder: Path, *, overwrite: bool = False, bits: int = 8) -> None:
+        super().__init__(folder, f"png{bits}", overwrite=overwrite)

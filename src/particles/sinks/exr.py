@@ -1,0 +1,47 @@
+"""Writing a frame as an OpenEXR image, atomically: linear light in float32 channels.
+
+``Y`` for a greyscale frame, ``R``, ``G``, ``B`` for a colour one, and ``Z`` (camera depth
+of the nearest particle, +inf where none is drawn) when the depth is known; lossless ZIP
+compression, one scanline image. The values are the renderer's, unclipped and not
+tonemapped (EXR stores light, not display values). Through the ``OpenEXR`` package (the
+``exr`` extra): the reference implementation of the format, which no hand-written
+encoder would match.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from particles.sinks.atomic import atomic_path
+
+
+def exr_channels(image: np.ndarray, depth: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The channels of a frame: Y or R, G, B, and Z when ``depth`` is given (float32)."""
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim == 2:
+        channels = {"Y": img}
+    elif img.ndim == 3 and img.shape[2] == 3:
+        channels = {name: img[:, :, i] for i, name in enumerate("RGB")}
+    else:
+        raise ValueError(f"a frame must be (h, w) greyscale or (h, w, 3) RGB, got shape "
+                         f"{img.shape}")
+    if depth is not None:
+        z = np.asarray(depth, dtype=np.float32)
+        if z.shape != img.shape[:2]:
+            raise ValueError(f"the depth's shape {z.shape} differs from the image's "
+                             f"{img.shape[:2]}")
+        channels["Z"] = z
+    return {name: np.ascontiguousarray(c) for name, c in channels.items()}
+
+
+def write_exr(path: str | os.PathLike[str], image: np.ndarray,
+              depth: np.ndarray | None = None) -> None:
+    """Write ``image`` (and ``depth``) as ``path``, whole or not at all."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    picture = OpenEXR.File(header, exr_channels(image, depth))
+    with atomic_path(path) as tmp:
+        picture.write(str(tmp))

@@ -1,0 +1,164 @@
+"""The USD point cache: the whole run as one animated ``UsdGeom.Points`` prim.
+
+``points.usdc`` (binary crate), ``points.usda`` (text) or ``points.usd`` (crate) holds,
+through Pixar's ``usd-core`` (the ``usd`` extra):
+
+- ``/World`` (an ``Xform``, the stage's default prim) and under it ``/World/particles``
+  (:data:`PRIM`), a ``Points`` prim with one time sample per written frame (time code =
+  frame number) of ``points`` (position, scene units), ``velocities`` (scene units per
+  second of playback, see below), ``ids`` (:attr:`Simulation.ids`, int64; the same
+  particle keeps its id, so importers can follow particles whose count changes),
+  ``widths`` (every particle ``2 * render.epsilon``, the diameter of its disc, vertex
+  interpolation) and ``extent``; the primvars ``age`` (float, vertex: frames since the
+  particle's birth) and, for a colour scene, ``displayColor`` (vertex: the particle's
+  own linear RGB colour, :attr:`Simulation.colors`);
+- stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
+  ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
+  (the renderer's views are y-up: the original's view looks down -z with +y up, and a
+  camera's default ``up`` is +y), ``metersPerUnit`` = 1 (a scene unit is taken as one
+  metre; scenes have no physical unit).
+
+Velocities: the simulation's are scene units per unit of *simulated* time; one frame is
+``timestep * substeps`` of it and lasts ``1 / fps`` seconds of playback, so the stored
+velocity is ``v * timestep * substeps * fps``. Then ``points + velocities * dt / fps``
+(``dt`` in time codes) is where motion blur and sub-frame interpolation put a particle,
+as USD defines it.
+
+The file is in place only when the run ends well (:mod:`particles.sinks.whole`). A
+binary (crate) cache is saved to its temporary file whenever :data:`FLUSH_BYTES` of
+samples have gathered, which usd-core appends to the file and then no longer holds in
+memory; a text (``.usda``) one can only be written whole, so its samples (40 bytes per
+particle per frame, 52 with colours) stay in memory until the end.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from particles.errors import ParticlesError
+from particles.resources import require
+from particles.sinks.base import STATE, FrameOutput
+from particles.sinks.whole import WholeFileSink
+
+if TYPE_CHECKING:
+    from particles.simulation import Simulation
+
+FEATURE = "a USD point cache (--cache FILE.usdc)"
+#: The extensions of a USD file (``.usd`` is written as binary crate).
+SUFFIXES = (".usd", ".usdc", ".usda")
+#: Where the particles are on the stage (under the default prim, ``/World``).
+PRIM = "/World/particles"
+#: How many metres a scene unit is taken to be (stage metadata ``metersPerUnit``).
+METERS_PER_UNIT = 1.0
+#: Samples gathered before a binary cache is saved to its file (bounding the memory).
+FLUSH_BYTES = 64 * 2**20
+
+
+def velocity_scale(sim: Simulation, fps: float) -> float:
+    """USD velocity (units per second of playback) over simulation velocity (units per
+    unit of simulated time): simulated time per frame, times frames per second."""
+    return sim.timestep * sim.system.integration.substeps * fps
+
+
+class UsdCacheSink(WholeFileSink):
+    """Every live particle, each written frame, as time samples of one ``Points`` prim."""
+
+    needs = frozenset({STATE})
+    what = "the USD point cache"
+    label = "USD point cache"
+    option = "--cache"
+    suffixes = SUFFIXES
+
+    def __init__(self, path: Path, *, fps: float = 24.0, overwrite: bool = False) -> None:
+        require("pxr", "usd", FEATURE)
+        super().__init__(path, overwrite=overwrite)
+        self.fps = float(fps)
+        self._stage = None
+        self._points = None
+        self._age = None
+        self._color = None
+        self._width = 0.0
+        self._crate = True
+        self._unsaved = 0
+
+    def check(self, sim: Simulation, first: int, last: int) -> None:
+        require("pxr", "usd", FEATURE)
+        super().check(sim, first, last)
+
+    def start(self, sim: Simulation, tmp: Path, first: int, last: int) -> None:
+        from pxr import Sdf, Usd, UsdGeom
+
+        stage = Usd.Stage.CreateNew(str(tmp))
+        self._stage = stage
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        UsdGeom.SetStageMetersPerUnit(stage, METERS_PER_UNIT)
+        stage.SetTimeCodesPerSecond(self.fps)
+        stage.SetFramesPerSecond(self.fps)
+        stage.SetStartTimeCode(first)
+        stage.SetEndTimeCode(last)
+        scene = str(sim.system.source) if sim.system.source is not None else "<scene>"
+        stage.GetRootLayer().documentation = (
+            f"Particles of {scene}, frames {first} to {last}, written by particles-sim.")
+        world = UsdGeom.Xform.Define(stage, "/World")
+        stage.SetDefaultPrim(world.GetPrim())
+        points = UsdGeom.Points.Define(stage, PRIM)
+        points.CreatePointsAttr()
+        points.CreateVelocitiesAttr()
+        points.CreateIdsAttr()
+        points.CreateWidthsAttr()
+        points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+        points.CreateExtentAttr()
+        self._age = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+            "age", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
+        self._color = None
+        self._points = points
+        self._width = 2.0 * float(sim.system.render.epsilon)
+        self._crate = tmp.suffix.lower() != ".usda"
+        self._unsaved = 0
+
+    def write(self, out: FrameOutput) -> None:
+        from pxr import UsdGeom, Vt
+
+        sim, t = out.sim, float(out.frame)
+        points = self._points
+        positions = Vt.Vec3fArray.FromNumpy(_f32(sim.positions))
+        widths = Vt.FloatArray.FromNumpy(np.full(len(positions), self._width, np.float32))
+        points.GetPointsAttr().Set(positions, t)
+        points.GetVelocitiesAttr().Set(
+            Vt.Vec3fArray.FromNumpy(_f32(sim.velocities * velocity_scale(sim, self.fps))), t)
+        points.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(
+            np.ascontiguousarray(sim.ids, dtype=np.int64)), t)
+        points.GetWidthsAttr().Set(widths, t)
+        points.GetExtentAttr().Set(UsdGeom.Points.ComputeExtent(positions, widths), t)
+        self._age.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(sim.ages, np.float32)), t)
+        colors = sim.colors
+        if colors is not None:
+            if self._color is None:
+                self._color = points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
+            self._color.Set(Vt.Vec3fArray.FromNumpy(_f32(colors)), t)
+        self._unsaved += len(positions) * (40 if colors is None else 52)
+        if self._crate and self._unsaved >= FLUSH_BYTES:
+            self._save()
+            self._unsaved = 0
+
+    def finish(self) -> None:
+        self._save()
+        self._release()
+
+    def _save(self) -> None:
+        if not self._stage.GetRootLayer().Save():
+            raise ParticlesError(f"{self.path}: usd-core could not write the USD point cache.")
+
+    def abort(self) -> None:
+        self._release()
+
+    def _release(self) -> None:
+        # The stage's layer stays registered (by the temporary file's name) while held.
+        self._stage = self._points = self._age = self._color = None
+
+
+def _f32(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(a, dtype=np.float32).reshape(-1, 3))
