@@ -158,3 +158,27 @@ def test_effects_tables_have_every_variant_against_its_reference(runtime, tmp_pa
     assert len({n for _, n in boids}) == 2
     for table in ("**forces**", "**colliders**", "**boids**"):
         assert table in text
+
+
+def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(
+        runtime, tmp_path, capsys):
+    """``bench --shots --quick``: colour beside grey for both rasterisers, the preview
+    beside the exact frame, and each output beside the PNG run, all finite and positive."""
+    import csv
+
+    path = tmp_path / "shots.csv"
+    assert cli_main(["bench", "--shots", "--quick", "--devices", _spec(runtime),
+                     "--csv", str(path)]) == 0
+    text = capsys.readouterr().out
+    rows = list(csv.DictReader(path.open()))
+    tables = {r["table"] for r in rows}
+    assert tables == {"colour", "preview", "outputs"}
+    for r in rows:
+        if r["ms"]:
+            assert float(r["ms"]) > 0, r
+    colour = [r for r in rows if r["table"] == "colour" and "colour" in r["variant"]]
+    assert len(colour) == 2 and all(float(r["ratio"]) > 0 for r in colour)
+    assert {r["variant"] for r in rows if r["table"] == "outputs"} == {
+        "no output", "PNG frames", "video, no PNG", "PNG frames + video"}
+    for table in ("**colour**", "**preview**", "**outputs**"):
+        assert table in text
