@@ -71,7 +71,10 @@ inline uint hash_u32(uint x)
 }
 
 /* The random streams' key: both halves of the 64-bit seed, mixed (seeds 5 and
- * 2^32 + 5 give different streams). */
+ * 2^32 + 5 give different streams). The high half is hashed, not just xored, so that
+ * nearby seeds do not pair up (lo ^ hi would make (1, 4) and (0, 5) one stream); the key
+ * is 32 bits, and as hash_u32 is a bijection, seeds sharing their low half never share
+ * it (particles/forces/turbulence.py, stream_seed, is the host's copy; tests/test_seeds.py). */
 inline uint stream_seed(uint seed_lo, uint seed_hi)
 {
     return seed_lo ^ hash_u32(seed_hi ^ 0x9e3779b9U);

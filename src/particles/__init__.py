@@ -14,7 +14,6 @@ from particles.errors import (
     SceneError,
     SimulationError,
 )
-from particles.scene import from_dict, load, loads
 
 __version__ = "0.1.0"
 
@@ -34,9 +33,14 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    # Importing the package stays light (no OpenCL) until the simulation is needed.
+    # Importing the package stays light (no NumPy, no OpenCL) until a scene or a
+    # simulation is needed: the CLI's signal handlers are installed before those load.
     if name == "Simulation":
         from particles.simulation import Simulation
 
         return Simulation
+    if name in ("from_dict", "load", "loads"):
+        from particles import scene
+
+        return getattr(scene, name)
     raise AttributeError(f"module 'particles' has no attribute {name!r}")

@@ -1,12 +1,27 @@
-"""``particles-sim``: run, plan and list devices. Subcommands import their work lazily."""
+"""``particles-sim``: run, plan and list devices. Subcommands import their work lazily.
+
+Every error is one paragraph on stderr, at most :data:`MESSAGE_LIMIT` characters, and an
+exit code: 2 for a bad scene, bad options or outputs refused before anything is
+simulated, 1 for a failure during the run (a device error, a full disk), 130 for SIGINT
+(Ctrl-C) and 143 for SIGTERM, each of which stops a run at a frame boundary with one
+line saying what is on disk (docs/robustness.md). No traceback is shown for any of them.
+"""
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+
+#: The longest error message printed; a longer one keeps its start and end.
+MESSAGE_LIMIT = 2000
+#: The signals that stop a run at a frame boundary (exit code 128 + the signal).
+STOP_SIGNALS = ("SIGINT", "SIGTERM")
 
 
 def _positive_int(text: str) -> int:
@@ -125,10 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from types import SimpleNamespace
+
+    from particles.frames import check_outputs, stop_point
     from particles.scene import load
     from particles.simulation import Simulation
     from particles.sinks.outputs import build_sinks
 
+    # stop_point(): a signal is acted on between the steps too, even one whose exception
+    # Python dropped (raised inside a callback of the import system, say).
+    stop_point()
     system = load(args.scene)
     if args.preview:
         from dataclasses import replace
@@ -136,9 +157,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         system = replace(system, render=replace(system.render, mode="preview",
                                                 method="auto"))
     outputs = _run_outputs(args)
-    # Refused now, before the device is set up: bad choices, missing extras.
-    build_sinks(**outputs)
+    # Refused now, before the device is set up: bad choices, missing extras, outputs
+    # that are taken or cannot be written (checked again, under the folders' locks, by
+    # the run itself).
+    check_outputs(SimpleNamespace(system=system, frame=0), build_sinks(**outputs), 1,
+                  args.frames)
+    stop_point()
     sim = Simulation(system, device=args.device, seed=args.seed)
+    stop_point()
     progress = not args.quiet and sys.stderr.isatty()
     summary = sim.run(args.frames, **outputs, progress=progress)
     print(f"{summary.line()} on {sim.device_name}")
@@ -218,21 +244,133 @@ def _command(name: str):
     return importlib.import_module(f"particles.tools.{name}").main
 
 
+def _paragraph(text: object) -> str:
+    """``text`` as one paragraph (its lines joined) of at most :data:`MESSAGE_LIMIT`
+    characters, the middle of a longer one left out."""
+    one = " ".join(str(text).split())
+    if len(one) <= MESSAGE_LIMIT:
+        return one
+    tail = MESSAGE_LIMIT // 4
+    cut = len(one) - (MESSAGE_LIMIT - tail - 40) - tail
+    return f"{one[:MESSAGE_LIMIT - tail - 40]} [... {cut} characters left out ...] {one[-tail:]}"
+
+
+def _say(text: object) -> None:
+    print(f"particles-sim: {_paragraph(text)}", file=sys.stderr)
+
+
+def _os_message(exc: OSError) -> str:
+    """An OSError no part of the package turned into a message: the path and why."""
+    name = errno.errorcode.get(exc.errno) if exc.errno is not None else None
+    why = exc.strerror or str(exc) or type(exc).__name__
+    why = f"{why} ({name})" if name and name not in why else why
+    where = exc.filename if exc.filename is not None else None
+    if where is not None and len(str(where)) > 160:
+        where = f"{str(where)[:78]}...{str(where)[-78:]}"
+    return f"{where}: {why}." if where is not None else f"{why}."
+
+
+#: The command being run (for the message of an interrupt).
+_running: list[str] = []
+
+
+def _catch_signals() -> dict:
+    """SIGINT and SIGTERM raise :class:`~particles.errors.Interrupted` (a
+    KeyboardInterrupt), held by a run until its frame in hand is written
+    (:func:`particles.frames.request_stop`); the handlers they had, to restore. A signal
+    ignored (a job started with SIGINT ignored) stays ignored. Only in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    from particles.errors import Interrupted
+    from particles.frames import request_stop  # before: no import in a signal handler
+
+    def stop(signum, frame) -> None:
+        request_stop(Interrupted(signum))
+
+    # Raised where Python can only print it (a weakref callback of the import system),
+    # the stop is kept by request_stop and acted on at the next stop point: not printed.
+    unraisable = sys.unraisablehook
+
+    def quiet(info) -> None:
+        if not isinstance(info.exc_value, Interrupted):
+            unraisable(info)
+
+    sys.unraisablehook = quiet
+
+    previous: dict[int, object] = {"unraisablehook": unraisable}
+    for name in STOP_SIGNALS:
+        number = getattr(signal, name, None)
+        if number is None:
+            continue
+        try:
+            if signal.getsignal(number) is signal.SIG_IGN:
+                continue
+            previous[number] = signal.signal(number, stop)
+        except (OSError, ValueError):
+            pass
+    return previous
+
+
+def _restore_signals(previous: dict, ignore: bool = False) -> None:
+    for number, handler in previous.items():
+        if number == "unraisablehook":
+            if not ignore:
+                sys.unraisablehook = handler
+            continue
+        try:
+            signal.signal(number, signal.SIG_IGN if ignore else handler)
+        except (OSError, TypeError, ValueError):
+            pass
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    from particles.errors import Interrupted
+
+    if not isinstance(exc, Interrupted):
+        exc = Interrupted(signal.SIGINT)
+    if exc.frame is None and not exc.written and _running[-1:] != ["run"]:
+        _say("interrupted")  # not a run, or one whose command line was not read yet
+    else:
+        _say(exc)
+    return exc.exit_code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    words = list(sys.argv[1:] if argv is None else argv)
+    _running[:] = [w for w in words[:1] if w in COMMANDS or w in TOOLS]
+    try:
+        from particles.frames import reset_stop, stop_requested
+
+        reset_stop()
+        previous = _catch_signals()
+    except KeyboardInterrupt as exc:  # before the handlers were in place
+        return _interrupted(exc)
+    try:
+        code = _main(argv)
+        stop = stop_requested()  # one whose exception Python dropped (in a callback)
+        return code if stop is None else _interrupted(stop)
+    except KeyboardInterrupt as exc:  # SIGINT or SIGTERM: what is on disk, in one line
+        _restore_signals(previous, ignore=True)  # no second report
+        return _interrupted(exc)
+    finally:
+        _restore_signals(previous)
+        reset_stop()
+        _running.clear()
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     from particles.errors import OptionalDependencyError, ParticlesError, SceneError
 
+    _running[:] = [args.command]
     try:
         return _command(args.command)(args)
     except (SceneError, OptionalDependencyError) as exc:
-        print(f"particles-sim: error: {exc}", file=sys.stderr)
+        _say(f"error: {exc}")
         return 2
     except ParticlesError as exc:
-        print(f"particles-sim: error: {exc}", file=sys.stderr)
+        _say(f"error: {exc}")
         return 1
-    except KeyboardInterrupt:
-        print("particles-sim: interrupted; frames written so far are complete", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         # The reader went away (`particles-sim plan X | head -1`): stop quietly, as a
         # tool killed by SIGPIPE does; Python would otherwise complain at exit while
@@ -240,6 +378,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except OSError as exc:  # a system call no part of the package expected to fail
+        _say(f"error: {_os_message(exc)}")
+        return 1
 
 
 if __name__ == "__main__":

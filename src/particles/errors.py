@@ -77,3 +77,46 @@ class OptionalDependencyError(ParticlesError, ImportError):
 
 class PrecisionWarning(UserWarning):
     """The scene lies so far from the origin that float32 cannot resolve its motion."""
+
+
+class OutputError(ParticlesError, OSError):
+    """Writing an output failed during the run (a full disk, an I/O error, a permission
+    taken away): the message names the file and the operating system's reason, and says
+    what was kept. ``errno``, ``strerror`` and ``filename`` are those of the failure."""
+
+    def __init__(self, message: str, *, errno: int | None = None, strerror: str | None = None,
+                 filename: str | None = None) -> None:
+        super().__init__(message)
+        self.errno = errno
+        self.strerror = strerror
+        self.filename = filename
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT (Ctrl-C) or SIGTERM, at a frame boundary.
+
+    A :class:`KeyboardInterrupt` (so that ``except Exception`` never swallows it);
+    ``signal`` is the signal's number, :attr:`exit_code` the CLI's exit code (128 + it),
+    ``frame`` the last frame every output had when the run stopped (None: it stopped
+    before its first frame) and ``written`` what is on disk, in words (one item per
+    output that kept files)."""
+
+    def __init__(self, signal: int = 2, frame: int | None = None,
+                 written: tuple[str, ...] = ()) -> None:
+        super().__init__(signal)
+        self.signal = signal
+        self.frame = frame
+        self.written = tuple(written)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signal
+
+    def __str__(self) -> str:
+        where = ("before the first frame" if self.frame is None
+                 else f"at frame {self.frame}")
+        kept = "; ".join(self.written) if self.written else "nothing written"
+        return f"interrupted {where}; {kept}"

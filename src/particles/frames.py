@@ -6,20 +6,34 @@ nothing is copied back that no sink reads. Every sink checks, before anything is
 created or simulated, that it can write; then they are opened, fed every frame and
 closed, every one of them, also when the run stops early (``completed`` tells them
 which: a video or a cache is put in place only after a whole run).
+
+Between the checks and the opening, the run locks the folders it writes into
+(:mod:`particles.sinks.lock`; one run per frame folder), checks again under the locks
+and removes what a killed run left there (its temporary files). A stop asked for by a
+signal handler through :func:`request_stop` (the CLI's, for SIGINT and SIGTERM) is held
+until the frame in hand has been handed to every output; the run then closes its
+outputs and raises :class:`~particles.errors.Interrupted`, which says what is on disk.
+A failure to write a file stops the run the same way, with an
+:class:`~particles.errors.OutputError` (docs/robustness.md).
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from particles.errors import SceneError
+from particles.errors import Interrupted, SceneError
 from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
+from particles.sinks.atomic import shown
+from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
 
-__all__ = ["RunSummary", "frame_name", "run_frames"]
+__all__ = ["RunSummary", "check_outputs", "frame_name", "request_stop", "reset_stop",
+           "run_frames", "stop_point", "stop_requested"]
 
 
 @dataclass(frozen=True)
@@ -43,35 +57,135 @@ class RunSummary:
 def _check_clashes(sinks: Sequence[Sink]) -> None:
     for sink in sinks:
         for path in sink.paths():
+            if path.name == LOCK_NAME:
+                raise SceneError(
+                    f"{shown(path)}: is the name of the lock file runs hold in their output "
+                    f"folders; expected another name.", path=str(path),
+                    expected=f"a name other than {LOCK_NAME}")
             for other in sinks:
                 if other is not sink and other.claims(path):
                     raise SceneError(
-                        f"{path}: two outputs of this run would write the same file; expected "
-                        f"each output at a path of its own.", path=str(path),
+                        f"{shown(path)}: two outputs of this run would write the same file; "
+                        f"expected each output at a path of its own.", path=str(path),
                         expected="distinct output paths")
+
+
+def check_outputs(sim, sinks: Sequence[Sink], first: int, last: int) -> None:
+    """Every sink's :meth:`~particles.sinks.Sink.check` for frames ``first`` .. ``last``,
+    then that no two write the same file. ``sim`` needs only its ``system`` here, so the
+    CLI checks the outputs before it sets up a device."""
+    _check_clashes(sinks)
+    for sink in sinks:
+        sink.check(sim, first, last)
+
+
+# -- stopping at a frame boundary ------------------------------------------------------
+
+
+class _Stop:
+    """A stop requested by a signal handler (:func:`request_stop`): kept until the
+    process is done with it (:func:`reset_stop`), so that one whose exception was lost
+    (raised where Python only prints it, in a weakref callback or a ``__del__``) is
+    raised again at the next :func:`stop_point`."""
+
+    #: Whether a run's frame loop is under way: a first request is then held.
+    holding = False
+    requested: BaseException | None = None
+
+
+_STOP = _Stop()
+
+
+def request_stop(exc: BaseException) -> None:
+    """Stop with ``exc`` (an :class:`~particles.errors.Interrupted`), for a signal
+    handler. While :func:`run_frames` runs, the first request is held until the frame
+    being simulated has been handed to every output (a frame boundary) and raised there;
+    a second one, or one outside a run, is raised at once."""
+    first = _STOP.requested is None
+    if first:
+        _STOP.requested = exc
+    if first and _STOP.holding:
+        return
+    raise exc
+
+
+def stop_point() -> None:
+    """Raise the stop requested so far, if any (the CLI calls this between its steps;
+    :func:`run_frames` at every frame boundary)."""
+    if _STOP.requested is not None:
+        raise _STOP.requested
+
+
+def stop_requested() -> BaseException | None:
+    """The stop requested so far (None: none)."""
+    return _STOP.requested
+
+
+def reset_stop() -> None:
+    """Forget a stop request (a new command begins)."""
+    _STOP.requested = None
+    _STOP.holding = False
+
+
+def _folders(sinks: Sequence[Sink]) -> dict[Path, bool]:
+    wanted: dict[Path, bool] = {}
+    for sink in sinks:
+        for folder, exclusive in getattr(sink, "folders", dict)().items():
+            wanted[folder] = wanted.get(folder, False) or exclusive
+    return wanted
+
+
+def _remove_stale(sinks: Sequence[Sink], locks: FolderLocks, before: float) -> None:
+    """In each folder held alone, the temporary files its sinks' killed runs left."""
+    for folder in locks.alone_in():
+        tests = [sink.stale for sink in sinks if hasattr(sink, "stale") and any(
+            os.path.realpath(f) == str(folder) for f in getattr(sink, "folders", dict)())]
+        remove_stale(folder, tests, before)
+
+
+def _interrupted(stop: BaseException, done: int | None, first: int,
+                 opened: Sequence[Sink]) -> Interrupted:
+    written = tuple(k for s in opened if (k := getattr(s, "kept", lambda: None)()))
+    frame = done if done is not None and done >= first else None
+    return Interrupted(getattr(stop, "signal", signal.SIGINT), frame, written)
 
 
 def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = False) -> RunSummary:
     """Simulate ``frames`` frames, handing each to ``sinks``.
 
     Without a sink that renders, the state is still checked once at the end, so a
-    blown-up run never reports success."""
+    blown-up run never reports success. The sinks are checked, their folders locked
+    (:mod:`particles.sinks.lock`: another run writing there is refused before anything
+    is touched) and checked again under the locks, then opened, fed and closed. A
+    KeyboardInterrupt (Ctrl-C, or a stop held for a frame boundary by
+    :func:`request_stop`) ends in an :class:`~particles.errors.Interrupted` saying what
+    is on disk, after every sink was closed."""
     if frames < 0:
         raise SceneError(f"frames: got {frames}; expected a non-negative number of frames.",
                          value=frames, expected="frames >= 0")
     first, last = sim.frame + 1, sim.frame + frames
-    for sink in sinks:
-        sink.check(sim, first, last)
-    _check_clashes(sinks)
+    check_outputs(sim, sinks, first, last)
     depth = any(DEPTH in s.needs for s in sinks)
     renders = depth or any(IMAGE in s.needs for s in sinks)
     if renders:
         sim.build_output_programs()  # compile before the clock: the summary times frames
     opened: list[Sink] = []
     completed = False
+    done: int | None = None  # the last frame every sink was handed
+    stop: BaseException | None = None
+    error: BaseException | None = None
+    failure: BaseException | None = None
     bar = _progress_bar(frames) if progress else None
+    locks = FolderLocks()
+    started = time.time()
+    holding, _STOP.holding = _STOP.holding, True
     start = time.perf_counter()
     try:
+        stop_point()  # one requested while the run was checked and compiled
+        locks.acquire(_folders(sinks))
+        check_outputs(sim, sinks, first, last)  # again, now that no other run can write
+        _remove_stale(sinks, locks, started)
+        locks.share()
         for sink in sinks:
             sink.open(sim, first, last)
             opened.append(sink)
@@ -80,6 +194,7 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
             for sink in sinks:
                 if sink.wants_initial:
                     sink.write(initial)
+        stop_point()
         for _ in range(frames):
             sim.step()
             out = FrameOutput(sim.frame, sim, sim.render() if renders else None)
@@ -87,16 +202,34 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
                 out.depth = sim.render_depth()  # after render(): the same projection
             for sink in sinks:
                 sink.write(out)
+            done = sim.frame
             if bar is not None:
                 bar.update(1)
+            stop_point()
         if not renders:
             sim.check()
         sim.runtime.queue.finish()
+        for sink in sinks:  # the frames still being written: a failure stops the run
+            flush = getattr(sink, "flush", None)
+            if flush is not None:
+                flush()
         completed = True
-    finally:
-        if bar is not None:
-            bar.close()
+    except KeyboardInterrupt as exc:
+        stop = exc
+    except BaseException as exc:
+        error = exc
+    if bar is not None:
+        bar.close()
+    try:
         failure = _close_all(opened, completed)
+    finally:
+        locks.release()
+        _STOP.holding = holding
+    if error is not None:  # what stopped the run is what is reported
+        raise error
+    stop = stop or _STOP.requested  # one requested while the outputs were closed too
+    if stop is not None:
+        raise _interrupted(stop, done, first, opened) from None
     if failure is not None:  # the run itself went well: its first closing error
         raise failure
     seconds = time.perf_counter() - start

@@ -17,7 +17,7 @@ import numpy as np
 from particles.errors import PrecisionWarning, SceneError
 from particles.initial import InitialState
 from particles.plan import FramePlan
-from particles.scene.model import reach
+from particles.scene.model import most, reach
 
 #: Part of the device's global memory the particle state may take (the rest is for the
 #: renderer, the driver and other programs).
@@ -25,8 +25,12 @@ MEMORY_FRACTION = 0.8
 #: Host bytes per initial particle while it is generated (float64 position, velocity,
 #: mass and their device-precision copies).
 HOST_BYTES_PER_INITIAL_PARTICLE = 160
-#: Host bytes per slot the emitter manager keeps (its death-frame mirror).
-HOST_BYTES_PER_SLOT = 4
+#: Host bytes per slot the emitter manager keeps (death frame, id, birth time, emitter).
+HOST_BYTES_PER_SLOT = 24
+#: Host bytes per particle born in a frame while its births are made (shapes, directions,
+#: times, colours and the upload copies): measured 700 B at a million births a frame,
+#: slots included (tracemalloc's peak over Simulation() and two steps).
+HOST_BYTES_PER_BIRTH = 640
 #: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
 FLOAT32_SPACING = 1e-4
 #: ... and as a fraction of the largest initial displacement per step.
@@ -47,12 +51,26 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> No
     per_particle = plan.bytes_per_particle
     need = capacity * per_particle
     largest = capacity * 4 * plan.real_bytes
+    births = births_per_frame(system)
     host_need = (system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
-                 + capacity * HOST_BYTES_PER_SLOT)
+                 + capacity * HOST_BYTES_PER_SLOT + births * HOST_BYTES_PER_BIRTH)
     host_limit = MEMORY_FRACTION * host_memory()
+    if bool(device.type & cl_device_type_cpu()):
+        # A CPU device's buffers live in the same memory as the host's arrays.
+        host_need += need
     if (need <= MEMORY_FRACTION * device.global_mem_size and largest <= device.max_mem_alloc_size
             and host_need <= host_limit):
         return
+    if births * HOST_BYTES_PER_BIRTH > host_limit / 2:
+        index = max(range(len(system.emitters)),
+                    key=lambda i: most(system.emitters[i].birth_rate))
+        raise SceneError(
+            f"{system.source or '<scene>'}: emitters[{index}].birthRate: the scene gives "
+            f"birth to {births:,.0f} particles a frame, whose making alone needs "
+            f"{births * HOST_BYTES_PER_BIRTH / 2**30:.2f} GiB of this host's memory; "
+            f"expected at most about {int(host_limit / 2 / HOST_BYTES_PER_BIRTH):,} a frame.",
+            path=str(system.source), json_path=f"emitters[{index}].birthRate", value=births,
+            expected="fewer births a frame")
     max_n = int(min(MEMORY_FRACTION * device.global_mem_size / per_particle,
                     device.max_mem_alloc_size / (4 * plan.real_bytes),
                     host_limit / (HOST_BYTES_PER_INITIAL_PARTICLE + HOST_BYTES_PER_SLOT)))
@@ -67,6 +85,20 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> No
         path=str(system.source), json_path=json_path, value=capacity,
         expected=f"at most {max_n} particles",
     )
+
+
+def births_per_frame(system) -> float:
+    """The most particles the scene's emitters give birth to in one frame (curves at
+    their peak, noise at its widest, the largest burst)."""
+    rate = sum(most(e.birth_rate) * (1.0 + most(e.birth_rate_noise)) for e in system.emitters)
+    bursts = max((count for e in system.emitters for _, count in e.bursts), default=0)
+    return rate + bursts
+
+
+def cl_device_type_cpu() -> int:
+    import pyopencl as cl
+
+    return cl.device_type.CPU
 
 
 def warn_precision(plan: FramePlan, init: InitialState, timestep: float) -> None:

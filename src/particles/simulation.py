@@ -10,6 +10,7 @@ module dispatches them through a table of handlers (:attr:`Simulation._handlers`
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 
 import numpy as np
 import pyopencl as cl
@@ -17,7 +18,7 @@ import pyopencl as cl
 from particles import births, diagnostics, preflight
 from particles.births import Spawner
 from particles.emitters import EmitterManager
-from particles.errors import SceneError, SimulationError
+from particles.errors import DeviceError, SceneError, SimulationError
 from particles.grid import NeighbourGrid
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
@@ -40,8 +41,18 @@ from particles.scene.curves import Curve
 from particles.scene.model import System
 from particles.state import ParticleState
 
-#: A coordinate beyond this has exploded: its square overflows (float32) or nearly so.
+#: The range limit of positions, by bytes per real: past it a coordinate's square
+#: overflows (float32) or nearly so, so forces on the particle and its image are
+#: meaningless. A live particle beyond it is an error (:meth:`Simulation.check`); the
+#: message says "blew up" only when it got there by flying off (:data:`STILL_FRACTION`).
 EXPLOSION_LIMIT = {4: 1e18, 8: 1e150}
+
+#: A particle beyond the range limit whose last step moved it by at most this fraction
+#: of its distance from the origin is standing there (placed by the scene, or drifting
+#: slowly), not flying off: an instability grows a position by a large fraction of
+#: itself per step, and even a constant velocity that reached the limit from near the
+#: origin moves 1 / (steps so far) of it per step, more than this before a million steps.
+STILL_FRACTION = 1e-6
 
 
 class Simulation:
@@ -53,14 +64,24 @@ class Simulation:
     ``device`` is a name substring or ``platform:device`` index (default: ``PYOPENCL_CTX``,
     else PoCL's CPU device); ``seed`` overrides the scene's ``seed``. The same scene,
     seed and device always give the same frames.
+
+    ``system`` is a :class:`System` (from :func:`particles.load`), a ``.psys`` path (read
+    with :func:`particles.load`) or a dict of a scene's keys, as in the file (built with
+    :func:`particles.from_dict`). ``seed`` is a whole number from 0 to 2**63 - 1, all of
+    whose bits key the random streams. Misuse is a :class:`TypeError` or
+    :class:`ValueError` saying what was expected.
+
+    A state found non-finite (by :meth:`check`, a rendered frame or reading
+    :attr:`positions` / :attr:`velocities`) is a :class:`SimulationError` from then on:
+    nothing more is read or drawn from it.
     """
 
-    def __init__(self, system: System, device: str | cl.Device | None = None,
+    def __init__(self, system: System | str | os.PathLike | Mapping,
+                 device: str | cl.Device | None = None,
                  seed: int | None = None, runtime: Runtime | None = None, *,
                  second_order_start: bool = True) -> None:
-        if not isinstance(system, System):
-            raise TypeError(f"Simulation takes a particles.scene.System (from particles.load), "
-                            f"not {type(system).__name__}")
+        system = _scene_of(system)
+        _check_device(device, runtime)
         self.system = system
         self.seed = system.seed if seed is None else _checked_seed(seed)
         self.integrator = INTEGRATORS[system.integration.kernel]
@@ -78,6 +99,8 @@ class Simulation:
         self.launcher = Launcher(self.runtime)
         #: Frames simulated so far.
         self.frame = 0
+        #: The message of the SimulationError that found the state non-finite, if one did.
+        self._broken: str | None = None
 
         # Checked before anything is allocated, on the device or on the host.
         total = system.initial_particles.total
@@ -123,6 +146,10 @@ class Simulation:
         self._upload_params(0.0)
         preflight.warn_precision(self.plan, init, self._timestep)
         self._upload_initial(init)
+        #: The last frame whose state a check found healthy (None: none yet). The frame
+        #: loop checks every written frame; a run writing none checks only at its end.
+        within = np.all(np.abs(init.position) <= self._limit)  # False for NaN too
+        self._healthy_frame: int | None = 0 if within else None
         for launch in self.plan.launches:
             if launch.per == START and (second_order_start or launch.kernel != "verlet_start"):
                 self._dispatch(launch)
@@ -209,6 +236,9 @@ class Simulation:
 
     @timestep.setter
     def timestep(self, value: float) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
+                                                             np.floating)):
+            raise TypeError(f"timestep must be a number, not {value!r}")
         value = float(value)
         if not (np.isfinite(value) and value > 0):
             raise SceneError(f"timestep: got {value}; expected a finite number > 0.",
@@ -307,6 +337,12 @@ class Simulation:
             raise TypeError(f"step() takes a whole number of frames, not {frames!r}")
         if frames < 0:
             raise ValueError(f"step() takes a number of frames >= 0, not {frames}")
+        from particles.scene.limits import MAX_FRAMES
+
+        if self.frame + frames > MAX_FRAMES:
+            raise ValueError(f"step({frames}) from frame {self.frame} would pass frame "
+                             f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
+                             f"numbers)")
         per_frame, per_substep = self._per_frame, self._per_substep
         substeps = self.system.integration.substeps
         for _ in range(frames):
@@ -368,8 +404,12 @@ class Simulation:
         self._pairs_current = False
 
     def check(self) -> None:
-        """Raise :class:`SimulationError` if a live particle is non-finite or has exploded."""
+        """Raise :class:`SimulationError` if a live particle is non-finite or beyond the
+        range limit (:data:`EXPLOSION_LIMIT`); one pass over the positions on the device
+        and an 8-byte read back."""
+        self._raise_if_known_broken()
         if not self.count:
+            self._healthy_frame = self.frame
             return
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
@@ -386,19 +426,83 @@ class Simulation:
     def _limit(self) -> float:
         return EXPLOSION_LIMIT[self.plan.real_bytes]
 
-    def _raise_if_broken(self, nonfinite: int, exploded: int) -> None:
-        limit = self._limit
-        if nonfinite or exploded:
-            what = []
-            if nonfinite:
-                what.append(f"{nonfinite:,} particle(s) with non-finite positions")
-            if exploded:
-                what.append(f"{exploded:,} particle(s) beyond |x| = {float(limit):.0e}")
+    def _raise_if_known_broken(self) -> None:
+        if self._broken is not None:
+            raise SimulationError(self._broken)
+
+    def _raise_if_broken(self, nonfinite: int, exploded: int, what: str = "positions") -> None:
+        """The verdict of a state check: ``nonfinite`` live particles whose ``what`` is not
+        finite, ``exploded`` finite ones beyond the range limit. A healthy state is
+        remembered as such; a non-finite one for good (:attr:`_broken`).
+
+        "Blew up" is said only of a state with something non-finite or flying off beyond
+        the limit; particles that stand there (:data:`STILL_FRACTION`) are the scene's
+        placement, and the message says so. The frame named is the one the check ran at;
+        where earlier frames went unchecked the message gives the range it happened in."""
+        if not (nonfinite or exploded):
+            self._healthy_frame = self.frame
+            return
+        limit = f"{float(self._limit):.0e}"
+        still = self._count_still_far() if exploded else 0
+        parts = []
+        if nonfinite:
+            parts.append(f"{nonfinite:,} particle(s) with non-finite {what}")
+        if exploded:
+            parts.append(f"{exploded:,} particle(s) beyond |x| = {limit}"
+                         + (f", {still:,} of them standing still" if still else ""))
+        if not nonfinite and still == exploded:
+            precision = self.system.integration.precision
+            fix = f"keep the scene within {limit} of the origin"
+            if precision == "float32":
+                fix += ' or set "integration": {"precision": "float64"}'
             raise SimulationError(
-                f"frame {self.frame}: the simulation blew up ({', '.join(what)}); no frame was "
-                f"written from this state. The integration is unstable here: try a smaller "
-                f"integration.timestep (now {self._timestep:g}) or more integration.substeps."
-            )
+                f"frame {self.frame}: {exploded:,} particle(s) stand beyond |x| = {limit}, the "
+                f"range limit of {precision} positions (past it squared distances overflow, "
+                f"so the forces on them and their image are meaningless). They are not "
+                f"moving: this is where the scene put them, not an instability. Nothing was "
+                f"written from this state; {fix}.")
+        healthy, now = self._healthy_frame, self.frame
+        if healthy is not None and healthy >= now - 1:
+            when = f"frame {now}: the simulation blew up"
+        elif healthy is None:
+            when = f"frame {now}: the simulation blew up (found by the first state check)"
+        else:
+            when = (f"frame {now}: the simulation blew up in frames {healthy + 1}-{now} (found "
+                    f"at frame {now}, the first state check since frame {healthy}; a run "
+                    f"checks every frame it writes, one writing none only its last)")
+        message = (
+            f"{when}: {', '.join(parts)}; nothing was written from this state. The "
+            f"integration is unstable here: try a smaller integration.timestep (now "
+            f"{self._timestep:g}) or more integration.substeps.")
+        if nonfinite:
+            self._broken = message
+        raise SimulationError(message)
+
+    def _count_still_far(self) -> int:
+        """Live particles beyond the range limit that their last step moved by at most
+        STILL_FRACTION of their distance (read back: only ever on the way to an error)."""
+        pos = self.download("particle_pos")[:, :3].astype(np.float64)
+        if self.state.motion == "particle_vel":
+            moved = self.download("particle_vel")[:, :3] * float(self.dt_prev)
+        else:
+            moved = pos - self.download("particle_prev_pos")[:, :3]
+        with np.errstate(invalid="ignore", over="ignore"):
+            size = np.abs(pos).max(axis=1)
+            far = self.alive_mask & np.isfinite(size) & (size > self._limit)
+            still = np.abs(moved).max(axis=1) <= STILL_FRACTION * size  # NaN: not still
+        return int((far & still).sum())
+
+    def _finite_or_raise(self, values: np.ndarray, what: str) -> np.ndarray:
+        """``values`` (live particles' rows), after making sure they are all finite: one
+        reduction on the healthy path (a sum of finite reals can overflow only in
+        float64's far range, then the rows are counted exactly)."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            if np.isfinite(values.sum()):
+                return values
+            bad = int((~np.isfinite(values).all(axis=1)).sum())
+        if bad:
+            self._raise_if_broken(bad, 0, what)
+        return values
 
     # -- reading the state back ------------------------------------------------------
 
@@ -429,8 +533,11 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """Positions of the live particles, (n, 3) float64 copy."""
-        return self.download("particle_pos")[self.alive_mask, :3].astype(np.float64)
+        """Positions of the live particles, (n, 3) float64 copy. A non-finite one is a
+        :class:`SimulationError` (finite ones beyond the range limit are returned)."""
+        self._raise_if_known_broken()
+        pos = self.download("particle_pos")[self.alive_mask, :3].astype(np.float64)
+        return self._finite_or_raise(pos, "positions")
 
     @property
     def velocities(self) -> np.ndarray:
@@ -438,16 +545,20 @@ class Simulation:
 
         Position Verlet stores no velocity: it is estimated to second order as
         ``(p - p_prev) / dt_prev + a(p) * dt_prev / 2`` (what velocity Verlet carries).
+        A non-finite one is a :class:`SimulationError`.
         """
+        self._raise_if_known_broken()
         if self.state.motion == "particle_vel":
-            return self.download("particle_vel")[self.alive_mask, :3].astype(np.float64)
+            vel = self.download("particle_vel")[self.alive_mask, :3].astype(np.float64)
+            return self._finite_or_raise(vel, "velocities")
         pos = self.download("particle_pos")[:, :3].astype(np.float64)
         prev = self.download("particle_prev_pos")[:, :3].astype(np.float64)
         dt_prev = float(self.dt_prev)
-        v = (pos - prev) / dt_prev + self._device_accel() * (dt_prev / 2)
+        with np.errstate(invalid="ignore", over="ignore"):  # a broken state: raised below
+            v = (pos - prev) / dt_prev + self._device_accel() * (dt_prev / 2)
         if self.state.particle_fixed is not None:
             v[self.download("particle_fixed").astype(bool)] = 0.0
-        return v[self.alive_mask]
+        return self._finite_or_raise(v[self.alive_mask], "velocities")
 
     def _device_accel(self) -> np.ndarray:
         """a(p) for every slot in use, evaluated by the scene's own kernels."""
@@ -558,6 +669,7 @@ class Simulation:
         finite or has exploded: the projection step checks the state on its pass over
         the positions, and the rasteriser runs only on a healthy one.
         """
+        self._raise_if_known_broken()
         renderer = self.renderer
         if not self.count:
             return renderer.rasterise(None, 0).image
@@ -575,6 +687,7 @@ class Simulation:
         """(h, w) float32: per pixel the camera depth (scene units along the view) of the
         nearest particle whose disc covers the pixel's centre, +inf where none; what an
         EXR's Z channel stores. An exact pass of its own, whatever ``render.method``."""
+        self._raise_if_known_broken()
         renderer = self.renderer
         if not self.count:
             return renderer.depth(None, 0)
@@ -582,6 +695,7 @@ class Simulation:
 
     def _project(self):
         """The projection step over the slots in use (and the state check on its pass)."""
+        self._raise_if_known_broken()
         renderer = self.renderer
         screen = renderer.project(self.state.particle_pos, self.count, self.state.particle_death,
                                   self._shown_frame, "HAS_LIFETIME" in renderer.defines,
@@ -642,3 +756,41 @@ def _checked_seed(seed: object) -> int:
         raise ValueError(f"seed must be from 0 to 2**63 - 1, not {seed}")
     return int(seed)
 
+
+def _scene_of(system: object) -> System:
+    """The scene ``Simulation`` was given: a System, a ``.psys`` path or a dict."""
+    if isinstance(system, System):
+        return system
+    if isinstance(system, str) and system.lstrip().startswith("{"):
+        raise TypeError("Simulation takes a scene, a .psys path or a dict, not JSON text; "
+                        "build the scene with particles.loads(text) first")
+    if isinstance(system, (str, os.PathLike)):
+        from particles.scene import load
+
+        return load(system)
+    if isinstance(system, Mapping):
+        from particles.scene import from_dict
+
+        return from_dict(dict(system))
+    raise TypeError(f"Simulation takes a scene: a particles.scene.System (from "
+                    f"particles.load), a .psys path or a dict of the file's keys; got "
+                    f"{type(system).__name__}")
+
+
+def _check_device(device: object, runtime: object) -> None:
+    if runtime is not None:
+        if not isinstance(runtime, Runtime):
+            raise TypeError(f"runtime must be a particles.runtime.Runtime, not "
+                            f"{type(runtime).__name__}")
+        if device is not None:
+            raise ValueError("give Simulation a device or a runtime, not both (a runtime "
+                             "already has its device)")
+        return
+    if device is None or isinstance(device, cl.Device):
+        return
+    if not isinstance(device, str):
+        raise TypeError(f"device must be a name substring or a 'platform:device' index such "
+                        f"as '0:0' (a str), a pyopencl.Device or None; got {device!r}")
+    if not device.strip():  # a DeviceError, as for any name that matches no device
+        raise DeviceError("device: got an empty name; expected a name substring or a "
+                          "'platform:device' index such as '0:0' (None: the default device)")

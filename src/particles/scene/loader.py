@@ -14,9 +14,11 @@ Three stages, each reporting the first problem as one :class:`~particles.errors.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
+import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -41,6 +43,7 @@ from particles.scene.schema import definition_validator, schema, schema_root, va
 from particles.scene.validation import (
     BadNumber,
     JsonPath,
+    TinyNumber,
     first_error,
     format_value,
     json_type,
@@ -76,7 +79,11 @@ def _object_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 def _parse_float(token: str) -> float | BadNumber:
     value = float(token)
-    return value if math.isfinite(value) else BadNumber(token)
+    if not math.isfinite(value):
+        return BadNumber(token)
+    if value == 0.0 and any(c in "123456789" for c in token.lower().split("e")[0]):
+        return TinyNumber(token)  # 1e-400 is not 0: refused, not silently zeroed
+    return value
 
 
 _DECODER = json.JSONDecoder(
@@ -128,9 +135,74 @@ def _decode(raw: bytes, source: str) -> str:
                           expected="a UTF-8 encoded JSON file") from None
 
 
+#: The largest scene file read (a million explicit particles take about 150 MB).
+SCENE_FILE_LIMIT = 256 * 2**20
+#: The largest curve file read (``{"curve": "file.json"}``).
+CURVE_FILE_LIMIT = 64 * 2**20
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
+          (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"))
+
+
+def _it(path: Path, named: bool) -> str:
+    if not named:
+        return "it"
+    text = str(path)
+    return text if len(text) <= 160 else f"{text[:78]}...{text[-78:]}"
+
+
+def _not_regular(mode: int, it: str) -> OSError:
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    code = errno.EISDIR if stat.S_ISDIR(mode) else errno.EINVAL
+    return OSError(code, f"{it} is {kind}; expected a regular file")
+
+
+def _too_large(size: int | None, limit: int, what: str, it: str) -> OSError:
+    told = f"{size / 2**20:.1f} MiB" if size is not None else "larger than that"
+    return OSError(errno.EFBIG, f"{it} is {told}, over the limit of {limit // 2**20} MiB "
+                                f"for {what}")
+
+
+def _read_bytes(path: Path, limit: int, what: str, *, named: bool = False) -> bytes:
+    """The bytes of ``path``, a regular file (``what``, for messages) of at most ``limit``
+    bytes, or an OSError whose strerror says why not (naming the path if ``named``).
+
+    Only a regular file is read: a FIFO, a device (``/dev/zero``), a socket or a folder
+    is refused from its ``stat``, before it is opened, and it is opened non-blocking, so
+    that even one swapped in meanwhile cannot block; its type is checked again on the
+    open file. The size is checked from the ``stat`` and while reading (at most ``limit``
+    + 1 bytes are read), so that a file growing meanwhile is refused too."""
+    it = _it(path, named)
+    info = os.stat(path)
+    if not stat.S_ISREG(info.st_mode):
+        raise _not_regular(info.st_mode, it)
+    if info.st_size > limit:
+        raise _too_large(info.st_size, limit, what, it)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(path, flags)
+    try:
+        opened = os.fstat(fd)
+        if not stat.S_ISREG(opened.st_mode):
+            raise _not_regular(opened.st_mode, it)
+        chunks, left = [], limit + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 2**24))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+    finally:
+        os.close(fd)
+    if left <= 0:
+        raise _too_large(None, limit, what, it)
+    return b"".join(chunks)
+
+
 def _read_json(path: Path, source: str) -> Any:
-    """A JSON file parsed as strictly as a scene (OSError when it cannot be read)."""
-    text = _decode(path.read_bytes(), source)
+    """A JSON file (a curve file) parsed as strictly as a scene (OSError when it cannot be
+    read: not a regular file, over :data:`CURVE_FILE_LIMIT`, or the system's reason)."""
+    text = _decode(_read_bytes(path, CURVE_FILE_LIMIT, "a curve file", named=True), source)
     return normalise(_parse(text, source), source, text)
 
 
@@ -411,7 +483,7 @@ def load(path: str | os.PathLike[str]) -> System:
     file = Path(path)
     source = str(path)
     try:
-        raw = file.read_bytes()
+        raw = _read_bytes(file, SCENE_FILE_LIMIT, "a scene file")
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
         raise scene_error(source, TOP_LEVEL, f"cannot read the file ({reason})", value=source,

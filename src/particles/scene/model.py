@@ -989,6 +989,9 @@ class System:
         if not 0 <= self.seed < 2**63:
             raise _problem(("seed",), "out of range", self.seed, "an integer from 0 to 2**63 - 1")
         self._check_force_groups()
+        from particles.scene.limits import check_system
+
+        check_system(self)
 
     def _check_force_groups(self) -> None:
         """Rules among the forces of one kind (one n-body softening, one boids radius)."""

@@ -132,6 +132,12 @@ class BadNumber:
         self.token = token
 
 
+class TinyNumber(BadNumber):
+    """A nonzero number token a double cannot hold, which Python would read as 0 (1e-400)."""
+
+    __slots__ = ()
+
+
 def _locate(text: str, token: str) -> tuple[int, int] | None:
     """Line and column of the first ``token`` outside a JSON string."""
     pattern = re.compile(
@@ -185,6 +191,9 @@ def _walk(node: Any, text: str | None) -> Any:
         where = _locate(text, node.token) if text is not None else None
         at = f" (line {where[0]}, column {where[1]})" if where else ""
         got = node.token if len(node.token) <= 30 else node.token[:27] + "..."
+        if isinstance(node, TinyNumber):
+            raise _Located(f"a nonzero number too small for a double{at}", node.token, got,
+                           "0, or a magnitude of at least 2.2e-308 (it would be read as 0)")
         raise _Located(f"not a finite number{at}", node.token, got, _NOT_FINITE)
     # Python callers may pass numpy scalars and other registered numeric types.
     if isinstance(node, numbers.Integral):

@@ -4,19 +4,29 @@ A file is written under a temporary name in its own folder, flushed to disk and 
 over its destination (``os.replace`` is atomic on one file system), so an interrupted
 run leaves either no file or the whole one, never part of it. The checks refuse, before
 anything is created or simulated, a destination that exists (without ``overwrite``),
-that is a folder where a file is expected (or the reverse), or that cannot be written.
+that is a folder where a file is expected (or the reverse), or that cannot be written
+(found by creating and removing a probe file there, which catches read-only mounts and
+permissions that ``os.access`` does not see). A failure while writing is an
+:class:`~particles.errors.OutputError` naming the file and the system's reason
+(:func:`output_error`).
+
+Temporary names (``.frame_0001.png.x1y2z3w4.tmp``, ``.movie.x1y2z3w4.tmp.mp4``) follow
+:func:`temporary_pattern`, so that a later run can recognise, and remove, the ones a
+killed run left (:mod:`particles.sinks.lock`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from particles.errors import SceneError
+from particles.errors import OutputError, SceneError
 
 
 def _read_umask() -> int:
@@ -46,6 +56,77 @@ def _unlink_quietly(path: str | os.PathLike[str]) -> None:
         pass
 
 
+#: What ``mkstemp`` puts between a temporary file's prefix and suffix.
+RANDOM = r"[a-z0-9_]{8}"
+#: The prefix of the probe file :func:`check_writable_folder` creates and removes.
+PROBE_PREFIX = ".particles-sim-probe."
+#: The longest path or value quoted whole in a message; longer ones are shortened.
+SHOWN_CHARS = 160
+
+
+def shown(value: object) -> str:
+    """``value`` (a path) for a message: whole, or its start and end around "..."."""
+    text = str(value)
+    if len(text) <= SHOWN_CHARS:
+        return text
+    half = (SHOWN_CHARS - 3) // 2
+    return f"{text[:half]}...{text[-half:]}"
+
+
+def reason(exc: OSError) -> str:
+    """The system's reason for ``exc``: "No space left on device (ENOSPC)"."""
+    name = errno.errorcode.get(exc.errno) if exc.errno is not None else None
+    text = exc.strerror or str(exc) or type(exc).__name__
+    return f"{text} ({name})" if name and name not in text else text
+
+
+def output_error(path: str | os.PathLike[str], what: str, exc: OSError,
+                 after: str = "") -> OutputError:
+    """The error for ``exc``, met writing ``what`` into ``path`` during a run; ``after``
+    says what the run kept (a sentence)."""
+    message = f"{shown(path)}: cannot write {what}: {reason(exc)}."
+    if after:
+        message = f"{message} {after}"
+    return OutputError(message, errno=exc.errno, strerror=exc.strerror, filename=str(path))
+
+
+def temporary_pattern(stem: str, suffix: str) -> str:
+    """A regular expression of the temporary names of a file ``stem`` + ``suffix`` (both
+    regular expressions): :func:`write_atomic`'s ``.NAME.XXXXXXXX.tmp`` and
+    :func:`temporary_beside`'s ``.STEM.XXXXXXXX.tmpSUFFIX``."""
+    return rf"\.(?:{stem}{suffix}\.{RANDOM}\.tmp|{stem}\.{RANDOM}\.tmp{suffix})"
+
+
+def temporary_pattern_of(target: Path) -> re.Pattern[str]:
+    """The temporary names of the file ``target`` (compiled)."""
+    return re.compile(temporary_pattern(re.escape(target.stem), re.escape(target.suffix)))
+
+
+def _kept_name(tmp: Path) -> Path:
+    """Where a finished file that could not be put in place is kept: its temporary name
+    with ``.kept`` for ``.tmp``, which no later run takes for a stale temporary file."""
+    name = tmp.name
+    head, sep, tail = name.rpartition(".tmp")
+    return tmp.with_name(f"{head}.kept{tail}" if sep else f"{name}.kept")
+
+
+def _link_new(tmp: Path, target: Path) -> None:
+    """Rename ``tmp`` to ``target`` only where nothing is there (FileExistsError else): a
+    hard link refuses atomically; where the file system has none, an existence check
+    stands in."""
+    try:
+        os.link(tmp, target)
+    except FileExistsError:
+        raise
+    except OSError:  # no hard links here (some network or FAT file systems)
+        if os.path.lexists(target):
+            raise FileExistsError(errno.EEXIST, "a file appeared there during the run",
+                                  str(target)) from None
+        os.replace(tmp, target)
+    else:
+        os.unlink(tmp)
+
+
 def temporary_beside(target: Path) -> Path:
     """A new, empty, uniquely named file in ``target``'s folder that ends as ``target``
     does (libraries that write by name choose the format from the extension)."""
@@ -64,34 +145,33 @@ def publish(tmp: Path, target: Path) -> None:
 
 def publish_new(tmp: Path, target: Path, what: str) -> None:
     """:func:`publish`, but only where ``target`` does not exist: a file that appeared
-    there during the run is never replaced (a hard link refuses atomically; where the
-    file system has none, an existence check stands in). On such a clash ``tmp`` is kept
-    and the error names it; on any other failure it is removed."""
+    there during the run is never replaced. On such a clash the run's file is kept (as
+    ``.NAME.XXXXXXXX.kept.EXT`` beside it, a name no later run removes) and the error
+    names it; on any other failure it is removed."""
     try:
         os.chmod(tmp, FILE_MODE)
         _fsync(tmp)
-        try:
-            os.link(tmp, target)
-        except FileExistsError:
-            raise
-        except OSError:  # no hard links here (some network or FAT file systems)
-            if os.path.lexists(target):
-                raise FileExistsError(target) from None
-            os.replace(tmp, target)
-        else:
-            os.unlink(tmp)
+        _link_new(tmp, target)
     except FileExistsError:
+        kept = _kept_name(tmp)
+        try:
+            os.replace(tmp, kept)
+        except OSError:
+            kept = tmp
         raise SceneError(
-            f"{target}: was created by something else during the run; expected a new file "
-            f"for {what}, so it was left alone. This run's {what} is kept as {tmp}.",
-            path=str(target), expected="a new file") from None
+            f"{shown(target)}: was created by something else during the run; expected a "
+            f"new file for {what}, so it was left alone. This run's {what} is kept as "
+            f"{shown(kept)}.", path=str(target), expected="a new file") from None
     except BaseException:
         _unlink_quietly(tmp)
         raise
 
 
-def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> None:
-    """Write ``target`` whole through ``write(file)`` (a binary file open for writing)."""
+def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], None], *,
+                 replace: bool = True) -> None:
+    """Write ``target`` whole through ``write(file)`` (a binary file open for writing).
+
+    ``replace=False``: never over an existing file (FileExistsError, and no file left)."""
     target = Path(target)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
@@ -100,21 +180,30 @@ def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], Non
             write(f)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, target)
+        if replace:
+            os.replace(tmp, target)
+        else:
+            _link_new(Path(tmp), target)
     except BaseException:
         _unlink_quietly(tmp)
         raise
 
 
 @contextlib.contextmanager
-def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_path(target: str | os.PathLike[str], *, replace: bool = True) -> Iterator[Path]:
     """A temporary path beside ``target`` (same extension) for a library that writes a
-    file by name; when the block ends without error the file replaces ``target``."""
+    file by name; when the block ends without error the file replaces ``target`` (or,
+    ``replace=False``, takes its place only where nothing is there)."""
     target = Path(target)
     tmp = temporary_beside(target)
     try:
         yield tmp
-        publish(tmp, target)
+        if replace:
+            publish(tmp, target)
+        else:
+            os.chmod(tmp, FILE_MODE)
+            _fsync(tmp)
+            _link_new(tmp, target)
     except BaseException:
         _unlink_quietly(tmp)
         raise
@@ -127,34 +216,48 @@ def _nearest_existing(path: Path) -> Path:
     return here
 
 
-def check_writable_folder(folder: Path, what: str) -> None:
-    """Refuse a ``folder`` (existing or to be created) this process could not write into."""
+def check_writable_folder(folder: Path, what: str, target: Path | None = None) -> None:
+    """Refuse a ``folder`` (existing or to be created) this process could not write into:
+    one under a file, or whose nearest existing folder refuses a new file (checked by
+    creating and removing one, :data:`PROBE_PREFIX`). ``target``: the file to be written
+    there, which the message then names."""
     base = _nearest_existing(folder)
+    named = target if target is not None else folder
+    if base == folder.absolute():
+        where = "" if target is None else f" (its folder, {shown(folder)})"
+    else:
+        where = f" (its nearest existing folder, {shown(base)})"
     if not base.is_dir():
         raise SceneError(
-            f"{folder}: {base} is a file, so {what} cannot be created there; expected a path "
-            f"inside a folder.", path=str(folder), expected="a path inside a folder")
-    if not os.access(base, os.W_OK | os.X_OK):
-        where = "" if base == folder.absolute() else f" (its nearest existing folder, {base})"
+            f"{shown(named)}: {shown(base)} is a file, so {what} cannot be created there; "
+            f"expected a path inside a folder.", path=str(named),
+            expected="a path inside a folder")
+    try:
+        if not os.access(base, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+        fd, probe = tempfile.mkstemp(prefix=PROBE_PREFIX, dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
         raise SceneError(
-            f"{folder}: cannot write {what} there: permission denied{where}; expected a "
+            f"{shown(named)}: cannot write {what} there: {reason(exc)}{where}; expected a "
             f"writable folder. Choose another path or change the folder's permissions.",
-            path=str(folder), expected="a writable folder")
+            path=str(named), expected="a writable folder") from None
 
 
 def check_new_file(path: Path, *, overwrite: bool, what: str, option: str) -> None:
     """Refuse a destination file that is taken (without ``overwrite``), is a folder or
     sits where nothing can be written. ``option`` is how a user names it (``--video``)."""
     if path.is_dir():
-        raise SceneError(f"{path}: is a folder; expected a file name for {what} ({option}).",
-                         path=str(path), expected="a file")
+        raise SceneError(f"{shown(path)}: is a folder; expected a file name for {what} "
+                         f"({option}).", path=str(path), expected="a file")
     if path.exists() and not path.is_file():
-        raise SceneError(f"{path}: is taken by something that is not a file; expected a plain "
-                         f"file or nothing there for {what}.", path=str(path),
-                         expected="a plain file or nothing")
+        raise SceneError(f"{shown(path)}: is taken by something that is not a regular file; "
+                         f"expected a regular file or nothing there for {what}.",
+                         path=str(path), expected="a regular file or nothing")
     if path.exists() and not overwrite:
         raise SceneError(
-            f"{path}: already exists; expected a new file for {what}. Pass --overwrite "
+            f"{shown(path)}: already exists; expected a new file for {what}. Pass --overwrite "
             f"(overwrite=True) to replace it, or choose another name.",
             path=str(path), expected="a new file")
-    check_writable_folder(path.parent, what)
+    check_writable_folder(path.parent, what, path)

@@ -6,6 +6,17 @@ is created or simulated, to :meth:`~Sink.check` that it can write (refusing with
 written frame to every sink, and closes them. A sink says what it reads from the
 device (:attr:`~Sink.needs`); the loop renders or downloads only what some sink needs.
 A new output format is one sink.
+
+Sinks that write files also have, and the loop uses where present:
+
+- ``folders()``: ``{folder: exclusive}``, the folders the run locks before it touches
+  them (:mod:`particles.sinks.lock`), exclusively for a folder of numbered files;
+- ``stale(name)``: whether a file name there is one of the sink's temporary files
+  (removed, when a killed run left it, by a later run that holds the folder alone);
+- ``flush()``: wait for the writes in flight and raise the first failure, before the
+  run counts as complete;
+- ``kept()``: what an interrupted run left, in words ("frames 1..7 written to out"), or
+  None.
 """
 
 from __future__ import annotations

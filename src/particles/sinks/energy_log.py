@@ -2,8 +2,15 @@
 
 Energies come from :mod:`particles.diagnostics` (float64, host side), which needs every
 force of the scene to have a potential: a scene without one is refused before anything
-is created. Rows are written whole, one ``write`` and flush each, so an interrupted run
-leaves whole rows; an existing file is never replaced without ``overwrite``.
+is created. The rows go to a hidden temporary file beside the log (``.energy.x1y2z3w4.
+tmp.csv``), one whole row per ``write`` and flush, and the file is renamed into place
+when the run ends: after a whole run, and also after an interrupted one (its rows then
+stop at the last frame simulated), but not when writing the log itself failed (a full
+disk: an :class:`~particles.errors.OutputError` naming it, and no file). So the log's
+path only ever holds a whole log. The destination must be a regular file or nothing: an
+existing one is never replaced without ``overwrite`` (not even one that appears during
+the run), and a device or a pipe (``/dev/full``, ``/dev/stdout``) is refused. A
+missing folder is created, as for every output.
 """
 
 from __future__ import annotations
@@ -12,7 +19,18 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particles.diagnostics import check_energy_defined
-from particles.errors import SceneError
+from particles.errors import ParticlesError, SceneError
+from particles.sinks.atomic import (
+    _unlink_quietly,
+    check_new_file,
+    output_error,
+    publish,
+    publish_new,
+    reason,
+    shown,
+    temporary_beside,
+    temporary_pattern_of,
+)
 from particles.sinks.base import STATE, FrameOutput
 
 if TYPE_CHECKING:
@@ -26,11 +44,15 @@ class EnergyLogSink:
 
     needs = frozenset({STATE})
     wants_initial = True
+    what = "the energy log"
 
     def __init__(self, path: Path, *, overwrite: bool = False) -> None:
         self.path = Path(path)
         self.overwrite = overwrite
         self._file = None
+        self._tmp: Path | None = None
+        self._frames: list[int] = []
+        self._published = False
 
     def paths(self) -> tuple[Path, ...]:
         return (self.path,)
@@ -38,42 +60,95 @@ class EnergyLogSink:
     def claims(self, path: Path) -> bool:
         return path.resolve() == self.path.resolve()
 
+    def folders(self) -> dict[Path, bool]:
+        """The log's folder, locked shared (:mod:`particles.sinks.lock`)."""
+        return {self.path.parent: False}
+
+    def stale(self, name: str) -> bool:
+        """Whether ``name`` is a temporary file of this log."""
+        return temporary_pattern_of(self.path).fullmatch(name) is not None
+
     def check(self, sim: Simulation, first: int, last: int) -> None:
         check_energy_defined(sim.system)
-        path = self.path
-        if path.is_dir():
-            raise SceneError(f"{path}: the energy log path is a folder; expected a file name "
-                             f"(--energy-log FILE.csv).", path=str(path), expected="a file")
-        if path.exists() and not self.overwrite:
-            raise SceneError(
-                f"{path}: already exists; expected a new file for the energy log. Pass "
-                f"--overwrite (overwrite=True) to replace it, or choose another name.",
-                path=str(path), expected="a new file")
-        if not path.parent.is_dir():
-            raise SceneError(f"{path}: its folder {path.parent} does not exist; expected an "
-                             f"existing folder for the energy log.", path=str(path),
-                             expected="an existing folder")
+        check_new_file(self.path, overwrite=self.overwrite, what=self.what,
+                       option="--energy-log FILE.csv")
 
     def open(self, sim: Simulation, first: int, last: int) -> None:
+        self._frames, self._published = [], False
         try:
-            self._file = self.path.open("w", encoding="utf-8")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp = temporary_beside(self.path)
+        except OSError as exc:
+            raise SceneError(f"{shown(self.path)}: cannot write the energy log there: "
+                             f"{reason(exc)}; expected a writable folder.",
+                             path=str(self.path), expected="a writable folder") from None
+        try:
+            self._file = self._tmp.open("w", encoding="utf-8")
             self._file.write(HEADER)
             self._file.flush()
         except OSError as exc:
-            raise SceneError(f"{self.path}: cannot write the energy log: {exc.strerror}.",
-                             path=str(self.path), expected="a writable file") from None
+            self._discard()
+            raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
 
     def write(self, out: FrameOutput) -> None:
         sim = out.sim
         e = sim.energy_terms()
         values = [sim.time, e["kinetic"], e["potential"], e["total"], *sim.angular_momentum()]
-        self._file.write(",".join([str(out.frame), *(repr(float(v)) for v in values)]) + "\n")
-        self._file.flush()
+        row = ",".join([str(out.frame), *(repr(float(v)) for v in values)]) + "\n"
+        try:
+            self._file.write(row)
+            self._file.flush()
+        except OSError as exc:
+            self._discard()
+            raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
+        self._frames.append(out.frame)
 
     def close(self, completed: bool) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+        if self._file is None:
+            return
+        file, tmp = self._file, self._tmp
+        try:
+            file.close()
+        except OSError as exc:
+            self._discard()
+            raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
+        self._file = self._tmp = None
+        if not self._frames:  # stopped before its first row: no log at all
+            _unlink_quietly(tmp)
+            return
+        try:
+            if self.overwrite:
+                try:
+                    publish(tmp, self.path)
+                except BaseException:
+                    _unlink_quietly(tmp)
+                    raise
+            else:
+                publish_new(tmp, self.path, self.what)
+        except OSError as exc:
+            if isinstance(exc, ParticlesError):
+                raise
+            raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
+        self._published = True
+
+    def _discard(self) -> None:
+        """Drop the temporary file (writing the log failed)."""
+        file, tmp, self._file, self._tmp = self._file, self._tmp, None, None
+        if file is not None:
+            try:
+                file.close()
+            except OSError:
+                pass
+        if tmp is not None:
+            _unlink_quietly(tmp)
 
     def summary(self) -> str:
         return f"energy log in {self.path}"
+
+    def kept(self) -> str | None:
+        """What an interrupted run left, in words."""
+        if not self._published:
+            return None
+        frames = (f"frame {self._frames[0]}" if len(self._frames) == 1
+                  else f"frames {self._frames[0]}..{self._frames[-1]}")
+        return f"energy log of {frames} in {shown(self.path)}"

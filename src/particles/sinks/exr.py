@@ -37,11 +37,12 @@ def exr_channels(image: np.ndarray, depth: np.ndarray | None = None) -> dict[str
 
 
 def write_exr(path: str | os.PathLike[str], image: np.ndarray,
-              depth: np.ndarray | None = None) -> None:
-    """Write ``image`` (and ``depth``) as ``path``, whole or not at all."""
+              depth: np.ndarray | None = None, *, replace: bool = True) -> None:
+    """Write ``image`` (and ``depth``) as ``path``, whole or not at all (``replace=False``:
+    never over an existing file, FileExistsError then)."""
     import OpenEXR
 
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     picture = OpenEXR.File(header, exr_channels(image, depth))
-    with atomic_path(path) as tmp:
+    with atomic_path(path, replace=replace) as tmp:
         picture.write(str(tmp))

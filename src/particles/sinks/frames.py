@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from particles.errors import SceneError
 from particles.resources import require
@@ -31,16 +31,16 @@ if TYPE_CHECKING:
     from particles.simulation import Simulation
 
 
-def _png(bits: int, path: Path, image, depth, tonemap: str) -> None:
+def _png(bits: int, path: Path, image, depth, tonemap: str, replace: bool = True) -> None:
     from particles.sinks.png import write_png
 
-    write_png(path, image, bits=bits, tonemap=tonemap)
+    write_png(path, image, bits=bits, tonemap=tonemap, replace=replace)
 
 
-def _exr(path: Path, image, depth, tonemap: str) -> None:
+def _exr(path: Path, image, depth, tonemap: str, replace: bool = True) -> None:
     from particles.sinks.exr import write_exr
 
-    write_exr(path, image, depth)
+    write_exr(path, image, depth, replace=replace)
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,9 @@ class FrameFormat:
 
     name: str
     extension: str
-    #: encode(path, image, depth, tonemap): write the file whole (atomically).
-    encode: Callable[[Path, Any, Any, str], None]
+    #: encode(path, image, depth, tonemap, replace): write the file whole (atomically;
+    #: replace=False: never over an existing file, FileExistsError then).
+    encode: Callable[..., None]
     needs: frozenset[str] = frozenset({IMAGE})
     #: (module, extra) of an optional dependency, or None.
     requires: tuple[str, str] | None = None
@@ -117,7 +118,7 @@ class FrameSequenceSink(NumberedFilesSink):
 
     def encode(self, path: Path, payload) -> None:
         image, depth = payload
-        self.format.encode(path, image, depth, self._tonemap)
+        self.format.encode(path, image, depth, self._tonemap, self.overwrite)
 
     def summary(self) -> str:
         return f"{self.format.label} in {self.folder}"

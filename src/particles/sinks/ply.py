@@ -53,13 +53,14 @@ def point_records(positions: np.ndarray, velocities: np.ndarray, ids: np.ndarray
     return records
 
 
-def write_ply(path: str | Path, records: np.ndarray) -> None:
-    """Write the records as one binary little-endian PLY, whole or not at all."""
+def write_ply(path: str | Path, records: np.ndarray, *, replace: bool = True) -> None:
+    """Write the records as one binary little-endian PLY, whole or not at all
+    (``replace=False``: never over an existing file, FileExistsError then)."""
     from plyfile import PlyData, PlyElement
 
     data = PlyData([PlyElement.describe(records, "vertex")], text=False, byte_order="<",
                    comments=["written by particles-sim"])
-    write_atomic(path, data.write)
+    write_atomic(path, data.write, replace=replace)
 
 
 class PlyCacheSink(NumberedFilesSink):
@@ -69,6 +70,7 @@ class PlyCacheSink(NumberedFilesSink):
     prefix = "points"
     extension = "ply"
     what = "PLY point cache"
+    noun = "point cache frames"
     option = "--cache DIR"
 
     def __init__(self, folder: Path, *, overwrite: bool = False) -> None:
@@ -84,4 +86,4 @@ class PlyCacheSink(NumberedFilesSink):
         return point_records(sim.positions, sim.velocities, sim.ids, sim.ages)
 
     def encode(self, path: Path, payload: np.ndarray) -> None:
-        write_ply(path, payload)
+        write_ply(path, payload, replace=self.overwrite)

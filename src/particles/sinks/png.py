@@ -67,20 +67,21 @@ def encode_png16(pixels: np.ndarray) -> bytes:
 
 
 def write_png(path: str | os.PathLike[str], image: np.ndarray, *, bits: int = 8,
-              tonemap: str = "clip") -> None:
+              tonemap: str = "clip", replace: bool = True) -> None:
     """Write ``image`` (linear light, row 0 on top; (h, w) or (h, w, 3)) as a ``bits``-bit
     (8 or 16) greyscale or RGB PNG, through ``tonemap``.
 
     The file is written to a temporary name in the same folder, flushed to disk and
     then renamed over ``path`` (``os.replace`` is atomic on one file system), so a
     crash leaves either the old file or the complete new one, never half a frame.
+    ``replace=False``: never over an existing file (FileExistsError).
     """
     if bits not in (8, 16):
         raise ValueError(f"a PNG frame has 8 or 16 bits, not {bits}")
     pixels = to_pixels(_checked(image), bits, tonemap)
     if bits == 8:
         picture = Image.fromarray(pixels)  # 2-D uint8 is mode "L", (h, w, 3) is "RGB"
-        write_atomic(path, lambda f: picture.save(f, format="PNG"))
+        write_atomic(path, lambda f: picture.save(f, format="PNG"), replace=replace)
     else:
         data = encode_png16(pixels)
-        write_atomic(path, lambda f: f.write(data))
+        write_atomic(path, lambda f: f.write(data), replace=replace)

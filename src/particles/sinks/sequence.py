@@ -5,21 +5,38 @@ Shared by the frame sequences (:mod:`particles.sinks.frames`) and the PLY point 
 Blender's ``####``), more only past 9999. Each file is written atomically
 (:mod:`particles.sinks.atomic`) by a small pool of writer threads, so that encoding
 overlaps the simulation; an interrupted run leaves whole files only. Files an earlier
-run left are never replaced without ``overwrite``; with it, the folder ends up holding
-exactly this run's sequence (files of the same pattern outside it are removed when the
-run starts). Other files in the folder are left alone.
+run left are never replaced without ``overwrite`` (not even one that appears during the
+run: a file takes its place only where none is); with it, the folder ends up holding
+exactly this run's sequence (every file of the same pattern is removed when the run
+starts, so that also a run that stops early leaves only its own). Other files in the
+folder are left alone.
+
+A file that cannot be written (a full disk, an I/O error) stops the run: the sink waits
+for the frames in flight, removes those *after* the failed one that the writers had
+already finished (so that the folder holds a sequence without a gap, this run's frames
+``first`` to the one before the failure) and raises an
+:class:`~particles.errors.OutputError` naming the file, the system's reason and what
+was kept.
 """
 
 from __future__ import annotations
 
+import os
 import re
+import threading
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from particles.errors import SceneError
-from particles.sinks.atomic import check_writable_folder
+from particles.errors import OutputError, ParticlesError, SceneError
+from particles.sinks.atomic import (
+    check_writable_folder,
+    output_error,
+    reason,
+    shown,
+    temporary_pattern,
+)
 from particles.sinks.base import FrameOutput
 
 if TYPE_CHECKING:
@@ -40,13 +57,16 @@ class NumberedFilesSink:
     Subclasses set :attr:`needs`, :attr:`prefix`, :attr:`extension`, :attr:`what` (what
     the files are, for messages) and :attr:`option` (how a user names the folder), and
     define :meth:`payload` (on the simulation's thread: what a file needs, copied) and
-    :meth:`encode` (on a writer thread: write one file whole)."""
+    :meth:`encode` (on a writer thread: write one file whole, never over an existing
+    file unless :attr:`overwrite`)."""
 
     needs: frozenset[str] = frozenset()
     wants_initial = False
     prefix = "frame"
     extension = "png"
     what = "frames"
+    #: What one file is called in the summary of an interrupted run ("frames 1..7").
+    noun = "frames"
     option = "-o DIR"
     writers = 2
 
@@ -56,8 +76,14 @@ class NumberedFilesSink:
         self._first = self._last = 0
         self._pool: ThreadPoolExecutor | None = None
         self._pending: deque[Future] = deque()
+        self._guard = threading.Lock()
+        self._written: set[int] = set()
+        self._failures: dict[int, BaseException] = {}
+        self._reported = False
         self.pattern = re.compile(
             rf"{re.escape(self.prefix)}_(\d{{4,}})\.{re.escape(self.extension)}")
+        self._temporaries = re.compile(temporary_pattern(
+            rf"{re.escape(self.prefix)}_\d{{4,}}", rf"\.{re.escape(self.extension)}"))
 
     # -- what the sink writes --------------------------------------------------------
 
@@ -68,11 +94,20 @@ class NumberedFilesSink:
         return ()
 
     def claims(self, path: Path) -> bool:
+        """The folder itself, and every name of the sequence's pattern in it (whatever
+        its number: with ``overwrite`` they are all removed)."""
         if path.resolve() == self.folder.resolve():
             return True  # a file there would stand where the folder must be
-        match = self.pattern.fullmatch(path.name)
-        return (match is not None and path.resolve().parent == self.folder.resolve()
-                and self._first <= int(match.group(1)) <= self._last)
+        return (self.pattern.fullmatch(path.name) is not None
+                and path.resolve().parent == self.folder.resolve())
+
+    def folders(self) -> dict[Path, bool]:
+        """The folder, locked exclusively for the run (:mod:`particles.sinks.lock`)."""
+        return {self.folder: True}
+
+    def stale(self, name: str) -> bool:
+        """Whether ``name`` is one of this sequence's temporary files."""
+        return self._temporaries.fullmatch(name) is not None
 
     # -- the protocol ----------------------------------------------------------------
 
@@ -81,64 +116,161 @@ class NumberedFilesSink:
         out = self.folder
         if out.exists() and not out.is_dir():
             raise SceneError(
-                f"{out}: the output path is a file; expected a folder for the {self.what} "
-                f"({self.option}).", path=str(out), expected="a folder")
+                f"{shown(out)}: the output path is a file; expected a folder for the "
+                f"{self.what} ({self.option}).", path=str(out), expected="a folder")
         check_writable_folder(out, f"the {self.what}")
         if not out.is_dir():
             return
-        for n in range(first, last + 1):
-            path = out / self.name(n)
-            if path.is_dir() or (path.exists() and not path.is_file()):
+        taken: list[tuple[int, str]] = []
+        try:
+            entries = list(os.scandir(out))
+        except OSError as exc:
+            raise SceneError(f"{shown(out)}: cannot list the folder for the {self.what}: "
+                             f"{reason(exc)}; expected a readable folder.", path=str(out),
+                             expected="a readable folder") from None
+        for entry in entries:
+            match = self.pattern.fullmatch(entry.name)
+            if match is None or not first <= int(match.group(1)) <= last:
+                continue
+            if not entry.is_file():
+                path = out / entry.name
                 raise SceneError(
-                    f"{path}: a file's name is taken by something that is not a file; "
-                    f"expected a plain file or nothing there.", path=str(path),
-                    expected="a plain file or nothing")
-        if not self.overwrite:
-            existing = {p.name for p in out.glob(f"{self.prefix}_*.{self.extension}")}
-            clash = [name for n in range(first, last + 1) if (name := self.name(n)) in existing]
-            if clash:
-                raise SceneError(
-                    f"{out}: already holds {clash[0]} from an earlier run; expected an empty "
-                    f"or new folder. Pass --overwrite (overwrite=True) to replace those "
-                    f"files, or choose another {self.option.split()[0]}.",
-                    path=str(out), value=clash[0], expected="no existing files")
+                    f"{shown(path)}: a file's name is taken by something that is not a "
+                    f"regular file (a folder?); expected a regular file or nothing there.",
+                    path=str(path), expected="a regular file or nothing")
+            taken.append((int(match.group(1)), entry.name))
+        if taken and not self.overwrite:
+            name = min(taken)[1]
+            raise SceneError(
+                f"{shown(out)}: already holds {name} from an earlier run; expected an empty "
+                f"or new folder. Pass --overwrite (overwrite=True) to replace those "
+                f"files, or choose another {self.option.split()[0]}.",
+                path=str(out), value=name, expected="no existing files")
 
     def open(self, sim: Simulation, first: int, last: int) -> None:
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise SceneError(f"{self.folder}: cannot create the folder for the {self.what}: "
-                             f"{exc.strerror}.", path=str(self.folder),
+            raise SceneError(f"{shown(self.folder)}: cannot create the folder for the "
+                             f"{self.what}: {reason(exc)}.", path=str(self.folder),
                              expected="a writable folder") from None
+        self._first, self._last = first, last
+        self._written, self._failures, self._reported = set(), {}, False
         if self.overwrite:
-            # After the run the folder holds exactly its sequence: files of this
-            # pattern outside it (an earlier, longer run's) go now.
-            for path in self.folder.iterdir():
-                match = self.pattern.fullmatch(path.name)
-                if match and path.is_file() and not first <= int(match.group(1)) <= last:
-                    path.unlink()
+            # The folder is to hold exactly this run's sequence, also if the run stops
+            # early: every file of this pattern goes now.
+            for entry in list(os.scandir(self.folder)):
+                if self.pattern.fullmatch(entry.name) and entry.is_file():
+                    try:
+                        os.unlink(entry.path)
+                    except FileNotFoundError:
+                        pass
+                    except OSError as exc:
+                        raise output_error(entry.path, f"the {self.what} (removing an earlier "
+                                           f"run's file, --overwrite)", exc) from None
         self._pool = ThreadPoolExecutor(max_workers=self.writers,
                                         thread_name_prefix=self.extension)
 
     def write(self, out: FrameOutput) -> None:
         assert self._pool is not None
+        self._stop_on_failure()
         path = self.folder / self.name(out.frame)
-        self._pending.append(self._pool.submit(self.encode, path, self.payload(out)))
+        self._pending.append(self._pool.submit(self._write_one, out.frame, path,
+                                               self.payload(out)))
         while len(self._pending) > MAX_PENDING_FRAMES:
             self._pending.popleft().result()
+        self._stop_on_failure()
+
+    def flush(self) -> None:
+        """Wait for every frame in flight; raise the first failure (the run then stops)."""
+        while self._pending:
+            self._pending.popleft().result()
+        self._stop_on_failure()
 
     def close(self, completed: bool) -> None:
         if self._pool is None:
             return
+        pool, self._pool = self._pool, None
         try:
-            while self._pending:
-                self._pending.popleft().result()
+            pool.shutdown(wait=True)  # every frame handed over is written, or failed
         finally:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+            self._pending.clear()
+        self._stop_on_failure()
 
     def summary(self) -> str:
         return f"{self.what} in {self.folder}"
+
+    def written(self) -> tuple[int, int] | None:
+        """The frames on disk, ``(first, last)`` (None: none): after :meth:`close`
+        always a sequence without a gap."""
+        n = self._first
+        while n in self._written:
+            n += 1
+        return (self._first, n - 1) if n > self._first else None
+
+    def kept(self) -> str:
+        """What an interrupted run left, in words ("frames 1..7 written to out")."""
+        span = self.written()
+        if span is None:
+            return f"no {self.noun} written to {shown(self.folder)}"
+        return f"{self.noun} {span[0]}..{span[1]} written to {shown(self.folder)}"
+
+    # -- failures --------------------------------------------------------------------
+
+    def _write_one(self, number: int, path: Path, payload: Any) -> None:
+        try:
+            self.encode(path, payload)
+        except BaseException as exc:
+            with self._guard:
+                self._failures[number] = exc
+        else:
+            with self._guard:
+                self._written.add(number)
+
+    def _stop_on_failure(self) -> None:
+        """If a frame failed: wait for the writers, remove the frames after it and raise
+        its error (once)."""
+        with self._guard:
+            failed = bool(self._failures) and not self._reported
+        if not failed:
+            return
+        while self._pending:  # nothing more is handed over: the writers finish theirs
+            self._pending.popleft().exception()
+        with self._guard:
+            self._reported = True
+            number = min(self._failures)
+            exc = self._failures[number]
+            later = sorted(n for n in self._written if n > number)
+        removed = []
+        for n in later:
+            try:
+                os.unlink(self.folder / self.name(n))
+            except FileNotFoundError:
+                pass
+            except OSError:
+                continue
+            removed.append(n)
+        with self._guard:
+            self._written.difference_update(removed)
+        raise self._error(number, exc, removed) from None
+
+    def _error(self, number: int, exc: BaseException, removed: list[int]) -> BaseException:
+        if not isinstance(exc, OSError) or isinstance(exc, ParticlesError):
+            return exc
+        path = self.folder / self.name(number)
+        span = self.written()
+        kept = (f"{self.noun} {span[0]}..{span[1]} are in {shown(self.folder)}" if span
+                else f"no {self.noun} of this run are in {shown(self.folder)}")
+        gone = (f" ({self.noun} {removed[0]}..{removed[-1]}, already written, were removed "
+                f"so that the sequence has no gap)" if removed else "")
+        if isinstance(exc, FileExistsError):
+            return OutputError(
+                f"{shown(path)}: was created by something else during the run; expected a "
+                f"new file for the {self.what}, so it was left alone. The run stopped at "
+                f"frame {number}: {kept}{gone}.", errno=exc.errno, strerror=exc.strerror,
+                filename=str(path))
+        return output_error(path, f"the {self.what}", exc,
+                            f"The run stopped at frame {number}: {kept}{gone}.")
 
     # -- what subclasses define ------------------------------------------------------
 
@@ -147,3 +279,6 @@ class NumberedFilesSink:
 
     def encode(self, path: Path, payload: Any) -> None:
         raise NotImplementedError
+
+
+__all__ = ["MAX_PENDING_FRAMES", "NumberedFilesSink", "numbered_name"]

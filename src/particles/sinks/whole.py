@@ -6,7 +6,9 @@ hidden, and ending as the destination does, since encoders choose the format fro
 extension) and renamed into place when the run reaches its last frame; a run that stops
 early (an error, Ctrl-C) removes it, so the destination never holds half a file. An
 existing destination is refused before anything is created (and never replaced, even
-if it appears during the run) unless ``overwrite`` is given.
+if it appears during the run) unless ``overwrite`` is given. A failure to put it in
+place (a full disk when it is flushed, an I/O error) is an
+:class:`~particles.errors.OutputError` naming it, and leaves no temporary file.
 """
 
 from __future__ import annotations
@@ -14,13 +16,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from particles.errors import SceneError
+from particles.errors import ParticlesError, SceneError
 from particles.sinks.atomic import (
     _unlink_quietly,
     check_new_file,
+    output_error,
     publish,
     publish_new,
+    reason,
+    shown,
     temporary_beside,
+    temporary_pattern_of,
 )
 from particles.sinks.base import FrameOutput
 
@@ -50,6 +56,7 @@ class WholeFileSink:
         self.path = Path(path)
         self.overwrite = overwrite
         self._tmp: Path | None = None
+        self._published = False
         self._check_suffix()
 
     def _check_suffix(self) -> None:
@@ -67,6 +74,14 @@ class WholeFileSink:
 
     def claims(self, path: Path) -> bool:
         return path.resolve() == self.path.resolve()
+
+    def folders(self) -> dict[Path, bool]:
+        """The file's folder, locked shared (:mod:`particles.sinks.lock`)."""
+        return {self.path.parent: False}
+
+    def stale(self, name: str) -> bool:
+        """Whether ``name`` is a temporary file of this sink's destination."""
+        return temporary_pattern_of(self.path).fullmatch(name) is not None
 
     @property
     def temporary(self) -> Path | None:
@@ -88,8 +103,10 @@ class WholeFileSink:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = temporary_beside(self.path)
         except OSError as exc:
-            raise SceneError(f"{self.path}: cannot write {self.what} there: {exc.strerror}.",
+            raise SceneError(f"{shown(self.path)}: cannot write {self.what} there: "
+                             f"{reason(exc)}; expected a writable folder.",
                              path=str(self.path), expected="a writable folder") from None
+        self._published = False
         try:
             self.start(sim, tmp, first, last)
         except BaseException:
@@ -107,20 +124,28 @@ class WholeFileSink:
         if completed:
             try:
                 self.finish()
-            except BaseException:
+            except BaseException as exc:
                 try:
                     self.abort()
                 finally:
                     _unlink_quietly(tmp)
+                if isinstance(exc, OSError) and not isinstance(exc, ParticlesError):
+                    raise output_error(self.path, self.what, exc,
+                                       f"No {self.label} was kept.") from None
                 raise
-            if self.overwrite:
-                try:
-                    publish(tmp, self.path)
-                except BaseException:
-                    _unlink_quietly(tmp)
-                    raise
-            else:
-                publish_new(tmp, self.path, self.what)
+            try:
+                if self.overwrite:
+                    try:
+                        publish(tmp, self.path)
+                    except BaseException:
+                        _unlink_quietly(tmp)
+                        raise
+                else:
+                    publish_new(tmp, self.path, self.what)
+            except OSError as exc:
+                raise output_error(self.path, self.what, exc,
+                                   f"No {self.label} was kept.") from None
+            self._published = True
             return
         try:
             self.abort()
@@ -129,6 +154,10 @@ class WholeFileSink:
 
     def summary(self) -> str:
         return f"{self.label} {self.path}"
+
+    def kept(self) -> str | None:
+        """What an interrupted run left: the file only if the run had ended."""
+        return f"{self.label} {shown(self.path)}" if self._published else None
 
     # -- what subclasses define ------------------------------------------------------
 
