@@ -261,3 +261,46 @@ def check_new_file(path: Path, *, overwrite: bool, what: str, option: str) -> No
             f"(overwrite=True) to replace it, or choose another name.",
             path=str(path), expected="a new file")
     check_writable_folder(path.parent, what, path)
+
+
+def put_in_place(tmp: Path, target: Path, *, overwrite: bool, what: str, lost: str) -> None:
+    """The finished ``tmp`` renamed to ``target``: over it with ``overwrite``, else only
+    where nothing is there (:func:`publish_new`). An OS error is an
+    :class:`~particles.errors.OutputError` naming ``target`` and ending in ``lost`` ("No
+    video was kept."); with ``overwrite`` the temporary file is removed on failure."""
+    from particles.errors import ParticlesError
+
+    try:
+        if overwrite:
+            try:
+                publish(tmp, target)
+            except BaseException:
+                _unlink_quietly(tmp)
+                raise
+        else:
+            publish_new(tmp, target, what)
+    except OSError as exc:
+        if isinstance(exc, ParticlesError):
+            raise
+        raise output_error(target, what, exc, lost) from None
+
+
+class OneFile:
+    """What an output of one file at ``self.path`` answers the frame loop: the paths it
+    writes, its folder's shared lock and its temporary files' pattern."""
+
+    path: Path
+
+    def paths(self) -> tuple[Path, ...]:
+        return (self.path,)
+
+    def claims(self, path: Path) -> bool:
+        return path.resolve() == self.path.resolve()
+
+    def folders(self) -> dict[Path, bool]:
+        """The file's folder, locked shared (:mod:`particles.sinks.lock`)."""
+        return {self.path.parent: False}
+
+    def stale(self, name: str) -> bool:
+        """Whether ``name`` is a temporary file of this output's destination."""
+        return temporary_pattern_of(self.path).fullmatch(name) is not None

@@ -19,17 +19,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particles.diagnostics import check_energy_defined
-from particles.errors import ParticlesError, SceneError
+from particles.errors import SceneError
 from particles.sinks.atomic import (
+    OneFile,
     _unlink_quietly,
     check_new_file,
     output_error,
-    publish,
-    publish_new,
+    put_in_place,
     reason,
     shown,
     temporary_beside,
-    temporary_pattern_of,
 )
 from particles.sinks.base import STATE, FrameOutput
 
@@ -39,7 +38,7 @@ if TYPE_CHECKING:
 HEADER = "frame,time,kinetic,potential,total,Lx,Ly,Lz\n"
 
 
-class EnergyLogSink:
+class EnergyLogSink(OneFile):
     """Energies and angular momentum after every frame (and at frame 0) into ``path``."""
 
     needs = frozenset({STATE})
@@ -53,20 +52,6 @@ class EnergyLogSink:
         self._tmp: Path | None = None
         self._frames: list[int] = []
         self._published = False
-
-    def paths(self) -> tuple[Path, ...]:
-        return (self.path,)
-
-    def claims(self, path: Path) -> bool:
-        return path.resolve() == self.path.resolve()
-
-    def folders(self) -> dict[Path, bool]:
-        """The log's folder, locked shared (:mod:`particles.sinks.lock`)."""
-        return {self.path.parent: False}
-
-    def stale(self, name: str) -> bool:
-        """Whether ``name`` is a temporary file of this log."""
-        return temporary_pattern_of(self.path).fullmatch(name) is not None
 
     def check(self, sim: Simulation, first: int, last: int) -> None:
         check_energy_defined(sim.system)
@@ -116,19 +101,8 @@ class EnergyLogSink:
         if not self._frames:  # stopped before its first row: no log at all
             _unlink_quietly(tmp)
             return
-        try:
-            if self.overwrite:
-                try:
-                    publish(tmp, self.path)
-                except BaseException:
-                    _unlink_quietly(tmp)
-                    raise
-            else:
-                publish_new(tmp, self.path, self.what)
-        except OSError as exc:
-            if isinstance(exc, ParticlesError):
-                raise
-            raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
+        put_in_place(tmp, self.path, overwrite=self.overwrite, what=self.what,
+                     lost="No energy log was kept.")
         self._published = True
 
     def _discard(self) -> None:

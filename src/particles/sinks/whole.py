@@ -18,15 +18,14 @@ from typing import TYPE_CHECKING
 
 from particles.errors import ParticlesError, SceneError
 from particles.sinks.atomic import (
+    OneFile,
     _unlink_quietly,
     check_new_file,
     output_error,
-    publish,
-    publish_new,
+    put_in_place,
     reason,
     shown,
     temporary_beside,
-    temporary_pattern_of,
 )
 from particles.sinks.base import FrameOutput
 
@@ -34,7 +33,7 @@ if TYPE_CHECKING:
     from particles.simulation import Simulation
 
 
-class WholeFileSink:
+class WholeFileSink(OneFile):
     """One file, ``path``, for the whole run.
 
     Subclasses set :attr:`needs`, :attr:`what` (what the file is, for messages),
@@ -68,20 +67,6 @@ class WholeFileSink:
                 path=str(path), value=path.suffix, expected=" or ".join(self.suffixes))
 
     # -- what the sink writes --------------------------------------------------------
-
-    def paths(self) -> tuple[Path, ...]:
-        return (self.path,)
-
-    def claims(self, path: Path) -> bool:
-        return path.resolve() == self.path.resolve()
-
-    def folders(self) -> dict[Path, bool]:
-        """The file's folder, locked shared (:mod:`particles.sinks.lock`)."""
-        return {self.path.parent: False}
-
-    def stale(self, name: str) -> bool:
-        """Whether ``name`` is a temporary file of this sink's destination."""
-        return temporary_pattern_of(self.path).fullmatch(name) is not None
 
     @property
     def temporary(self) -> Path | None:
@@ -133,18 +118,8 @@ class WholeFileSink:
                     raise output_error(self.path, self.what, exc,
                                        f"No {self.label} was kept.") from None
                 raise
-            try:
-                if self.overwrite:
-                    try:
-                        publish(tmp, self.path)
-                    except BaseException:
-                        _unlink_quietly(tmp)
-                        raise
-                else:
-                    publish_new(tmp, self.path, self.what)
-            except OSError as exc:
-                raise output_error(self.path, self.what, exc,
-                                   f"No {self.label} was kept.") from None
+            put_in_place(tmp, self.path, overwrite=self.overwrite, what=self.what,
+                         lost=f"No {self.label} was kept.")
             self._published = True
             return
         try:
