@@ -90,8 +90,21 @@ def tinted_render(runtime, st: Render, pos: np.ndarray, weights: np.ndarray, loo
     return r.rasterise(screen, len(pos), upload(runtime, tint)).image
 
 
-def assert_close(image, ref, seed, rtol=RTOL_EXACT):
+def near_edges(u, v, rad, resolution, within=1e-3) -> np.ndarray:
+    """(h, w): pixel centres within ``within`` px of a disc's edge, where the device's
+    float32 projection may put them on the other side (a cloudy disc's whole exposure)."""
+    w, h = resolution
+    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+    out = np.zeros((h, w), bool)
+    for i in np.flatnonzero(rad > 0):
+        out |= np.abs(np.hypot(cols - u[i], rows - v[i]) - rad[i]) < within
+    return out
+
+
+def assert_close(image, ref, seed, rtol=RTOL_EXACT, exclude=None):
     err = np.abs(image.astype(np.float64) - ref)
+    if exclude is not None:
+        err[exclude] = 0.0
     tol = rtol * max(float(np.abs(ref).max()), 1e-30)
     worst = np.unravel_index(np.argmax(err), err.shape)
     assert err.max() <= tol, f"seed={seed}: {worst} {image[worst]!r} vs {ref[worst]!r}"
@@ -147,7 +160,7 @@ def test_perspective_render_matches_brute_force(runtime, seed, mode):
     u, v, _z, rad = camera_at(st, 0.0).project(q.astype(np.float32), st.resolution, st.epsilon)
     ref = render_screen_reference(u, v, rad, st)
     assert image.shape == (45, 67)
-    assert_close(image, ref, seed)
+    assert_close(image, ref, seed, exclude=near_edges(u, v, rad, st.resolution))
 
 
 def test_particles_behind_the_camera_are_not_drawn(runtime):
@@ -197,7 +210,9 @@ def test_colour_is_each_channel_summed_with_its_weight(runtime, seed, mode, view
     u, v, _z, rad = camera_at(st, 0.0).project(q.astype(np.float32), st.resolution, st.epsilon)
     ref = render_screen_reference(u, v, rad, st, weights.astype(np.float32))
     assert image.shape == (*st.resolution[::-1], 3)
-    assert_close(image, ref, seed)
+    edges = near_edges(u, v, rad, st.resolution)
+    assert edges.mean() < 0.01
+    assert_close(image, ref, seed, exclude=np.repeat(edges[:, :, None], 3, axis=2))
 
 
 def test_a_grey_tint_keeps_one_channel(runtime, seed):
@@ -393,14 +408,22 @@ def test_depth_is_the_nearest_disc_over_each_pixel(runtime, seed):
         sim.positions.astype(np.float32), st.resolution, st.epsilon)
     w, h = st.resolution
     ref = np.full((h, w), np.inf)
+    # Pixel centres within 1e-3 px of a disc's edge: the device projects in float32 and
+    # may put them on the other side of it (a disc or its depth in, or out).
+    edge = np.zeros((h, w), bool)
     cols, rows = np.meshgrid(np.arange(w), np.arange(h))
     for i in np.flatnonzero(rad > 0):
-        inside = np.hypot(cols - u[i], rows - v[i]) < rad[i]
+        d = np.hypot(cols - u[i], rows - v[i])
+        inside = d < rad[i]
         ref[inside] = np.minimum(ref[inside], z[i])
+        edge |= np.abs(d - rad[i]) < 1e-3
     assert depth.shape == (h, w)
-    assert np.isfinite(ref).sum() > 50
-    np.testing.assert_array_equal(np.isfinite(depth), np.isfinite(ref), err_msg=f"seed={seed}")
-    np.testing.assert_allclose(depth[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-5)
+    assert np.isfinite(ref).sum() > 50 and edge.mean() < 0.01
+    keep = ~edge
+    np.testing.assert_array_equal(np.isfinite(depth)[keep], np.isfinite(ref)[keep],
+                                  err_msg=f"seed={seed}")
+    both = keep & np.isfinite(ref)
+    np.testing.assert_allclose(depth[both], ref[both], rtol=1e-5, err_msg=f"seed={seed}")
 
 
 # -- auto view and exposure ----------------------------------------------------------------
