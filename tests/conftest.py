@@ -45,3 +45,14 @@ def seed() -> int:
     import secrets
 
     return secrets.randbits(32)
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Fail a test that builds a simulation (the check must come before)."""
+    from particles.simulation import Simulation
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError("a simulation was built")
+
+    monkeypatch.setattr(Simulation, "__init__", refuse)

@@ -344,15 +344,6 @@ def scene_file(tmp_path) -> Path:
     return path
 
 
-@pytest.fixture
-def no_simulation(monkeypatch):
-    """Fail a test that builds a simulation (the check must come before)."""
-    def refuse(self, *args, **kwargs):
-        raise AssertionError("a simulation was built")
-
-    monkeypatch.setattr(Simulation, "__init__", refuse)
-
-
 MISSING = [
     (["--video", "movie.mp4"], "imageio_ffmpeg", "video"),
     (["--cache", "points.usdc"], "pxr", "usd"),

@@ -52,15 +52,6 @@ def scene_file(tmp_path) -> Path:
     return path
 
 
-@pytest.fixture
-def no_simulation(monkeypatch):
-    """Fail a test that builds a simulation (the check must come before)."""
-    def refuse(self, *args, **kwargs):
-        raise AssertionError("a simulation was built")
-
-    monkeypatch.setattr(Simulation, "__init__", refuse)
-
-
 def one_paragraph(err: str) -> str:
     """The one line of stderr, checked to be a bounded paragraph without a traceback."""
     assert "Traceback" not in err, err

@@ -30,6 +30,8 @@ import sys
 import time
 from dataclasses import dataclass
 
+from particles.tools.report import cell, write_csv
+
 #: The forces' and colliders' particle count (the paper's two-forces scene).
 FORCE_COUNT = 1 << 20
 BOIDS_COUNTS = (16384, 65536, 262144)
@@ -213,10 +215,6 @@ def measure(args: argparse.Namespace) -> list[EffectRow]:
     return rows
 
 
-def _num(value: float | None, fmt: str) -> str:
-    return "—" if value is None else format(value, fmt)
-
-
 def format_tables(rows: list[EffectRow]) -> str:
     """Markdown tables, one per device and table."""
     out = []
@@ -231,17 +229,17 @@ def format_tables(rows: list[EffectRow]) -> str:
                 out.append("| method | particles | ms / step | x previous count | note |")
                 out.append("|---|---:|---:|---:|---|")
                 for r in got:
-                    out.append(f"| {r.variant} | {r.particles:,} | {_num(r.ms_per_step, '.2f')} "
-                               f"| {_num(r.ratio, '.2f')} | {r.note} |")
+                    out.append(f"| {r.variant} | {r.particles:,} | {cell(r.ms_per_step, '.2f')} "
+                               f"| {cell(r.ratio, '.2f')} | {r.note} |")
             else:
                 out.append(f"**{table}** on {device}, {got[0].particles:,} particles, "
                            f"position Verlet: against the bare step of the same run\n")
                 out.append("| variant | ms / step | x bare step | extra ns / particle | note |")
                 out.append("|---|---:|---:|---:|---|")
                 for r in got:
-                    out.append(f"| {r.variant} | {_num(r.ms_per_step, '.3f')} "
-                               f"| {_num(r.ratio, '.3f')} "
-                               f"| {_num(r.extra_ns_per_particle, '.2f')} | {r.note} |")
+                    out.append(f"| {r.variant} | {cell(r.ms_per_step, '.3f')} "
+                               f"| {cell(r.ratio, '.3f')} "
+                               f"| {cell(r.extra_ns_per_particle, '.2f')} | {r.note} |")
             out.append("")
     return "\n".join(out)
 
@@ -257,13 +255,5 @@ def main(args: argparse.Namespace) -> int:
     rows = measure(args)
     print(format_tables(rows))
     if args.csv:
-        import csv
-        from dataclasses import asdict, fields
-        from pathlib import Path
-
-        with Path(args.csv).open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, [f.name for f in fields(EffectRow)])
-            writer.writeheader()
-            for r in rows:
-                writer.writerow(asdict(r))
+        write_csv(args.csv, rows, EffectRow)
     return 0

@@ -31,6 +31,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from particles.tools.report import cell, write_csv
+
 COLOUR_CASES = {
     # name: (particles, resolution, disc radius in pixels, method)
     "exact": (262_144, 512, 4.0, "exact"),
@@ -204,10 +206,6 @@ def measure(args: argparse.Namespace) -> list[ShotRow]:
     return rows
 
 
-def _num(value: float | None, fmt: str) -> str:
-    return "—" if value is None else format(value, fmt)
-
-
 def format_tables(rows: list[ShotRow]) -> str:
     out = []
     heads = {"colour": ("variant", "ms / frame", "x grey"),
@@ -222,8 +220,8 @@ def format_tables(rows: list[ShotRow]) -> str:
             out.append(f"| {what} | particles | {ms} | {ratio} | ns / particle | note |")
             out.append("|---|---:|---:|---:|---:|---|")
             for r in got:
-                out.append(f"| {r.variant} | {r.particles:,} | {_num(r.ms, '.2f')} "
-                           f"| {_num(r.ratio, '.2f')} | {_num(r.ns_per_particle, '.2f')} "
+                out.append(f"| {r.variant} | {r.particles:,} | {cell(r.ms, '.2f')} "
+                           f"| {cell(r.ratio, '.2f')} | {cell(r.ns_per_particle, '.2f')} "
                            f"| {r.note} |")
             out.append("")
     return "\n".join(out)
@@ -233,12 +231,5 @@ def main(args: argparse.Namespace) -> int:
     rows = measure(args)
     print(format_tables(rows))
     if args.csv:
-        import csv
-        from dataclasses import asdict, fields
-
-        with Path(args.csv).open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, [f.name for f in fields(ShotRow)])
-            writer.writeheader()
-            for r in rows:
-                writer.writerow(asdict(r))
+        write_csv(args.csv, rows, ShotRow)
     return 0
