@@ -48,7 +48,7 @@
 /* What a tile-list entry holds, by structure: always the particle's (u, v); with
  * ENTRY_RADIUS its own disc radius in pixels (a perspective camera: discs shrink with
  * depth; else every disc has the argument rad); with DEPTH_PASS its camera depth (the
- * depth image, gather_depth); with TINT_CHANNELS (1 or 3) its weights per channel from
+ * depth image: gather with DEPTH_PASS); with TINT_CHANNELS (1 or 3) its weights per channel from
  * the tint pass (tint.cl), each in [0, 1]. The image has CHANNELS planes: 3 for colour,
  * else 1. */
 #ifndef TINT_CHANNELS
@@ -241,7 +241,11 @@ void gather(__global const uint *tile_counts,
             const int w,
             const int h,
             const int tiles_x,
+#ifdef DEPTH_PASS
+            __global real *depth)
+#else
             __global long *accum)
+#endif
 {
     const int c0 = (int)get_group_id(0) * TILE_SIZE + (int)get_local_id(0) * PIXEL_VEC;
     const int r = (int)get_global_id(1);
@@ -259,9 +263,13 @@ void gather(__global const uint *tile_counts,
     const real rad = rad_arg, inv_rad = inv_rad_arg;
     const real rad2 = rad * rad;
 #endif
+#ifdef DEPTH_PASS
+    vreal nearest = (vreal)(INFINITY);
+#else
     vlong sum[CHANNELS];
     for (int c = 0; c < CHANNELS; ++c)
         sum[c] = (vlong)(0);
+#endif
     for (uint k = 0; k < n; ++k) {
         __global const real *e = entry + ENTRY_REALS * (size_t)k;
         const real u = e[0];
@@ -278,6 +286,9 @@ void gather(__global const uint *tile_counts,
             continue;
         const vreal du = (vreal)(u) - cols;
         const vreal d2 = du * du + (vreal)(dv2);
+#ifdef DEPTH_PASS
+        nearest = CHOOSE(d2 < (vreal)(rad2), fmin(nearest, (vreal)(e[2 + ENTRY_R])), nearest);
+#else
 #ifdef RENDER_SMOOTH
 #ifdef ENTRY_RADIUS
         const real inv_rad = R(1) / rad;  /* rad > 0: only discs are binned */
@@ -295,11 +306,22 @@ void gather(__global const uint *tile_counts,
         for (int c = 0; c < CHANNELS; ++c)
             sum[c] += convert_vlong(convert_vint_rte(weight * (e[ENTRY_TINT + c] * FIXED_ONE)));
 #endif
+#endif
     }
     if (r >= h)
         return;
-    const size_t pixels = (size_t)w * (size_t)h;
     const size_t at = (size_t)r * (size_t)w;
+#ifdef DEPTH_PASS
+    /* The depth image: the least camera depth of the discs over each pixel centre,
+     * min'ed into depth (+inf where none; kept across the host's chunks, one owner per
+     * pixel). A minimum is order-independent: deterministic without fixed point. */
+    real nearest_out[PIXEL_VEC];
+    STORE_LANES(nearest, nearest_out);
+    for (int j = 0; j < PIXEL_VEC; ++j)
+        if (c0 + j < w)
+            depth[at + (size_t)(c0 + j)] = fmin(depth[at + (size_t)(c0 + j)], nearest_out[j]);
+#else
+    const size_t pixels = (size_t)w * (size_t)h;
     for (int c = 0; c < CHANNELS; ++c) {
         long out[PIXEL_VEC];
         STORE_LANES(sum[c], out);
@@ -307,62 +329,8 @@ void gather(__global const uint *tile_counts,
             if (c0 + j < w)
                 accum[(size_t)c * pixels + at + (size_t)(c0 + j)] += out[j];
     }
-}
-
-#ifdef DEPTH_PASS
-/* The depth image: per pixel the least camera depth of the particles whose disc covers
- * its centre (the same test as gather's), min'ed into depth (+inf where none; kept
- * across the host's chunks, one owner per pixel). A minimum is order-independent, so
- * the image is deterministic without fixed point. */
-__kernel __attribute__((reqd_work_group_size(TILE_SIZE / PIXEL_VEC, TILE_SIZE, 1)))
-void gather_depth(__global const uint *tile_counts,
-                  __global const uint *tile_cursor,
-                  __global const uint *tile_offsets,
-                  __global const real *tile_list,
-                  const real rad_arg,
-                  const int w,
-                  const int h,
-                  const int tiles_x,
-                  __global real *depth)
-{
-    const int c0 = (int)get_group_id(0) * TILE_SIZE + (int)get_local_id(0) * PIXEL_VEC;
-    const int r = (int)get_global_id(1);
-    const int tile = (int)get_group_id(1) * tiles_x + (int)get_group_id(0);
-    __global const real *entry = tile_list + ENTRY_REALS * (size_t)tile_offsets[tile];
-    const uint n = min(tile_counts[tile], tile_cursor[tile]);
-    const vreal cols = (vreal)((real)c0) + LANES;
-    const real col_first = (real)c0;
-    const real col_last = (real)(c0 + PIXEL_VEC - 1);
-    const real row = (real)r;
-    vreal nearest = (vreal)(INFINITY);
-    for (uint k = 0; k < n; ++k) {
-        __global const real *e = entry + ENTRY_REALS * (size_t)k;
-        const real u = e[0];
-        const real dv = e[1] - row;
-        const real dv2 = dv * dv;
-#ifdef ENTRY_RADIUS
-        const real rad = e[2];
-#else
-        const real rad = rad_arg;
 #endif
-        const real rad2 = rad * rad;
-        if (!(dv2 < rad2) || !(u - col_last < rad) || !(col_first - u < rad))
-            continue;
-        const vreal du = (vreal)(u) - cols;
-        const vreal d2 = du * du + (vreal)(dv2);
-        const vreal z = (vreal)(e[2 + ENTRY_R]);
-        nearest = CHOOSE(d2 < (vreal)(rad2), fmin(nearest, z), nearest);
-    }
-    if (r >= h)
-        return;
-    real out[PIXEL_VEC];
-    STORE_LANES(nearest, out);
-    const size_t at = (size_t)r * (size_t)w;
-    for (int j = 0; j < PIXEL_VEC; ++j)
-        if (c0 + j < w)
-            depth[at + (size_t)(c0 + j)] = fmin(depth[at + (size_t)(c0 + j)], out[j]);
 }
-#endif
 
 /* The fixed-point accumulator (CHANNELS planes of pixels) to float luminance, pixel by
  * pixel with its channels interleaved, scale = exposure (cloudy) or

@@ -180,8 +180,9 @@ class ExactRasteriser:
         # steady scene does not re-count an oversized first chunk every frame.
         self._chunk_hint: int | None = None
         self.chunks_last_frame = 0
-        names = ("bin_particles", "gather_depth") if depth_pass else ("bin_particles",
-                                                                         "gather", "finish")
+        # With depth_pass, gather makes the depth image instead (render.cl, DEPTH_PASS).
+        names = ("bin_particles", "gather") if depth_pass else ("bin_particles", "gather",
+                                                                "finish")
         self._kernels = {name: runtime.kernel("render.cl", self.defines, name)
                          for name in names}
 
@@ -200,7 +201,7 @@ class ExactRasteriser:
             kernel = self.runtime.kernel(
                 "render.cl", program_defines(self.settings, self.shared, t2, v2,
                                              self.tint_channels, self.depth_pass),
-                "gather_depth" if self.depth_pass else "gather")
+                "gather")
             limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
                                                device)
             if (t2 // v2) * t2 <= limit:
@@ -279,10 +280,9 @@ class ExactRasteriser:
         t, v = self.tile_size, self.pixel_vector
         if self.depth_pass:
             launcher.fill(self._accum, real(np.inf), self.pixels * self.real.itemsize)
-            gather = self._kernels["gather_depth"]
         else:
             launcher.fill(self._accum, np.int64(0), self.pixels * 8 * self.channels)
-            gather = self._kernels["gather"]
+        gather = self._kernels["gather"]
         bin_kernel = self._kernels["bin_particles"]
         nonfinite = 0
         counts = np.empty(self.tiles + 1, _INDEX)
@@ -313,12 +313,11 @@ class ExactRasteriser:
                 launcher.fill(self._cursor, np.uint32(0), self.tiles * _INDEX.itemsize)
                 launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(1),
                                 self._counts, self._cursor, self._offsets, tile_list, tint)
-                radii = ((real(radius_px),) if self.depth_pass
-                         else (real(radius_px), real(1.0 / radius_px)))
                 launcher.launch_shaped(
                     "gather_depth" if self.depth_pass else "gather", gather,
                     (self.tiles_x * (t // v), self.tiles_y * t), (t // v, t),
-                    self._counts, self._cursor, self._offsets, tile_list, *radii,
+                    self._counts, self._cursor, self._offsets, tile_list,
+                    real(radius_px), real(1.0 / radius_px),
                     np.int32(self.width), np.int32(self.height), np.int32(self.tiles_x),
                     self._accum)
             start += n
