@@ -32,7 +32,8 @@ def test_run_writes_numbered_png_frames(gravity_run):
     result, out = gravity_run
     assert result.returncode == 0, result.stderr
     names = sorted(p.name for p in out.iterdir())
-    assert names == [f"frame_{i:04d}.png" for i in range(1, 13)]
+    assert names == [".particles-sim.checkpoint.npz",
+                     *(f"frame_{i:04d}.png" for i in range(1, 13))]
     img = Image.open(out / "frame_0012.png")
     assert img.mode == "L" and img.size == (512, 512)
     pixels = np.asarray(img)
@@ -214,7 +215,12 @@ def test_overwrite_leaves_exactly_this_runs_frames(tmp_path):
     result = cli("run", scene, "--frames", "5", "-o", str(out), "-q", "--overwrite")
     assert result.returncode == 0, result.stderr
     assert sorted(p.name for p in out.iterdir()) == [
-        *(f"frame_{i:04d}.png" for i in range(1, 6)), "notes.txt"]
+        ".particles-sim.checkpoint.npz", *(f"frame_{i:04d}.png" for i in range(1, 6)),
+        "notes.txt"]
+    # The checkpoint is this run's (the earlier run's went with its frames).
+    from particles.checkpoint import read
+
+    assert read(out / ".particles-sim.checkpoint.npz", arrays=False).frame == 5
 
 
 def test_energy_log_of_a_scene_without_potential_creates_nothing(tmp_path):

@@ -206,12 +206,16 @@ def test_verlet_stability_limit(runtime, tmp_path, omega_dt, stable):
     if stable:
         sim.run(200, out)
         assert np.abs(sim.positions).max() < 5000
-        assert len(list(out.iterdir())) == 200
+        assert len(list(out.glob("frame_*.png"))) == 200
         return
     with pytest.raises(SimulationError, match="blew up"):
         sim.run(200, out)
-    written = sorted(out.iterdir())
-    # Frames before the blow-up are complete; none was written from the broken state.
+    written = sorted(out.glob("frame_*.png"))
+    # Frames before the blow-up are complete; none was written from the broken state,
+    # and no checkpoint was saved from it either.
+    from particles.checkpoint import CHECKPOINT_NAME, read
+
+    assert read(out / CHECKPOINT_NAME, arrays=False).frame <= len(written)
     assert 10 < len(written) < 200
     assert all(p.read_bytes().startswith(b"\x89PNG") for p in written)
     assert sim.frame == len(written) + 1

@@ -20,6 +20,7 @@ import pytest
 from PIL import Image
 
 from conftest import REPO
+from particles.checkpoint import CHECKPOINT_NAME
 from particles.cli import build_parser, main
 from particles.errors import OptionalDependencyError, ParticlesError, SceneError
 from particles.frames import run_frames
@@ -88,8 +89,9 @@ class Boom(Recorder):
 
 
 def hidden_files(folder: Path) -> list[Path]:
-    """Temporary files (every one this package writes is a dot-file beside its target)."""
-    return [p for p in folder.rglob(".*")]
+    """Temporary files (every one this package writes is a dot-file beside its target;
+    a run's checkpoint is a dot-file too, but not a temporary one)."""
+    return [p for p in folder.rglob(".*") if p.name != CHECKPOINT_NAME]
 
 
 # -- the registries, the CLI, the extras and the docs agree ---------------------------
@@ -311,7 +313,8 @@ def test_png_frames_never_ask_for_depth(runtime, tmp_path, monkeypatch):
 
     monkeypatch.setattr(Simulation, "render_depth", no_depth, raising=False)
     Simulation(scene(), runtime=runtime).run(1, tmp_path / "f")
-    assert [p.name for p in (tmp_path / "f").iterdir()] == ["frame_0001.png"]
+    assert sorted(p.name for p in (tmp_path / "f").iterdir()) == [CHECKPOINT_NAME,
+                                                                  "frame_0001.png"]
 
 
 @pytest.mark.parametrize("colored", [False, True])
@@ -497,7 +500,7 @@ def test_ctrl_c_during_a_run_leaves_no_video_cache_or_temporary(scene_file, tmp_
     assert "interrupted" in err and "Traceback" not in err
     assert hidden_files(tmp_path) == []
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frames", "small.psys"]
-    for path in (tmp_path / "frames").iterdir():
+    for path in (tmp_path / "frames").glob("frame_*.png"):
         Image.open(path).load()
 
 

@@ -24,6 +24,8 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
+from particles.checkpoint import CHECKPOINT_NAME
+from particles.checkpoint import read as read_checkpoint
 from particles.cli import MESSAGE_LIMIT, main
 from particles.errors import OutputError, SceneError
 from particles.frames import run_frames
@@ -467,12 +469,14 @@ def test_a_signal_stops_the_run_at_a_frame_boundary(scene_file, tmp_path, name, 
     n = int(line[len(prefix):].split(";")[0])
     assert f"; frames 1..{n} written to out; energy log of frames 0..{n} in e.csv" in line
     assert 3 <= n < 400
-    assert sorted(p.name for p in out.iterdir()) == frame_names(*range(1, n + 1))
-    for path in out.iterdir():
+    assert sorted(p.name for p in out.iterdir()) == [CHECKPOINT_NAME,
+                                                     *frame_names(*range(1, n + 1))]
+    for path in out.glob("frame_*.png"):
         Image.open(path).load()
+    assert read_checkpoint(out / CHECKPOINT_NAME, arrays=False).frame == n  # at the stop
     rows = (tmp_path / "e.csv").read_text().splitlines()
     assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(n + 1))
-    assert hidden(tmp_path) == []
+    assert hidden(tmp_path) == [CHECKPOINT_NAME]
 
 
 def _catches_sigterm(pid: int) -> bool:
@@ -525,7 +529,8 @@ def test_a_later_run_removes_what_a_killed_run_left(scene_file, tmp_path):
                              "-n", "2", "-o", "out", "--overwrite"], cwd=tmp_path,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert sorted(p.name for p in out.iterdir()) == sorted([*frame_names(1, 2), *keep])
+    assert sorted(p.name for p in out.iterdir()) == sorted([*frame_names(1, 2), *keep,
+                                                            CHECKPOINT_NAME])
 
 
 def test_stale_temporaries_of_a_video_are_removed_only_where_the_run_is_alone(

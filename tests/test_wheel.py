@@ -56,7 +56,7 @@ def test_installed_wheel_runs_a_scene_outside_the_repository(wheel, tmp_path):
     assert result.returncode == 0, result.stderr
     assert result.stdout.splitlines()[0].startswith(str(site)), "the wheel's copy must run"
     assert sorted(p.name for p in (work / "frames").iterdir()) == [
-        "frame_0001.png", "frame_0002.png", "frame_0003.png"]
+        ".particles-sim.checkpoint.npz", "frame_0001.png", "frame_0002.png", "frame_0003.png"]
 
 
 def test_installed_tools_find_the_shipped_scenes_from_any_folder(wheel, tmp_path):

@@ -34,6 +34,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _frames_or_zero(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected 0 or more, got {value}")
+    return value
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -110,9 +120,23 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate a scene and write its frames, a video or a "
                                        "point cache")
     run.add_argument("scene", help="the .psys file")
-    run.add_argument("--frames", "-n", type=_positive_int, default=120,
-                     help="frames to simulate (default 120)")
+    run.add_argument("--frames", "-n", type=_positive_int, default=None,
+                     help="frames to simulate (default 120; with --resume, the interrupted "
+                          "run's)")
     _add_outputs(run)
+    keep = run.add_argument_group("checkpoints", "resuming an interrupted run "
+                                                 "(docs/robustness.md)")
+    keep.add_argument("--resume", action="store_true",
+                      help="continue the interrupted run whose checkpoint is in the output "
+                           "folder, from its last checkpoint; the frames end as an "
+                           "uninterrupted run's would")
+    keep.add_argument("--checkpoint-every", type=_frames_or_zero, default=None, metavar="N",
+                      help="save the run's state every N frames (default 10; 0: never), also "
+                           "at Ctrl-C and at the end")
+    keep.add_argument("--checkpoint", metavar="FILE",
+                      help="where the checkpoint is (default: "
+                           ".particles-sim.checkpoint.npz in the frame folder, else the PLY "
+                           "cache's)")
     run.add_argument("--seed", type=_seed, help="override the scene's seed")
     run.add_argument("--preview", action="store_true",
                      help="draw each particle as one red dot of 2 x 2 pixels (render.mode "
@@ -142,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_run(args: argparse.Namespace) -> int:
     from types import SimpleNamespace
 
+    from particles.checkpoint import checkpointer_for
+    from particles.checkpoint import read as read_checkpoint
+    from particles.errors import SceneError
     from particles.frames import check_outputs, stop_point
     from particles.scene import load
     from particles.simulation import Simulation
@@ -157,16 +184,33 @@ def _cmd_run(args: argparse.Namespace) -> int:
         system = replace(system, render=replace(system.render, mode="preview",
                                                 method="auto"))
     outputs = _run_outputs(args)
+    sinks = build_sinks(**{k: v for k, v in outputs.items()
+                           if k not in ("checkpoint", "checkpoint_every")})
+    frames = args.frames or 120
+    first = 1
+    keeper = checkpointer_for(sinks, args.checkpoint, args.checkpoint_every,
+                              resume=args.resume, overwrite=args.overwrite)
+    if args.resume:
+        if keeper is None:
+            raise SceneError("--resume: this run writes no frame folder or PLY cache to find "
+                             "the checkpoint in; expected the interrupted run's outputs, or "
+                             "--checkpoint FILE naming its checkpoint.",
+                             expected="a frame folder, a PLY cache or --checkpoint")
+        # What the interrupted run was asked for, unless --frames says otherwise, and
+        # where it stopped (its metadata only: the run reads it whole, and checks it).
+        saved = read_checkpoint(keeper.path, arrays=False)
+        frames = args.frames or saved.meta.get("last") or frames
+        first = saved.frame + 1
     # Refused now, before the device is set up: bad choices, missing extras, outputs
     # that are taken or cannot be written (checked again, under the folders' locks, by
     # the run itself).
-    check_outputs(SimpleNamespace(system=system, frame=0), build_sinks(**outputs), 1,
-                  args.frames)
+    check_outputs(SimpleNamespace(system=system, frame=first - 1), sinks, first,
+                  max(first, frames), keeper)
     stop_point()
     sim = Simulation(system, device=args.device, seed=args.seed)
     stop_point()
     progress = not args.quiet and sys.stderr.isatty()
-    summary = sim.run(args.frames, **outputs, progress=progress)
+    summary = sim.run(frames, **outputs, progress=progress)
     print(f"{summary.line()} on {sim.device_name}")
     return 0
 
@@ -194,9 +238,13 @@ def _run_outputs(args: argparse.Namespace) -> dict:
           "--no-png writes no frame files")
     frames = not (args.no_output or args.no_png)
     out = Path(args.out or Path("out") / Path(args.scene).stem) if frames else None
+    clash("--resume", args.resume, {"--overwrite": args.overwrite},
+          "--resume continues an interrupted run's outputs, --overwrite starts them again")
     return {"out": out, "format": args.format or "png8", "video": args.video,
             "fps": args.fps, "cache": args.cache, "cache_format": args.cache_format,
-            "overwrite": args.overwrite, "energy_log": args.energy_log}
+            "overwrite": args.overwrite, "energy_log": args.energy_log,
+            "resume": args.resume, "checkpoint": args.checkpoint,
+            "checkpoint_every": args.checkpoint_every}
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:

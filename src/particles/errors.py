@@ -59,6 +59,11 @@ class SceneError(ParticlesError, ValueError):
                            value=self.value, expected=self.expected or "", got=self.got)
 
 
+class CheckpointError(SceneError):
+    """A run cannot be resumed from a checkpoint: there is none, it is not whole, or it
+    is of another scene, seed, device or package version (``run --resume``)."""
+
+
 class DeviceError(ParticlesError, RuntimeError):
     """No usable OpenCL device, or the requested one does not exist or lacks a feature."""
 

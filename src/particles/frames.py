@@ -26,11 +26,15 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from particles.errors import Interrupted, SceneError
 from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
 from particles.sinks.atomic import shown
 from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
+
+if TYPE_CHECKING:  # particles.checkpoint needs NumPy: this module stays light to import
+    from particles.checkpoint import Checkpointer
 
 __all__ = ["RunSummary", "check_outputs", "frame_name", "request_stop", "reset_stop",
            "run_frames", "stop_point", "stop_requested"]
@@ -49,6 +53,8 @@ class RunSummary:
         return self.frames / self.seconds if self.seconds > 0 else float("inf")
 
     def line(self) -> str:
+        if not self.frames and not self.seconds:  # a resumed run that had finished
+            return f"nothing to do: {', '.join(self.outputs) or 'no frames asked for'}"
         where = "".join(f", {text}" for text in self.outputs)
         return (f"{self.frames} frames, {self.live_particles:,} live particles, "
                 f"{self.seconds:.2f} s, {self.fps:.1f} frames/s{where}")
@@ -70,11 +76,14 @@ def _check_clashes(sinks: Sequence[Sink]) -> None:
                         expected="distinct output paths")
 
 
-def check_outputs(sim, sinks: Sequence[Sink], first: int, last: int) -> None:
-    """Every sink's :meth:`~particles.sinks.Sink.check` for frames ``first`` .. ``last``,
-    then that no two write the same file. ``sim`` needs only its ``system`` here, so the
-    CLI checks the outputs before it sets up a device."""
-    _check_clashes(sinks)
+def check_outputs(sim, sinks: Sequence[Sink], first: int, last: int,
+                  checkpointer: Checkpointer | None = None) -> None:
+    """Every sink's :meth:`~particles.sinks.Sink.check` for frames ``first`` .. ``last``
+    (and the checkpoint's), then that no two write the same file. ``sim`` needs only its
+    ``system`` here, so the CLI checks the outputs before it sets up a device."""
+    _check_clashes([*sinks, *([checkpointer] if checkpointer is not None else [])])
+    if checkpointer is not None:  # first: an earlier run's checkpoint says what to do
+        checkpointer.check(sim)
     for sink in sinks:
         sink.check(sim, first, last)
 
@@ -150,7 +159,16 @@ def _interrupted(stop: BaseException, done: int | None, first: int,
     return Interrupted(getattr(stop, "signal", signal.SIGINT), frame, written)
 
 
-def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = False) -> RunSummary:
+def _flush(sinks: Sequence[Sink]) -> None:
+    """Wait for the frames still being written; a failure stops the run."""
+    for sink in sinks:
+        flush = getattr(sink, "flush", None)
+        if flush is not None:
+            flush()
+
+
+def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = False,
+               checkpointer: Checkpointer | None = None) -> RunSummary:
     """Simulate ``frames`` frames, handing each to ``sinks``.
 
     Without a sink that renders, the state is still checked once at the end, so a
@@ -159,12 +177,19 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     is touched) and checked again under the locks, then opened, fed and closed. A
     KeyboardInterrupt (Ctrl-C, or a stop held for a frame boundary by
     :func:`request_stop`) ends in an :class:`~particles.errors.Interrupted` saying what
-    is on disk, after every sink was closed."""
+    is on disk, after every sink was closed.
+
+    ``checkpointer`` (:mod:`particles.checkpoint`) saves the state every few frames,
+    once the outputs hold every frame up to it, at a stop at a frame boundary (after the
+    outputs were closed) and at the end."""
     if frames < 0:
         raise SceneError(f"frames: got {frames}; expected a non-negative number of frames.",
                          value=frames, expected="frames >= 0")
     first, last = sim.frame + 1, sim.frame + frames
-    check_outputs(sim, sinks, first, last)
+    check_outputs(sim, sinks, first, last, checkpointer)
+    keeper = [checkpointer] if checkpointer is not None else []
+    if checkpointer is not None:
+        checkpointer.last = last
     depth = any(DEPTH in s.needs for s in sinks)
     renders = depth or any(IMAGE in s.needs for s in sinks)
     if renders:
@@ -172,6 +197,7 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     opened: list[Sink] = []
     completed = False
     done: int | None = None  # the last frame every sink was handed
+    boundary = True  # whether the simulation stands at the end of frame `done`
     stop: BaseException | None = None
     error: BaseException | None = None
     failure: BaseException | None = None
@@ -182,10 +208,13 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     start = time.perf_counter()
     try:
         stop_point()  # one requested while the run was checked and compiled
-        locks.acquire(_folders(sinks))
-        check_outputs(sim, sinks, first, last)  # again, now that no other run can write
-        _remove_stale(sinks, locks, started)
+        locks.acquire(_folders([*sinks, *keeper]))
+        # Again, now that no other run can write.
+        check_outputs(sim, sinks, first, last, checkpointer)
+        _remove_stale([*sinks, *keeper], locks, started)
         locks.share()
+        if checkpointer is not None:
+            checkpointer.open()
         for sink in sinks:
             sink.open(sim, first, last)
             opened.append(sink)
@@ -196,6 +225,7 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
                     sink.write(initial)
         stop_point()
         for _ in range(frames):
+            boundary = False
             sim.step()
             out = FrameOutput(sim.frame, sim, sim.render() if renders else None)
             if depth:
@@ -203,16 +233,18 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
             for sink in sinks:
                 sink.write(out)
             done = sim.frame
+            if checkpointer is not None and checkpointer.due(sim.frame):
+                checkpointer.schedule(sim, sinks)  # written once the frames are on disk
+            boundary = True
             if bar is not None:
                 bar.update(1)
             stop_point()
         if not renders:
             sim.check()
         sim.runtime.queue.finish()
-        for sink in sinks:  # the frames still being written: a failure stops the run
-            flush = getattr(sink, "flush", None)
-            if flush is not None:
-                flush()
+        _flush(sinks)  # the frames still being written: a failure stops the run
+        if checkpointer is not None:
+            checkpointer.save(sim, sinks)
         completed = True
     except KeyboardInterrupt as exc:
         stop = exc
@@ -222,20 +254,31 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         bar.close()
     try:
         failure = _close_all(opened, completed)
+        stop = stop or _STOP.requested  # one requested while the outputs were closed too
+        if (stop is not None and error is None and failure is None and boundary
+                and checkpointer is not None and opened and done == sim.frame):
+            try:  # a clean stop: the outputs are closed, every frame is on disk
+                checkpointer.save(sim, sinks)
+            except Exception:  # the stop is reported; its kept() names the checkpoint left
+                pass
     finally:
+        if checkpointer is not None:
+            checkpointer.close()
         locks.release()
         _STOP.holding = holding
     if error is not None:  # what stopped the run is what is reported
         raise error
-    stop = stop or _STOP.requested  # one requested while the outputs were closed too
     if stop is not None:
-        raise _interrupted(stop, done, first, opened) from None
+        raise _interrupted(stop, done, first, [*opened, *keeper]) from None
     if failure is not None:  # the run itself went well: its first closing error
         raise failure
     seconds = time.perf_counter() - start
     folders = (getattr(s, "folder", None) for s in sinks if IMAGE in s.needs)
     png = next((f for f in folders if f is not None), None)
-    return RunSummary(frames, sim.live_count, seconds, png, tuple(s.summary() for s in sinks))
+    summaries = [s.summary() for s in sinks]
+    if checkpointer is not None and checkpointer.saved is not None:
+        summaries.append(f"checkpoint of frame {checkpointer.saved}")
+    return RunSummary(frames, sim.live_count, seconds, png, tuple(summaries))
 
 
 def _close_all(opened: Sequence[Sink], completed: bool) -> BaseException | None:

@@ -23,6 +23,8 @@ from particles.scene.model import System, most
 
 #: When a launch or a transfer happens.
 START, FRAME, SUBSTEP, WRITTEN = "start", "frame", "substep", "written frame"
+#: A transfer of a run's checkpoints (particles.checkpoint): every few frames of a run.
+CHECKPOINT = "checkpoint"
 #: When check.cl is built: written frames check the state on the projection's pass.
 CHECK_ONLY = "on a check without a frame"
 
@@ -192,7 +194,7 @@ class FramePlan:
         lines += ["", "host <-> device:"]
         for t in self.transfers:
             per = {START: "once, at start", FRAME: "per frame", SUBSTEP: "per substep",
-                   WRITTEN: "per written frame"}[t.per]
+                   WRITTEN: "per written frame", CHECKPOINT: "per checkpoint"}[t.per]
             when = f"; {t.when}" if t.when else ""
             lines.append(f"  {t.direction}  {t.bytes:>12,.0f} B  {per}: {t.what}{when}")
         down, up = "device->host", "host->device"
@@ -215,6 +217,30 @@ class FramePlan:
             ('exposure "auto"', self.system.render.auto_exposure)) if on)
         return [f"pre-roll: {frames} frames simulated once before the first written frame, "
                 f"for {why} (particles.render.auto)"]
+
+
+def _checkpoint_transfer(system: System) -> Transfer:
+    """What a run's checkpoint copies back (particles.checkpoint), at the start's slots."""
+    from particles.checkpoint import (
+        DEFAULT_EVERY,
+        HOST_BYTES_PER_SLOT,
+        device_bytes_per_slot,
+    )
+    from particles.emitters import EmitterManager
+    from particles.state import persistent_attributes
+
+    per_slot = device_bytes_per_slot(system)
+    # At the slots first allocated: the initial particles and the emitters' headroom.
+    slots = EmitterManager.initial_capacity(system.emitters, system.initial_particles.total)
+    names = ", ".join(a.name.removeprefix("particle_") for a in persistent_attributes(system))
+    return Transfer(
+        f"a run's checkpoint ({per_slot} B per slot in use: {names}; and the host's "
+        f"{HOST_BYTES_PER_SLOT} B per slot allocated), written to the frame folder every "
+        f"{DEFAULT_EVERY} frames (run --checkpoint-every N, 0: none), at a stop and at the end",
+        "device->host", slots * per_slot, CHECKPOINT,
+        f"at the {slots:,} slots first allocated (a file of about "
+        f"{slots * (per_slot + HOST_BYTES_PER_SLOT) / 1e6:.1f} MB), growing with the slots "
+        f"in use; the file is written off the simulation's thread")
 
 
 #: The kernels that compute pairwise forces, in the order a pair evaluation runs them.
@@ -361,6 +387,7 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     programs += render.part.programs
     launches += render.part.launches
     transfers += render.part.transfers
+    transfers.append(_checkpoint_transfer(system))
     return FramePlan(
         system=system,
         device=traits.label,

@@ -83,6 +83,9 @@ class Simulation:
         system = _scene_of(system)
         _check_device(device, runtime)
         self.system = system
+        #: The scene as given (self.system may later hold the view a pre-roll chose).
+        self._given = system
+        self._digest: str | None = None
         self.seed = system.seed if seed is None else _checked_seed(seed)
         self.integrator = INTEGRATORS[system.integration.kernel]
         self.runtime = runtime or Runtime(device)
@@ -157,6 +160,20 @@ class Simulation:
             self._spawner.spawn()  # the bursts of frame 0: part of the initial state
 
     # -- counters ----------------------------------------------------------------------
+
+    @property
+    def scene_digest(self) -> str:
+        """A digest of the scene as given (what a checkpoint must have been made from)."""
+        if self._digest is None:
+            from particles.checkpoint import scene_digest
+
+            self._digest = scene_digest(self._given)
+        return self._digest
+
+    @property
+    def scene_source(self):
+        """The file the scene was read from (None: built in memory)."""
+        return self._given.source
 
     @property
     def launch_counts(self):
@@ -715,7 +732,8 @@ class Simulation:
             format: str = "png8", video: str | os.PathLike | None = None, fps: float = 24,
             cache: str | os.PathLike | None = None, cache_format: str | None = None,
             overwrite: bool = False, energy_log: str | os.PathLike | None = None,
-            progress: bool = False):
+            progress: bool = False, checkpoint_every: int | None = None,
+            checkpoint: str | os.PathLike | None = None, resume: bool = False):
         """Simulate ``frames`` frames and write them (``particles-sim run``; see
         docs/outputs.md):
 
@@ -730,19 +748,82 @@ class Simulation:
         - ``energy_log``: a CSV file getting frame, time, energies and angular momentum
           after every frame (a download and a host evaluation per frame).
 
-        Nothing an earlier run wrote is replaced without ``overwrite``. Bad choices and
-        missing extras are refused before anything is created or simulated; a video or a
-        cache is in place only when the run ends well.
+        Checkpoints (docs/robustness.md): the state is saved every ``checkpoint_every``
+        frames (default 10; 0: never), at a stop at a frame boundary and at the end, into
+        ``checkpoint`` (default: ``.particles-sim.checkpoint.npz`` in the frame folder,
+        else the PLY cache's; a run writing neither saves none unless given a path).
+        ``resume=True`` continues the interrupted run whose checkpoint is there, up to
+        frame ``frames`` (the number that run was given, not the frames still to go), so
+        that the outputs end as an uninterrupted run's would, byte for byte; the scene,
+        seed and device must be that run's, and a video or USD cache cannot be resumed.
+
+        Nothing an earlier run wrote is replaced without ``overwrite`` (or ``resume``:
+        then the interrupted run's frames after its checkpoint are redone). Bad choices
+        and missing extras are refused before anything is created or simulated; a video
+        or a cache is in place only when the run ends well.
         """
-        from particles.frames import run_frames
+        from particles import checkpoint as checkpoints
+        from particles.frames import RunSummary, run_frames
         from particles.sinks.outputs import build_sinks
 
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
             raise TypeError(f"run() takes a whole number of frames, not {frames!r}")
+        if not isinstance(resume, bool):
+            raise TypeError(f"resume must be True or False, not {resume!r}")
         sinks = build_sinks(out, format=format, video=video, fps=fps, cache=cache,
                             cache_format=cache_format, overwrite=overwrite,
-                            energy_log=energy_log)
-        return run_frames(self, int(frames), sinks, progress=progress)
+                            energy_log=energy_log, resume=resume)
+        keeper = checkpoints.checkpointer_for(sinks, checkpoint, checkpoint_every,
+                                              resume=resume, overwrite=overwrite)
+        if not resume:
+            return run_frames(self, int(frames), sinks, progress=progress, checkpointer=keeper)
+        if keeper is None:
+            raise SceneError("resume: this run writes no frame folder or PLY cache to find a "
+                             "checkpoint in; expected the interrupted run's outputs, or "
+                             "--checkpoint FILE (checkpoint=...) naming its checkpoint.",
+                             expected="a frame folder, a PLY cache or a checkpoint path")
+        if self.frame != 0:
+            raise ValueError(f"run(resume=True) continues a run from its checkpoint on a "
+                             f"new Simulation; this one is at frame {self.frame}")
+        saved = checkpoints.read(keeper.path)
+        saved.verify(self)
+        if saved.frame > frames:
+            raise SceneError(
+                f"{keeper.path}: the checkpoint is of frame {saved.frame}, past the "
+                f"{int(frames)} frames asked for; expected --frames {saved.frame} or more.",
+                path=str(keeper.path), value=int(frames),
+                expected=f"frames >= {saved.frame}")
+        for sink in sinks:
+            restore = getattr(sink, "restore_checkpoint_state", None)
+            if restore is not None:
+                restore(saved.meta.get("outputs", {}).get(sink.checkpoint_key), saved.frame)
+        self.restore_checkpoint(saved)
+        if saved.frame == frames:  # that run had finished: nothing is left to do
+            return RunSummary(0, self.live_count, 0.0, None,
+                              (f"already at frame {saved.frame} ({keeper.path})",))
+        return run_frames(self, int(frames) - saved.frame, sinks, progress=progress,
+                          checkpointer=keeper)
+
+    def save_checkpoint(self, path: str | os.PathLike) -> int:
+        """Save the whole state now (:mod:`particles.checkpoint`) to ``path``, atomically;
+        returns its size in bytes. :meth:`restore_checkpoint` on a new Simulation of the
+        same scene, seed and device continues from it exactly."""
+        from particles.checkpoint import write
+
+        self._raise_if_known_broken()
+        if self.count and self._healthy_frame != self.frame:
+            self.check()
+        return write(path, self)
+
+    def restore_checkpoint(self, checkpoint) -> None:
+        """Continue from a checkpoint (a path, or one read by
+        :func:`particles.checkpoint.read`) of this scene, seed and device: a
+        :class:`~particles.errors.CheckpointError` names what differs otherwise."""
+        from particles.checkpoint import Checkpoint, read, restore
+
+        saved = checkpoint if isinstance(checkpoint, Checkpoint) else read(checkpoint)
+        saved.verify(self)
+        restore(self, saved)
 
     @property
     def device_name(self) -> str:

@@ -38,6 +38,9 @@ class Attribute:
     width: int
     doc: str
     needed: Callable[[System], bool]
+    #: Whether it carries over from one step to the next (what a checkpoint saves); False
+    #: for scratch a step fills before it reads (rk4's stages, the frame's kill list).
+    persistent: bool = True
 
     def item_bytes(self, real_bytes: int) -> int:
         size = {"real": real_bytes, "int32": 4, "uint32": 4, "uint8": 1}[self.element]
@@ -67,11 +70,11 @@ ATTRIBUTES: tuple[Attribute, ...] = (
               lambda s: s.has_fixed_particles),
     Attribute("particle_pair_accel", "real", 4, "the pairwise forces' acceleration",
               _has_pair_forces),
-    *(Attribute(name, "real", 4, doc, lambda s: _integrator(s).needs_rk_buffers)
+    *(Attribute(name, "real", 4, doc, lambda s: _integrator(s).needs_rk_buffers, False)
       for name, doc in _RK),
     Attribute("particle_kill_list", "uint32", 1,
               "the slots kill colliders took this frame (read back by the host)",
-              lambda s: any(c.action == "kill" for c in s.colliders)),
+              lambda s: any(c.action == "kill" for c in s.colliders), False),
     Attribute("particle_color", "real", 4,
               "the emitter's colour (r, g, b) and index (w; -1: an initial particle)",
               lambda s: _look(s).needs_color_buffer),
@@ -88,6 +91,11 @@ def _look(system: System):
 
 def needed_attributes(system: System) -> tuple[Attribute, ...]:
     return tuple(a for a in ATTRIBUTES if a.needed(system))
+
+
+def persistent_attributes(system: System) -> tuple[Attribute, ...]:
+    """The attributes that carry the state from step to step: what a checkpoint saves."""
+    return tuple(a for a in needed_attributes(system) if a.persistent)
 
 
 def bytes_per_particle(system: System) -> int:

@@ -44,22 +44,48 @@ class EnergyLogSink(OneFile):
     needs = frozenset({STATE})
     wants_initial = True
     what = "the energy log"
+    #: A resumed run (particles.checkpoint) continues the log from the rows its
+    #: checkpoint kept; the interrupted run's log at the path is then replaced.
+    resumable = True
+    checkpoint_key = "energy_log"
 
     def __init__(self, path: Path, *, overwrite: bool = False) -> None:
         self.path = Path(path)
         self.overwrite = overwrite
+        self.resume = False
         self._file = None
         self._tmp: Path | None = None
         self._frames: list[int] = []
+        self._rows: list[str] = []
+        #: The rows before a resumed run's first frame, from its checkpoint.
+        self._resumed_rows: list[str] = []
         self._published = False
 
     def check(self, sim: Simulation, first: int, last: int) -> None:
         check_energy_defined(sim.system)
-        check_new_file(self.path, overwrite=self.overwrite, what=self.what,
+        check_new_file(self.path, overwrite=self.overwrite or self.resume, what=self.what,
                        option="--energy-log FILE.csv")
 
+    # -- checkpoints (particles.checkpoint) ---------------------------------------------
+
+    def checkpoint_state(self) -> dict:
+        """What a resumed run needs: the rows so far (and their frames)."""
+        return {"rows": [*self._resumed_rows, *self._rows]}
+
+    def restore_checkpoint_state(self, state: dict | None, frame: int) -> None:
+        """The rows of frames up to ``frame`` from a checkpoint's ``state`` (None: the
+        interrupted run kept no log, so its earlier rows cannot be had)."""
+        if state is None:
+            raise SceneError(
+                f"{shown(self.path)}: the interrupted run wrote no energy log, so the rows of "
+                f"its frames up to {frame} cannot be written; expected --energy-log only if "
+                f"that run had one. Resume without it, or start the run again.",
+                path=str(self.path), expected="no --energy-log")
+        rows = [r for r in state.get("rows", []) if int(r.split(",", 1)[0]) <= frame]
+        self._resumed_rows = rows
+
     def open(self, sim: Simulation, first: int, last: int) -> None:
-        self._frames, self._published = [], False
+        self._frames, self._rows, self._published = [], [], False
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._tmp = temporary_beside(self.path)
@@ -69,7 +95,7 @@ class EnergyLogSink(OneFile):
                              path=str(self.path), expected="a writable folder") from None
         try:
             self._file = self._tmp.open("w", encoding="utf-8")
-            self._file.write(HEADER)
+            self._file.write(HEADER + "".join(self._resumed_rows))
             self._file.flush()
         except OSError as exc:
             self._discard()
@@ -87,6 +113,7 @@ class EnergyLogSink(OneFile):
             self._discard()
             raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
         self._frames.append(out.frame)
+        self._rows.append(row)
 
     def close(self, completed: bool) -> None:
         if self._file is None:
@@ -98,10 +125,10 @@ class EnergyLogSink(OneFile):
             self._discard()
             raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
         self._file = self._tmp = None
-        if not self._frames:  # stopped before its first row: no log at all
+        if not self._frames and not self._resumed_rows:  # no row at all: no log
             _unlink_quietly(tmp)
             return
-        put_in_place(tmp, self.path, overwrite=self.overwrite, what=self.what,
+        put_in_place(tmp, self.path, overwrite=self.overwrite or self.resume, what=self.what,
                      lost="No energy log was kept.")
         self._published = True
 
@@ -123,6 +150,9 @@ class EnergyLogSink(OneFile):
         """What an interrupted run left, in words."""
         if not self._published:
             return None
-        frames = (f"frame {self._frames[0]}" if len(self._frames) == 1
-                  else f"frames {self._frames[0]}..{self._frames[-1]}")
+        numbers = [int(r.split(",", 1)[0]) for r in self._resumed_rows[:1]] + self._frames
+        if not numbers:
+            return None
+        frames = (f"frame {numbers[0]}" if numbers[0] == numbers[-1]
+                  else f"frames {numbers[0]}..{numbers[-1]}")
         return f"energy log of {frames} in {shown(self.path)}"

@@ -127,11 +127,13 @@ def checked_fps(fps: object) -> float:
 def build_sinks(out: PathLike | None = None, *, format: str = "png8",
                 video: PathLike | None = None, fps: float = 24.0,
                 cache: PathLike | None = None, cache_format: str | None = None,
-                overwrite: bool = False, energy_log: PathLike | None = None) -> list[Sink]:
+                overwrite: bool = False, energy_log: PathLike | None = None,
+                resume: bool = False) -> list[Sink]:
     """The sinks of a run (the arguments of :meth:`Simulation.run`): frame files into
     folder ``out`` (None: none) in ``format``; a ``video``; a point ``cache``; an
-    ``energy_log``. Raises, before anything is created, on a bad choice or a missing
-    optional dependency."""
+    ``energy_log``; ``resume``: they continue an interrupted run (particles.checkpoint;
+    an output that cannot is refused). Raises, before anything is created, on a bad
+    choice or a missing optional dependency."""
     fps = checked_fps(fps)
     frame_format(format)
     sinks: list[Sink] = []
@@ -150,8 +152,23 @@ def build_sinks(out: PathLike | None = None, *, format: str = "png8",
                          expected="a cache path")
     if energy_log is not None:
         sinks.append(EnergyLogSink(Path(energy_log), overwrite=overwrite))
+    if resume:
+        from particles.checkpoint import resumable_or_refuse
+
+        resumable_or_refuse(sinks)
+        for sink in sinks:
+            sink.resume = True
     return sinks
 
 
+def checkpoint_folder(sinks: list[Sink]) -> Path | None:
+    """Where a run keeps its checkpoint by default: its first folder of numbered files
+    (the frames, else a PLY cache); None when it writes none."""
+    for sink in sinks:
+        if getattr(sink, "resumable", False) and getattr(sink, "folder", None) is not None:
+            return Path(sink.folder)
+    return None
+
+
 __all__ = ["CACHE_FORMATS", "CONTAINERS", "FORMATS", "CacheFormat", "build_sinks",
-           "cache_format_for", "checked_fps", "optional_dependencies"]
+           "cache_format_for", "checked_fps", "checkpoint_folder", "optional_dependencies"]

@@ -69,10 +69,14 @@ class NumberedFilesSink:
     noun = "frames"
     option = "-o DIR"
     writers = 2
+    #: A resumed run (particles.checkpoint) continues the sequence.
+    resumable = True
 
-    def __init__(self, folder: Path, *, overwrite: bool = False) -> None:
+    def __init__(self, folder: Path, *, overwrite: bool = False, resume: bool = False) -> None:
         self.folder = Path(folder)
         self.overwrite = overwrite
+        #: Continuing an interrupted run: its files from ``first`` on are its own, redone.
+        self.resume = resume
         self._first = self._last = 0
         self._pool: ThreadPoolExecutor | None = None
         self._pending: deque[Future] = deque()
@@ -139,7 +143,7 @@ class NumberedFilesSink:
                     f"regular file (a folder?); expected a regular file or nothing there.",
                     path=str(path), expected="a regular file or nothing")
             taken.append((int(match.group(1)), entry.name))
-        if taken and not self.overwrite:
+        if taken and not (self.overwrite or self.resume):
             name = min(taken)[1]
             raise SceneError(
                 f"{shown(out)}: already holds {name} from an earlier run; expected an empty "
@@ -156,11 +160,15 @@ class NumberedFilesSink:
                              expected="a writable folder") from None
         self._first, self._last = first, last
         self._written, self._failures, self._reported = set(), {}, False
-        if self.overwrite:
+        if self.overwrite or self.resume:
             # The folder is to hold exactly this run's sequence, also if the run stops
-            # early: every file of this pattern goes now.
+            # early: every file of this pattern goes now (resumed: those from `first` on,
+            # which the interrupted run wrote after its checkpoint; they are redone).
             for entry in list(os.scandir(self.folder)):
-                if self.pattern.fullmatch(entry.name) and entry.is_file():
+                match = self.pattern.fullmatch(entry.name)
+                if match and self.resume and int(match.group(1)) < first:
+                    continue
+                if match and entry.is_file():
                     try:
                         os.unlink(entry.path)
                     except FileNotFoundError:
@@ -180,6 +188,15 @@ class NumberedFilesSink:
         while len(self._pending) > MAX_PENDING_FRAMES:
             self._pending.popleft().result()
         self._stop_on_failure()
+
+    def in_flight(self) -> list[Future]:
+        """The frames handed over and not yet known to be on disk (their writes)."""
+        return list(self._pending)
+
+    def failed(self) -> bool:
+        """Whether a frame failed to be written."""
+        with self._guard:
+            return bool(self._failures)
 
     def flush(self) -> None:
         """Wait for every frame in flight; raise the first failure (the run then stops)."""

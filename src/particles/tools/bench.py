@@ -122,10 +122,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="measure nothing: redraw table, report and chart from CSV files")
     parser.add_argument("--sweep", action="store_true",
                         help="time every pair-force kernel layout on each device instead")
-    from particles.tools import effects_bench, shots_bench
+    from particles.tools import checkpoint_bench, effects_bench, shots_bench
 
     effects_bench.configure(parser)
     shots_bench.configure(parser)
+    checkpoint_bench.configure(parser)
 
 
 # -- entry point ---------------------------------------------------------------------------
@@ -158,6 +159,10 @@ def main(args: argparse.Namespace) -> int:
         from particles.tools import shots_bench
 
         return shots_bench.main(args)
+    elif args.checkpoints:
+        from particles.tools import checkpoint_bench
+
+        return checkpoint_bench.main(args)
     else:
         for name in ("frames", "repeats", "growth_frames", "two_forces_count"):
             value = getattr(args, name)
