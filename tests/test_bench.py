@@ -182,3 +182,24 @@ def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(
         "no output", "PNG frames", "video, no PNG", "PNG frames + video"}
     for table in ("**colour**", "**preview**", "**outputs**"):
         assert table in text
+
+
+def test_checkpoint_table_times_save_and_restore_beside_a_frame(runtime, tmp_path, capsys):
+    """``bench --checkpoints --quick``: a save and a restore beside a frame of the same
+    scene, for both scenes, and a run with checkpoints beside one without."""
+    import csv
+
+    path = tmp_path / "checkpoints.csv"
+    assert cli_main(["bench", "--checkpoints", "--quick", "--devices", _spec(runtime),
+                     "--csv", str(path)]) == 0
+    rows = list(csv.DictReader(path.open()))
+    saves = [r for r in rows if r["save_ms"]]
+    assert {r["case"] for r in saves} == {"verlet, gravity", "rk4, coloured emitter"}
+    for r in saves:
+        assert float(r["frame_ms"]) > 0 and float(r["save_ms"]) > 0
+        assert float(r["restore_ms"]) > 0 and float(r["megabytes"]) > 0
+        assert math.isclose(float(r["ratio"]), float(r["save_ms"]) / float(r["frame_ms"]),
+                            rel_tol=1.0)  # a median of ratios, near the ratio of medians
+    runs = [r for r in rows if r["case"].startswith("run")]
+    assert len(runs) == 2 and float(runs[1]["ratio"]) > 0
+    assert "checkpoint every 10" in capsys.readouterr().out

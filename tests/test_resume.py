@@ -60,9 +60,11 @@ def frames_of(folder: Path) -> dict[str, str]:
             for p in sorted(folder.iterdir()) if p.name.startswith("frame_")}
 
 
-def run_killed_after(system, frames: int, out: Path, monkeypatch, **kw) -> None:
+def run_killed_after(system, frames: int, out: Path, monkeypatch, *,
+                     folder_is_cache: bool = False, **kw) -> None:
     """A run that dies after frame ``frames`` with its last checkpoint at the last
-    multiple of EVERY (the checkpoints after it, and the one at the end, never made)."""
+    multiple of EVERY (the checkpoints after it, and the one at the end, never made);
+    ``out`` is its frame folder (or, ``folder_is_cache``, its PLY cache's)."""
     real = Checkpointer._write
     last = frames - frames % EVERY
 
@@ -72,7 +74,8 @@ def run_killed_after(system, frames: int, out: Path, monkeypatch, **kw) -> None:
 
     with monkeypatch.context() as m:
         m.setattr(Checkpointer, "_write", write)
-        Simulation(system).run(frames, out=out, checkpoint_every=EVERY, **kw)
+        where = {"out": None, "cache": out} if folder_is_cache else {"out": out}
+        Simulation(system).run(frames, checkpoint_every=EVERY, **where, **kw)
     assert checkpoints.read(out / CHECKPOINT_NAME, arrays=False).frame == last
 
 
@@ -390,3 +393,19 @@ def test_the_cli_resumes_a_killed_or_stopped_run(tmp_path, how):
     assert done.returncode == 0, done.stderr
     assert frames_of(out) == whole
     assert not [p.name for p in out.iterdir() if p.name.startswith(".") and ".tmp" in p.name]
+
+
+def test_a_ply_cache_alone_keeps_the_checkpoint_and_resumes(tmp_path, monkeypatch):
+    pytest.importorskip("plyfile")
+    system = from_dict(shrunk("fountain.psys"))
+    Simulation(system).run(FRAMES, out=None, cache=tmp_path / "whole", cache_format="ply")
+    run_killed_after(system, KILLED, tmp_path / "resumed", monkeypatch, cache_format="ply",
+                     folder_is_cache=True)
+    Simulation(system).run(FRAMES, out=None, cache=tmp_path / "resumed", cache_format="ply",
+                           resume=True)
+
+    def points(folder):
+        return {p.name: p.read_bytes() for p in sorted(folder.glob("points_*.ply"))}
+
+    assert len(points(tmp_path / "whole")) >= FRAMES
+    assert points(tmp_path / "resumed") == points(tmp_path / "whole")
