@@ -409,3 +409,14 @@ def test_a_ply_cache_alone_keeps_the_checkpoint_and_resumes(tmp_path, monkeypatc
 
     assert len(points(tmp_path / "whole")) >= FRAMES
     assert points(tmp_path / "resumed") == points(tmp_path / "whole")
+
+
+def test_a_resumed_run_removes_the_temporary_checkpoint_a_killed_run_left(saved, tmp_path):
+    doc, out = saved
+    stale = out / f".{CHECKPOINT_NAME}.abcd1234.tmp"
+    stale.write_bytes(b"half a checkpoint")
+    old = time.time() - 60
+    os.utime(stale, (old, old))
+    Simulation(from_dict(doc)).run(8, out=out, resume=True)
+    assert not stale.exists()
+    assert checkpoints.read(out / CHECKPOINT_NAME, arrays=False).frame == 8

@@ -159,6 +159,7 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
         except (TypeError, ValueError, KeyError) as exc:
             raise checkpoint.damaged(f"an emitter's random stream cannot be restored ({exc})"
                                      ) from None
+    sim.state = None  # the fresh simulation's buffers go before the saved ones come
     state = ParticleState(sim.runtime.context, sim.runtime.queue, sim.system, capacity)
     for name, attribute in state.attributes.items():
         if not attribute.persistent:
@@ -222,8 +223,8 @@ class Checkpoint:
             if theirs != mine[key]:
                 if key == "scene":
                     detail = (f"the scene {self.meta.get('scene_name', '?')} as it was when "
-                              f"the run began, and it has changed since (or another scene "
-                              f"is given)")
+                              f"the run began, and it has changed since (its file, a curve "
+                              f"file it reads, or --preview), or another scene is given")
                 else:
                     detail = f"{what} {theirs!r}, and this run's is {mine[key]!r}"
                 raise CheckpointError(
