@@ -9,6 +9,7 @@ module dispatches them through a table of handlers (:attr:`Simulation._handlers`
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 
@@ -801,8 +802,10 @@ class Simulation:
         if saved.frame == frames:  # that run had finished: nothing is left to do
             return RunSummary(0, self.live_count, 0.0, None,
                               (f"already at frame {saved.frame} ({keeper.path})",))
-        return run_frames(self, int(frames) - saved.frame, sinks, progress=progress,
-                          checkpointer=keeper)
+        summary = run_frames(self, int(frames) - saved.frame, sinks, progress=progress,
+                             checkpointer=keeper)
+        return dataclasses.replace(summary, outputs=(f"resumed from frame {saved.frame}",
+                                                     *summary.outputs))
 
     def save_checkpoint(self, path: str | os.PathLike) -> int:
         """Save the whole state now (:mod:`particles.checkpoint`) to ``path``, atomically;
