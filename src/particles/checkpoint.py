@@ -42,12 +42,12 @@ import numpy as np
 
 from particles.errors import CheckpointError, SceneError
 from particles.sinks.atomic import (
+    OneFile,
     _unlink_quietly,
     check_writable_folder,
     output_error,
     reason,
     shown,
-    temporary_pattern_of,
     write_atomic,
 )
 
@@ -298,13 +298,14 @@ def write_arrays(path: str | os.PathLike[str], meta: dict[str, Any],
 # -- a run's checkpoints -----------------------------------------------------------------
 
 
-class Checkpointer:
+class Checkpointer(OneFile):
     """A run's checkpoints into ``path``: every ``every`` frames (0: never), at a clean
     stop and at the end; ``resume``: the run continues the checkpoint already there.
 
-    The frame loop (:func:`particles.frames.run_frames`) treats it as an output for its
-    checks, locks and stale temporary files, and calls :meth:`save` once the outputs
-    have every frame up to the checkpoint's on disk."""
+    The frame loop (:func:`particles.frames.run_frames`) treats it as a one-file output
+    for its clash checks, locks and stale temporary files (:class:`~particles.sinks.
+    atomic.OneFile`), and has it save the state every few frames (:meth:`schedule`) and
+    at a stop and the end (:meth:`save`)."""
 
     def __init__(self, path: str | os.PathLike[str], every: int = DEFAULT_EVERY, *,
                  resume: bool = False, overwrite: bool = False) -> None:
@@ -324,21 +325,6 @@ class Checkpointer:
         #: The run's last frame (set by the frame loop).
         self.last: int | None = None
         self.bytes = 0
-
-    # -- what the frame loop asks of an output ----------------------------------------
-
-    def paths(self) -> tuple[Path, ...]:
-        return (self.path,)
-
-    def claims(self, path: Path) -> bool:
-        return path.resolve() == self.path.resolve()
-
-    def folders(self) -> dict[Path, bool]:
-        return {self.path.parent: False}
-
-    def stale(self, name: str) -> bool:
-        """Whether ``name`` is a temporary file of this checkpoint (write_atomic's)."""
-        return temporary_pattern_of(self.path).fullmatch(name) is not None
 
     def check(self, sim: Simulation | None = None) -> None:
         """Refuse a checkpoint path that is taken by something else, or one of an
