@@ -23,6 +23,14 @@ plugin does record). A copy kernel carries its source's shadow along, so uniniti
 bytes copied are still reported where they are used. Reads back to the host are left
 as they are, and so are writes into a buffer created ``READ_ONLY`` (a kernel may not
 store there; the engine fills those from byte 0, which the plugin records).
+
+Such a host write still shrinks that buffer's shadow to the write's size, and Oclgrind
+gives a released buffer's number to the next buffer created. Seen in ``gravity.psys``
+(whose default-view pre-roll creates and releases buffers): the exact renderer's
+accumulator, filled by a kernel right after it was created, read as uninitialised past
+byte 4,608, and a fill of the same size in a fresh process did not; with no buffer ever
+released, that ends. So no buffer is released before the process ends here
+(:class:`_KeptBuffer`); which earlier write left the 4,608-byte shadow was not traced.
 """
 
 from __future__ import annotations
@@ -95,9 +103,9 @@ def enqueue_fill_buffer(queue, mem, pattern, offset, size, wait_for=None):
 
 def enqueue_copy(queue, dest, src, **kwargs):
     wait_for = kwargs.get("wait_for")
-    if not isinstance(dest, cl.Buffer) or not _kernel_writable(dest):
+    if not isinstance(dest, _Buffer) or not _kernel_writable(dest):
         return _original_copy(queue, dest, src, **kwargs)
-    if isinstance(src, cl.Buffer):
+    if isinstance(src, _Buffer):
         frm, at = kwargs.get("src_offset", 0), kwargs.get("dst_offset", 0)
         nbytes = kwargs.get("byte_count") or min(src.size - frm, dest.size - at)
         return _write(queue, "copy", dest, src, at, frm, nbytes, True, wait_for)
@@ -111,5 +119,22 @@ def enqueue_copy(queue, dest, src, **kwargs):
     return _original_copy(queue, dest, src, **kwargs)
 
 
+_Buffer = cl.Buffer
+#: Every buffer of the run, kept to its end: see _KeptBuffer.
+_alive: list[cl.Buffer] = []
+
+
+class _KeptBuffer(_Buffer):
+    """A buffer never released before the process ends. Oclgrind numbers buffers and
+    reuses a released one's number for the next, and its plugin keeps that number's
+    shadow: one replaced by a host write's size (hostMemoryStore, above) is inherited
+    by the next buffer of that number, whose stores past that size are then lost."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        _alive.append(self)
+
+
 cl.enqueue_fill_buffer = enqueue_fill_buffer
 cl.enqueue_copy = enqueue_copy
+cl.Buffer = _KeptBuffer

@@ -152,6 +152,16 @@ def test_every_tile_and_vector_layout_gives_the_same_bits(runtime, seed, mode):
     assert_matches_reference(images[0], pos, st, seed)
 
 
+def test_the_environment_chooses_the_pixels_per_work_item(runtime, monkeypatch):
+    """PARTICLES_PIXEL_VEC overrides the device's choice (as PARTICLES_LANES does the
+    integrators'): the Oclgrind check runs one pixel a work item on a CPU device."""
+    st = settings("smooth", resolution=(45, 19), epsilon=0.2)
+    monkeypatch.setenv("PARTICLES_PIXEL_VEC", "1")
+    assert Renderer(runtime, st).pixel_vector == 1
+    monkeypatch.setenv("PARTICLES_PIXEL_VEC", "4")
+    assert Renderer(runtime, st).pixel_vector == 4
+
+
 @pytest.mark.parametrize("mode", ["smooth", "cloudy"])
 def test_particle_exactly_on_a_pixel_centre(runtime, seed, mode):
     # Pixel size 1/16 and centre 0: pixel centres are exact binary fractions.

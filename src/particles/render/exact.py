@@ -24,6 +24,7 @@ chunked frame is bit for bit the unchunked one.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 
 import numpy as np
@@ -61,11 +62,15 @@ def choose_layout(settings: Render, traits: DeviceTraits, tile: int | None = Non
                   vec: int | None = None) -> tuple[int, int]:
     """The tile edge and the pixels per gather work item on a device with ``traits``.
 
-    CPU devices get 16 pixels per work item (explicit SIMD vectors), others 1. Tiles are
-    32 pixels for discs over LARGE_DISC_PX in radius, else 16; smaller where the
-    device's work-groups are smaller than a tile."""
+    CPU devices get 16 pixels per work item (explicit SIMD vectors), others 1; the
+    environment variable ``PARTICLES_PIXEL_VEC`` overrides it, as ``PARTICLES_LANES``
+    does the per-particle kernels' width (particles.tuning): the image is the same bits
+    either way (tests/test_render.py). Tiles are 32 pixels for discs over LARGE_DISC_PX
+    in radius, else 16; smaller where the device's work-groups are smaller than a
+    tile."""
     if vec is None:
-        vec = 16 if traits.is_cpu else 1
+        override = os.environ.get("PARTICLES_PIXEL_VEC", "").strip()
+        vec = int(override) if override.isdigit() else (16 if traits.is_cpu else 1)
     if vec not in PIXEL_VECS:
         raise ValueError(f"pixel_vector must be one of {PIXEL_VECS}, got {vec!r}")
     if tile is not None:
