@@ -420,3 +420,33 @@ def test_a_resumed_run_removes_the_temporary_checkpoint_a_killed_run_left(saved,
     Simulation(from_dict(doc)).run(8, out=out, resume=True)
     assert not stale.exists()
     assert checkpoints.read(out / CHECKPOINT_NAME, arrays=False).frame == 8
+
+
+def test_a_run_without_folders_checkpoints_where_told(tmp_path, monkeypatch, capsys):
+    """--no-output with an energy log keeps no checkpoint unless --checkpoint names one;
+    with it, a killed run resumes to the same log."""
+    doc = {"seed": 2, "initialParticles": {"count": 40},
+           "forces": [{"kernel": "gravity", "strength": 0.05,
+                       "particle": {"x": 0.5, "y": 0.5, "z": 0.5}}]}
+    system = from_dict(doc)
+    Simulation(system).run(FRAMES, out=None, energy_log=tmp_path / "a.csv")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv"]  # no checkpoint
+    saved = tmp_path / "state" / "run.npz"
+    real = Checkpointer._write
+
+    def write(self, meta, arrays):
+        if meta["frame"] <= EVERY:
+            real(self, meta, arrays)
+
+    with monkeypatch.context() as m:
+        m.setattr(Checkpointer, "_write", write)
+        Simulation(system).run(KILLED, out=None, energy_log=tmp_path / "b.csv",
+                               checkpoint=saved, checkpoint_every=EVERY)
+    (tmp_path / "b.csv").unlink()  # killed: the log never reached its path
+    scene = tmp_path / "scene.psys"
+    scene.write_text(json.dumps(doc))
+    assert main(["run", str(scene), "--no-output", "--energy-log", str(tmp_path / "b.csv"),
+                 "--checkpoint", str(saved), "--resume", "-n", str(FRAMES), "-q"]) == 0, \
+        capsys.readouterr().err
+    assert "resumed from frame 5" in capsys.readouterr().out
+    assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes()
