@@ -169,10 +169,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from particles.checkpoint import checkpointer_for
     from particles.checkpoint import read as read_checkpoint
     from particles.errors import SceneError
-    from particles.frames import check_outputs, stop_point
+    from particles.frames import check_outputs
     from particles.scene import load
     from particles.simulation import Simulation
     from particles.sinks.outputs import build_sinks
+    from particles.stopping import stop_point
 
     # stop_point(): a signal is acted on between the steps too, even one whose exception
     # Python dropped (raised inside a callback of the import system, say).
@@ -325,12 +326,12 @@ _running: list[str] = []
 def _catch_signals() -> dict:
     """SIGINT and SIGTERM raise :class:`~particles.errors.Interrupted` (a
     KeyboardInterrupt), held by a run until its frame in hand is written
-    (:func:`particles.frames.request_stop`); the handlers they had, to restore. A signal
+    (:func:`particles.stopping.request_stop`); the handlers they had, to restore. A signal
     ignored (a job started with SIGINT ignored) stays ignored. Only in the main thread."""
     if threading.current_thread() is not threading.main_thread():
         return {}
     from particles.errors import Interrupted
-    from particles.frames import request_stop  # before: no import in a signal handler
+    from particles.stopping import request_stop  # before: no import in a signal handler
 
     def stop(signum, frame) -> None:
         request_stop(Interrupted(signum))
@@ -387,7 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     words = list(sys.argv[1:] if argv is None else argv)
     _running[:] = [w for w in words[:1] if w in COMMANDS or w in TOOLS]
     try:
-        from particles.frames import reset_stop, stop_requested
+        from particles.stopping import reset_stop, stop_requested
 
         reset_stop()
         previous = _catch_signals()

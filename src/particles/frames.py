@@ -32,6 +32,7 @@ from particles.errors import Interrupted, SceneError
 from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
 from particles.sinks.atomic import shown
 from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
+from particles.stopping import _STOP, request_stop, reset_stop, stop_point, stop_requested
 
 if TYPE_CHECKING:  # particles.checkpoint needs NumPy: this module stays light to import
     from particles.checkpoint import Checkpointer
@@ -86,54 +87,6 @@ def check_outputs(sim, sinks: Sequence[Sink], first: int, last: int,
         checkpointer.check(sim)
     for sink in sinks:
         sink.check(sim, first, last)
-
-
-# -- stopping at a frame boundary ------------------------------------------------------
-
-
-class _Stop:
-    """A stop requested by a signal handler (:func:`request_stop`): kept until the
-    process is done with it (:func:`reset_stop`), so that one whose exception was lost
-    (raised where Python only prints it, in a weakref callback or a ``__del__``) is
-    raised again at the next :func:`stop_point`."""
-
-    #: Whether a run's frame loop is under way: a first request is then held.
-    holding = False
-    requested: BaseException | None = None
-
-
-_STOP = _Stop()
-
-
-def request_stop(exc: BaseException) -> None:
-    """Stop with ``exc`` (an :class:`~particles.errors.Interrupted`), for a signal
-    handler. While :func:`run_frames` runs, the first request is held until the frame
-    being simulated has been handed to every output (a frame boundary) and raised there;
-    a second one, or one outside a run, is raised at once."""
-    first = _STOP.requested is None
-    if first:
-        _STOP.requested = exc
-    if first and _STOP.holding:
-        return
-    raise exc
-
-
-def stop_point() -> None:
-    """Raise the stop requested so far, if any (the CLI calls this between its steps;
-    :func:`run_frames` at every frame boundary)."""
-    if _STOP.requested is not None:
-        raise _STOP.requested
-
-
-def stop_requested() -> BaseException | None:
-    """The stop requested so far (None: none)."""
-    return _STOP.requested
-
-
-def reset_stop() -> None:
-    """Forget a stop request (a new command begins)."""
-    _STOP.requested = None
-    _STOP.holding = False
 
 
 def _folders(sinks: Sequence[Sink]) -> dict[Path, bool]:
