@@ -453,11 +453,18 @@ def checkpointer_for(sinks: Sequence[object], path: str | os.PathLike[str] | Non
                      overwrite: bool = False) -> Checkpointer | None:
     """The :class:`Checkpointer` of a run writing ``sinks``: into ``path``, by default
     :data:`CHECKPOINT_NAME` in its first folder of numbered files (the frames, else a
-    PLY cache); None for a run that writes neither and names no path."""
+    PLY cache); None for a run that writes neither and names no path (``resume``: a
+    SceneError then, as there is no checkpoint to find)."""
     from particles.sinks.outputs import checkpoint_folder
 
     if path is None:
         folder = checkpoint_folder(list(sinks))
+        if folder is None and resume:
+            raise SceneError(
+                "--resume: this run writes no frame folder or PLY cache to find the "
+                "checkpoint in; expected the interrupted run's outputs, or --checkpoint FILE "
+                "(checkpoint=...) naming its checkpoint.",
+                expected="a frame folder, a PLY cache or a checkpoint path")
         if folder is None:
             return None
         path = folder / CHECKPOINT_NAME

@@ -168,7 +168,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from particles.checkpoint import checkpointer_for
     from particles.checkpoint import read as read_checkpoint
-    from particles.errors import SceneError
     from particles.frames import check_outputs
     from particles.scene import load
     from particles.simulation import Simulation
@@ -191,12 +190,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     first = 1
     keeper = checkpointer_for(sinks, args.checkpoint, args.checkpoint_every,
                               resume=args.resume, overwrite=args.overwrite)
-    if args.resume:
-        if keeper is None:
-            raise SceneError("--resume: this run writes no frame folder or PLY cache to find "
-                             "the checkpoint in; expected the interrupted run's outputs, or "
-                             "--checkpoint FILE naming its checkpoint.",
-                             expected="a frame folder, a PLY cache or --checkpoint")
+    if keeper is not None and args.resume:
         # What the interrupted run was asked for, unless --frames says otherwise, and
         # where it stopped (its metadata only: the run reads it whole, and checks it).
         saved = read_checkpoint(keeper.path, arrays=False)

@@ -778,11 +778,6 @@ class Simulation:
                                               resume=resume, overwrite=overwrite)
         if not resume:
             return run_frames(self, int(frames), sinks, progress=progress, checkpointer=keeper)
-        if keeper is None:
-            raise SceneError("resume: this run writes no frame folder or PLY cache to find a "
-                             "checkpoint in; expected the interrupted run's outputs, or "
-                             "--checkpoint FILE (checkpoint=...) naming its checkpoint.",
-                             expected="a frame folder, a PLY cache or a checkpoint path")
         if self.frame != 0:
             raise ValueError(f"run(resume=True) continues a run from its checkpoint on a "
                              f"new Simulation; this one is at frame {self.frame}")
@@ -798,7 +793,7 @@ class Simulation:
             restore = getattr(sink, "restore_checkpoint_state", None)
             if restore is not None:
                 restore(saved.meta.get("outputs", {}).get(sink.checkpoint_key), saved.frame)
-        self.restore_checkpoint(saved)
+        checkpoints.restore(self, saved)  # verified above
         if saved.frame == frames:  # that run had finished: nothing is left to do
             return RunSummary(0, self.live_count, 0.0, None,
                               (f"already at frame {saved.frame} ({keeper.path})",))
