@@ -158,8 +158,10 @@ def test_restore_puts_back_every_piece_of_state(tmp_path):
             np.testing.assert_array_equal(other.state.download(name, other.count),
                                           sim.state.download(name, sim.count), err_msg=name)
     a, b = sim.emitters.slots, other.emitters.slots
-    for field in ("slot_death", "slot_id", "slot_birth", "slot_emitter"):
+    for field in a.ARRAYS:
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    # The file's host bytes per slot are the allocator's arrays (the plan counts them).
+    assert checkpoints.HOST_BYTES_PER_SLOT == sum(getattr(a, f).itemsize for f in a.ARRAYS)
     assert (a._free, a._dying, a.next_id) == (b._free, b._dying, b.next_id)
     assert [s.bit_generator.state for s in sim.emitters.streams] == [
         s.bit_generator.state for s in other.emitters.streams]

@@ -62,8 +62,8 @@ DEFAULT_EVERY = 10
 #: What the metadata's ``format`` says, and the layout's version.
 FORMAT = "particles-sim checkpoint"
 VERSION = 1
-#: Host bytes a checkpoint stores per slot of capacity: death (4), id (8), birth (8),
-#: emitter (4) (particles.emitters.SlotAllocator).
+#: Host bytes a checkpoint stores per slot of capacity: the slot allocator's arrays
+#: (particles.emitters.SlotAllocator.ARRAYS: death, id, birth time, emitter).
 HOST_BYTES_PER_SLOT = 24
 
 
@@ -105,10 +105,8 @@ def capture(sim: Simulation, outputs: dict[str, Any] | None = None, last: int | 
         if attribute.persistent:
             arrays[f"state/{name}"] = state.download(name, n)
     cap = slots.capacity
-    arrays["slots/death"] = slots.slot_death[:cap].copy()
-    arrays["slots/id"] = slots.slot_id[:cap].copy()
-    arrays["slots/birth"] = slots.slot_birth[:cap].copy()
-    arrays["slots/emitter"] = slots.slot_emitter[:cap].copy()
+    for name in slots.ARRAYS:
+        arrays[f"slots/{name}"] = getattr(slots, name)[:cap].copy()
     arrays["slots/free"] = np.asarray(slots._free, dtype=np.int64)
     arrays["slots/dying"] = np.asarray(slots._dying, dtype=np.int64).reshape(-1, 2)
     arrays["emitters/accumulated"] = sim.emitters._accumulated.copy()
@@ -142,10 +140,9 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
     slots.count = n
     slots.grow_events = meta["grow_events"]
     slots.next_id = meta["next_id"]
-    slots.slot_death = checkpoint.array("slots/death", np.int32, (cap,))
-    slots.slot_id = checkpoint.array("slots/id", np.int64, (cap,))
-    slots.slot_birth = checkpoint.array("slots/birth", np.float64, (cap,))
-    slots.slot_emitter = checkpoint.array("slots/emitter", np.int32, (cap,))
+    for name in slots.ARRAYS:
+        dtype = getattr(slots, name).dtype
+        setattr(slots, name, checkpoint.array(f"slots/{name}", dtype, (cap,)))
     slots._free = [int(v) for v in checkpoint.array("slots/free", np.int64)]
     slots._dying = [(int(d), int(s)) for d, s in checkpoint.array("slots/dying", np.int64)]
     accumulated = checkpoint.array("emitters/accumulated", np.float64,

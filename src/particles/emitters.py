@@ -30,7 +30,10 @@ from __future__ import annotations
 import hashlib
 import heapq
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
+from typing import ClassVar
 
 import numpy as np
 
@@ -93,6 +96,11 @@ class SlotAllocator:
     for its life), birth time and emitter (-1: an initial particle): what ``Simulation``'s
     ``ids``, ``ages`` and ``emitter_indices`` read, without a copy from the device."""
 
+    #: The per-slot arrays and the value a slot holds before its first particle: what
+    #: growth extends and a checkpoint (particles.checkpoint) saves.
+    ARRAYS: ClassVar[Mapping[str, float]] = MappingProxyType(
+        {"slot_death": -1, "slot_id": -1, "slot_birth": 0.0, "slot_emitter": -1})
+
     def __init__(self, initial_count: int, capacity: int) -> None:
         self.capacity = round_up(max(capacity, initial_count))
         self.count = initial_count
@@ -151,10 +159,8 @@ class SlotAllocator:
             out[: self.capacity] = old
             return out
 
-        self.slot_death = grown(self.slot_death, -1)
-        self.slot_id = grown(self.slot_id, -1)
-        self.slot_birth = grown(self.slot_birth, 0.0)
-        self.slot_emitter = grown(self.slot_emitter, -1)
+        for name, fill in self.ARRAYS.items():
+            setattr(self, name, grown(getattr(self, name), fill))
         self.capacity = new_capacity
         self.grow_events += 1
 
