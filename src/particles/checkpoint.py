@@ -78,7 +78,7 @@ def device_bytes_per_slot(system: System) -> int:
     """Device bytes a checkpoint copies back per slot in use."""
     from particles.state import persistent_attributes
 
-    real_bytes = 8 if system.integration.precision == "float64" else 4
+    real_bytes = system.integration.real_bytes
     return sum(a.item_bytes(real_bytes) for a in persistent_attributes(system))
 
 

@@ -42,7 +42,7 @@ class NeighbourGrid:
         self.bucket_count = GrowingBuffer(ctx, 4)
         self.bucket_offset = GrowingBuffer(ctx, 4)
         self.bucket_cursor = GrowingBuffer(ctx, 4)
-        real4 = 32 if sim.system.integration.precision == "float64" else 16
+        real4 = 4 * sim.system.integration.real_bytes
         self.sorted_pos = GrowingBuffer(ctx, real4)
         self.sorted_motion = GrowingBuffer(ctx, real4)
 

@@ -288,7 +288,7 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     from particles.tuning import tuned_defines
 
     traits = traits or GENERIC_CPU
-    real_bytes = 8 if system.integration.precision == "float64" else 4
+    real_bytes = system.integration.real_bytes
     shared = shared_defines(system)
     params = layout(system)
     point_defines = params.point_defines(system)

@@ -100,7 +100,7 @@ def persistent_attributes(system: System) -> tuple[Attribute, ...]:
 
 def bytes_per_particle(system: System) -> int:
     """Device bytes per slot: the attributes the scene needs, and the neighbour grid's."""
-    real_bytes = 8 if system.integration.precision == "float64" else 4
+    real_bytes = system.integration.real_bytes
     total = sum(a.item_bytes(real_bytes) for a in needed_attributes(system))
     if any(f.kernel == "boids" and f.radius is not None for f in system.forces):
         from particles.grid import BYTES_PER_SLOT
@@ -116,7 +116,7 @@ class ParticleState:
                  capacity: int) -> None:
         self.context = context
         self.queue = queue
-        self.real_bytes = 8 if system.integration.precision == "float64" else 4
+        self.real_bytes = system.integration.real_bytes
         self.real = np.float64 if self.real_bytes == 8 else np.float32
         #: The buffer holding the second half of the state: previous position or velocity.
         self.motion = ("particle_prev_pos" if _integrator(system).motion == "previous"

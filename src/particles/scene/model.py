@@ -695,6 +695,11 @@ class Integration:
         """Simulated time per frame."""
         return self.timestep * self.substeps
 
+    @property
+    def real_bytes(self) -> int:
+        """Bytes of one real in the kernels: 8 for float64, 4 for float32."""
+        return 8 if self.precision == "float64" else 4
+
     def to_json(self) -> dict[str, Any]:
         return {"kernel": self.kernel, "timestep": self.timestep, "substeps": self.substeps,
                 "precision": self.precision}

@@ -536,7 +536,7 @@ def bench_two_forces(runtime, system, size: Sizes, no_png: bool,
     n = size.two_forces or system.initial_particles.total
     system = _sized(system, n)
     sim = Simulation(system, runtime=runtime)
-    real_bytes = 8 if system.integration.precision == "float64" else 4
+    real_bytes = system.integration.real_bytes
     step_bytes = STEP_REALS * real_bytes * n
     copies: list[tuple[float, str]] = []
     numpy_ref = NumpyTwoForces(system, n) if with_numpy else None
