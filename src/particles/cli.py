@@ -244,31 +244,64 @@ def _run_outputs(args: argparse.Namespace) -> dict:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from particles.plan import plan_frame
-    from particles.runtime.device import select_device
-    from particles.runtime.traits import DeviceTraits
+    from particles.runtime import Runtime
     from particles.scene import load
 
     system = load(args.scene)
-    # The plan of a run on the device the run would use (its layout choices differ).
-    plan = plan_frame(system, DeviceTraits.of(select_device(args.device)))
+    # The plan of a run on the device the run would use: its layout choices differ, and
+    # follow its vector probe (particles.runtime.health).
+    plan = plan_frame(system, Runtime(args.device).traits)
     print(plan.to_json() if args.json else plan.describe())
     return 0
 
 
 def _cmd_devices(args: argparse.Namespace) -> int:
-    from particles.runtime import describe_devices
-    from particles.runtime.device import select_device
+    import warnings
+
+    from particles.runtime import Runtime, describe_devices
+    from particles.runtime.device import all_devices, select_device
 
     try:
         default = select_device()
     except Exception:  # listing must work even when no default can be chosen
         default = None
+    entries = {f"{pi}:{di}": device for pi, di, _, device in all_devices()}
     for d in describe_devices():
-        mark = "*" if default is not None and d.name == default.name.strip() else " "
+        device = entries.get(d.index)
+        mark = "*" if default is not None and device == default else " "
         print(f"{mark} {d.index}  {d.name}  [{d.platform}]  {d.kind}, {d.compute_units} compute "
               f"units, {d.global_mem_bytes / 2**30:.1f} GiB, fp64 {'yes' if d.fp64 else 'no'}")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the line below says it
+                runtime = Runtime(device)
+            print(f"       {_device_checks(runtime)}")
+        except Exception as exc:  # one broken driver must not hide the others
+            print(f"       cannot be checked: {' '.join(str(exc).split())[:300]}")
     print("(* default device)")
     return 0
+
+
+def _device_checks(runtime) -> str:
+    """The driver, its compiler and the vector layouts the device's probe allows."""
+    from particles.render.exact import choose_layout
+    from particles.scene.model import Render
+    from particles.tuning import lane_width, pair_layout
+
+    t = runtime.traits
+    compiler = f", compiler {t.compiler}" if t.compiler else ""
+    limit = ("vectors of every width checked" if t.vector_bits is None
+             else f"vectors limited to {t.vector_bits} bits by its probe")
+    pixels = choose_layout(Render(), t)[1]
+    layouts = []
+    for double in ((False, True) if t.fp64 else (False,)):
+        pair = pair_layout(t, double)
+        pairs = (f"pairs {pair.vector_width} x {pair.vectors}" if pair.variant == 1
+                 else f"pairs tiled by {pair.tile}" if pair.variant == 2 else "pairs scalar")
+        layouts.append(f"{'float64' if double else 'float32'}: lanes {lane_width(t, double)}, "
+                       f"{pairs}")
+    return (f"driver {t.driver}{compiler}; {limit}; {'; '.join(layouts)}; "
+            f"pixels {pixels} per work item")
 
 
 #: Subcommands living in their own module ``particles.<name>`` with configure()/main().
@@ -401,8 +434,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         _running.clear()
 
 
+def _notes() -> None:
+    """The engine's warnings as one line each (``particles-sim: note: ...``), not
+    Python's two lines with a file name and a source line."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        _say(f"note: {message}")
+
+    warnings.showwarning = show
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    _notes()
     from particles.errors import OptionalDependencyError, ParticlesError, SceneError
 
     _running[:] = [args.command]

@@ -91,7 +91,9 @@ class Simulation:
         self.integrator = INTEGRATORS[system.integration.kernel]
         self.runtime = runtime or Runtime(device)
         #: What every frame compiles, launches and copies, on this device.
-        self.plan: FramePlan = plan_frame(system, self.runtime.traits)
+        # Every program of the plan is checked in a child process first; one that crashes
+        # the device's compiler narrows the vectors and the plan is made again.
+        self.plan: FramePlan = self.runtime.settle(lambda traits: plan_frame(system, traits))
         if system.integration.precision == "float64" and not self.runtime.has_fp64:
             raise SceneError(
                 f"{system.source or '<scene>'}: integration.precision: float64 is not "
@@ -663,7 +665,8 @@ class Simulation:
                 self.system = replace(self.system,
                                       render=replace(resolved, auto_view=False))
                 # The chosen view can change what rendering runs (auto's method).
-                self.plan = plan_frame(self.system, self.runtime.traits)
+                self.plan = self.runtime.settle(
+                    lambda traits: plan_frame(self.system, traits))
 
             self._renderer = Renderer(self.runtime, self.system.render.static,
                                       shared_defines(self.system), launcher=self.launcher,

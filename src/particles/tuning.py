@@ -80,19 +80,30 @@ def _is_nvidia(device) -> bool:
 
 def pair_layout(device, double: bool) -> PairLayout:
     """The layout of ``pair_forces`` for ``device`` (``double``: a float64 build)."""
-    if _is_cpu(device):
+    traits = _traits(device)
+    if traits.is_cpu:
         # 512-bit vectors of i (16 floats or 8 doubles), two per work item: the square
         # root and the division (both on the divider) and about 17 other vector
         # operations per pair bound the loop; two vectors per j broadcast gain ~4%
-        # (docs/benchmarks.md).
-        return PairLayout(variant=1, vector_width=8 if double else 16, vectors=2,
-                          sqrt_builtin=sqrt_builtin(device))
-    if _is_nvidia(device):
+        # (docs/benchmarks.md). Narrower where the device's vector probe says wide
+        # vectors are computed wrongly (particles.runtime.health).
+        width = widest(traits, (8, 4) if double else (16, 8, 4), 8 if double else 4)
+        if width is None:
+            return PairLayout(variant=0, sqrt_builtin=sqrt_builtin(traits))
+        return PairLayout(variant=1, vector_width=width, vectors=2,
+                          sqrt_builtin=sqrt_builtin(traits))
+    if traits.is_nvidia:
         # Not yet measured on an NVIDIA card (docs/benchmarks.md): the textbook layout,
         # one tile per work-group load, rsqrt and reciprocal in hardware for float.
         return PairLayout(variant=2, tile=128, unroll=8, native=not double)
     # Other GPUs and accelerators: the local-memory layout, IEEE arithmetic.
     return PairLayout(variant=2, tile=128, unroll=8)
+
+
+def widest(traits: DeviceTraits, widths: tuple[int, ...], element_bytes: int) -> int | None:
+    """The first of ``widths`` whose vectors of ``element_bytes`` the device allows
+    (:meth:`DeviceTraits.fits`), or None."""
+    return next((w for w in widths if traits.fits(w, element_bytes)), None)
 
 
 #: Sources (or folders of them) whose kernels take ``LANES`` particles per work item.
@@ -105,9 +116,14 @@ def lane_width(device, double: bool) -> int:
 
     CPUs: one vector of particles per work item, each lane one particle, which is what
     lets PoCL use the vector unit on the real4-per-particle state (docs/benchmarks.md
-    has the measurements). GPUs vectorise across work items themselves: one each."""
-    if _is_cpu(device):
-        return 8 if double else 16
+    has the measurements); at most as wide as the device's vector probe allows. GPUs
+    vectorise across work items themselves: one each."""
+    traits = _traits(device)
+    if traits.is_cpu:
+        # The limit is on the lane vectors, which built-in functions take as arguments
+        # (where a kernel library of the wrong ABI breaks them); lanes.h's moves of four
+        # particles as one 16-wide vector are loads and shuffles, never calls.
+        return widest(traits, (8, 4) if double else (16, 8, 4), 8 if double else 4) or 1
     return 1
 
 

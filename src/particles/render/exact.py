@@ -71,6 +71,10 @@ def choose_layout(settings: Render, traits: DeviceTraits, tile: int | None = Non
     if vec is None:
         override = os.environ.get("PARTICLES_PIXEL_VEC", "").strip()
         vec = int(override) if override.isdigit() else (16 if traits.is_cpu else 1)
+        # Gather's widest vectors are PIXEL_VEC reals and longs (8 bytes): within what
+        # the device's vector probe allows (particles.runtime.health).
+        while vec > 1 and not traits.fits(vec, 8):
+            vec //= 2
     if vec not in PIXEL_VECS:
         raise ValueError(f"pixel_vector must be one of {PIXEL_VECS}, got {vec!r}")
     if tile is not None:

@@ -8,7 +8,8 @@ run on D does. :data:`GENERIC_CPU` stands in where no OpenCL device can be opene
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,14 @@ class DeviceTraits:
     compute_units: int
     max_alloc_bytes: int
     max_work_group: int
+    #: The driver's version string and the platform's (which names PoCL's LLVM).
+    driver: str = ""
+    platform_version: str = ""
+    #: The device's own version string (PoCL's names the compiler's target CPU).
+    device_version: str = ""
+    #: The widest vector, in bits, that kernels may use on this device; None: no limit.
+    #: Set from the device's vector probe (particles.runtime.health), never guessed.
+    vector_bits: int | None = None
 
     @classmethod
     def of(cls, device) -> DeviceTraits:
@@ -43,7 +52,27 @@ class DeviceTraits:
             compute_units=int(device.max_compute_units),
             max_alloc_bytes=int(device.max_mem_alloc_size),
             max_work_group=int(device.max_work_group_size),
+            driver=str(device.driver_version).strip(),
+            platform_version=str(device.platform.version).strip(),
+            device_version=str(device.version).strip(),
         )
+
+    def limited_to(self, bits: int | None) -> DeviceTraits:
+        """These traits with kernels' vectors limited to ``bits`` (None: no limit)."""
+        return replace(self, vector_bits=bits)
+
+    def fits(self, lanes: int, element_bytes: int) -> bool:
+        """Whether a vector of ``lanes`` elements of ``element_bytes`` is allowed here."""
+        return self.vector_bits is None or lanes * element_bytes * 8 <= self.vector_bits
+
+    @property
+    def compiler(self) -> str:
+        """The kernel compiler, where the driver says: PoCL's LLVM version and target
+        CPU (``LLVM 14.0.6, target znver3``); empty for other drivers."""
+        llvm = re.search(r"LLVM (\d[\w.]*)", self.platform_version)
+        cpu = re.search(r"HSTR: \S+-([\w.]+)$", self.device_version)
+        parts = [f"LLVM {llvm.group(1)}" if llvm else "", f"target {cpu.group(1)}" if cpu else ""]
+        return ", ".join(p for p in parts if p)
 
     @property
     def label(self) -> str:
