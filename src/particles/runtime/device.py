@@ -1,8 +1,8 @@
 """Choosing an OpenCL device.
 
 Order of preference: an explicit ``device=`` / ``--device``, then ``PYOPENCL_CTX``,
-then the PoCL CPU device (installed from PyPI with the package), then the first
-device found. The Oclgrind simulator is a debugging device about a thousand times
+then the PoCL CPU device installed from PyPI with the package (before any other PoCL,
+such as a distribution's), then another PoCL CPU device, then the first device found. The Oclgrind simulator is a debugging device about a thousand times
 slower than real hardware, so it is only ever chosen when asked for by name.
 """
 
@@ -51,6 +51,16 @@ def _is_pocl_cpu(platform: cl.Platform, device: cl.Device) -> bool:
     return "portable computing language" in platform.name.lower() and bool(
         device.type & cl.device_type.CPU
     )
+
+
+def _shipped_pocl_version() -> str | None:
+    """The version of the PoCL installed with the package (pocl-binary-distribution)."""
+    try:
+        from importlib.metadata import version
+
+        return version("pocl-binary-distribution")
+    except Exception:  # not installed (a system OpenCL only)
+        return None
 
 
 def all_devices() -> list[tuple[int, int, cl.Platform, cl.Device]]:
@@ -120,9 +130,16 @@ def select_device(spec: str | None = None) -> cl.Device:
     env = os.environ.get("PYOPENCL_CTX", "").strip()
     if env:
         return _match(env, entries)[3]
-    for _, _, platform, device in entries:
-        if _is_pocl_cpu(platform, device):
+    pocl = [(platform, device) for _, _, platform, device in entries
+            if _is_pocl_cpu(platform, device)]
+    shipped = _shipped_pocl_version()
+    for platform, device in pocl:
+        # The PoCL that came with the package before any other (a system PoCL beside it
+        # is picked with --device): the default does not change when one is installed.
+        if shipped and f"PoCL {shipped}" in platform.version:
             return device
+    if pocl:
+        return pocl[0][1]
     for _, _, platform, device in entries:
         if not _is_oclgrind(platform, device):
             return device
