@@ -2,8 +2,9 @@
 
 Order of preference: an explicit ``device=`` / ``--device``, then ``PYOPENCL_CTX``,
 then the PoCL CPU device installed from PyPI with the package (before any other PoCL,
-such as a distribution's), then another PoCL CPU device, then the first device found. The Oclgrind simulator is a debugging device about a thousand times
-slower than real hardware, so it is only ever chosen when asked for by name.
+such as a distribution's), then another PoCL CPU device, then the first device found.
+The Oclgrind simulator is a debugging device about a thousand times slower than real
+hardware, so it is only ever chosen when asked for by name.
 """
 
 from __future__ import annotations

@@ -47,6 +47,7 @@ import warnings
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
+from typing import ClassVar
 
 from particles.errors import KernelBuildError
 from particles.runtime import cachedir
@@ -197,9 +198,20 @@ class _Child:
 
 
 class DeviceHealth:
-    """The checks of one device (one per :class:`~particles.runtime.Runtime`)."""
+    """The checks of one device, shared by every :class:`~particles.runtime.Runtime`
+    on it in this process (:meth:`of`): one child process per device at most."""
 
-    def __init__(self, device, traits, index: int = 0) -> None:
+    _shared: ClassVar[dict[tuple, DeviceHealth]] = {}
+
+    @classmethod
+    def of(cls, traits, index: int = 0) -> DeviceHealth:
+        key = (traits.platform, traits.platform_version, traits.name, traits.driver,
+               traits.device_version, index)
+        if key not in cls._shared:
+            cls._shared[key] = cls(traits, index)
+        return cls._shared[key]
+
+    def __init__(self, traits, index: int = 0) -> None:
         self.traits = traits
         self.hello = {"platform": traits.platform, "platform_version": traits.platform_version,
                       "device": traits.name, "index": index}
@@ -208,6 +220,7 @@ class DeviceHealth:
         self._child: _Child | None = None
         self._verdicts: dict = {}
         self._passed: set[str] = set()
+        self._bits: dict[tuple, int | None] = {}
         self._atexit = False
 
     # -- remembered verdicts ------------------------------------------------------------
@@ -299,6 +312,12 @@ class DeviceHealth:
         mode = check_mode()
         if mode == "off":
             return None
+        memo = (mode, tuple(options))
+        if memo not in self._bits:
+            self._bits[memo] = self._probe(mode, options)
+        return self._bits[memo]
+
+    def _probe(self, mode: str, options: Sequence[str]) -> int | None:
         from particles.runtime.programs import kernel_dir
 
         text = (kernel_dir() / "probe.cl").read_text()

@@ -77,7 +77,7 @@ class Runtime:
             raise DeviceError(f"cannot open OpenCL device {self.device.name!r}: {exc}") from None
         traits = DeviceTraits.of(self.device)
         #: The compiler checks of this device, made in a child process (runtime.health).
-        self.health = DeviceHealth(self.device, traits, _index_among_namesakes(self.device))
+        self.health = DeviceHealth.of(traits, _index_among_namesakes(self.device))
         #: What the engine's choices depend on about the device (read once), its widest
         #: vectors from the vector probe.
         self.traits = traits.limited_to(_tighter(self.health.vector_bits(self.options({})),
