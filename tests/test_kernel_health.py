@@ -275,5 +275,6 @@ def test_probe_is_right_at_every_width_allowed(runtime):
     for bits in allowed:
         options = [*runtime.options({}), f"-DPROBE_BITS={bits}", *(["-DPROBE_DOUBLE"] * t.fp64)]
         answer = worker.probe({"source": text, "options": options, "bits": bits,
-                               "double": t.fp64, "run": True})
+                               "double": t.fp64, "run": True,
+                               "work_group": runtime.work_group_size})
         assert answer["ok"] and answer["wrong"] == [], (bits, answer)

@@ -115,9 +115,12 @@ def _signal_name(code: int) -> str:
 class _Child:
     """One worker process on one device, started on first use."""
 
-    def __init__(self, hello: dict) -> None:
+    def __init__(self, hello: dict, shapes: frozenset[str] = frozenset()) -> None:
         package = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ)
+        #: The launch shapes PoCL compiles machine code for (read once by PoCL).
+        self.shapes = shapes
+        env["POCL_BINARY_SPECIALIZE_WG"] = ",".join(sorted(shapes))
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (package, env.get("PYTHONPATH", "")) if p)
         # The compiler's messages go to a file: a pipe that fills up would stall it.
@@ -238,11 +241,25 @@ class DeviceHealth:
     # -- the child ----------------------------------------------------------------------
 
     def _ask(self, request: dict, what: str) -> dict | None:
-        if self._child is None or not self._child.alive():
-            if self._child is None and not self._atexit:
+        shapes = frozenset({f"{request['work_group']}-1-1-goffs0-smallgrid"})
+        for _ in range(2):
+            answer = self._ask_once(request, what, shapes)
+            if answer.get("kind") != "shapes":
+                return answer
+            # Its kernels require other work-group shapes: a child started for them.
+            shapes = shapes | set(answer["shapes"])
+        return answer
+
+    def _ask_once(self, request: dict, what: str, shapes: frozenset[str]) -> dict:
+        if self._child is not None and (not self._child.alive() or
+                                        not shapes <= self._child.shapes):
+            self._child.close()
+            self._child = None
+        if self._child is None:
+            if not self._atexit:
                 atexit.register(self.close)
                 self._atexit = True
-            self._child = _Child(self.hello)
+            self._child = _Child(self.hello, shapes)
         answer = self._child.ask(request, _timeout())
         if answer is None:
             child, self._child = self._child, None
@@ -307,17 +324,18 @@ class DeviceHealth:
 
     # -- the two checks -----------------------------------------------------------------
 
-    def vector_bits(self, options: Sequence[str]) -> int | None:
-        """The widest vector the device computes right (None: every width tested)."""
+    def vector_bits(self, options: Sequence[str], work_group: int) -> int | None:
+        """The widest vector the device computes right (None: every width tested), by
+        the probe launched in work-groups of ``work_group``."""
         mode = check_mode()
         if mode == "off":
             return None
-        memo = (mode, tuple(options))
+        memo = (mode, tuple(options), work_group)
         if memo not in self._bits:
-            self._bits[memo] = self._probe(mode, options)
+            self._bits[memo] = self._probe(mode, options, work_group)
         return self._bits[memo]
 
-    def _probe(self, mode: str, options: Sequence[str]) -> int | None:
+    def _probe(self, mode: str, options: Sequence[str], work_group: int) -> int | None:
         from particles.runtime.programs import kernel_dir
 
         text = (kernel_dir() / "probe.cl").read_text()
@@ -325,12 +343,13 @@ class DeviceHealth:
         wrong_at: list[str] = []
         for bits in PROBE_BITS:
             opts = [*options, f"-DPROBE_BITS={bits}", *(["-DPROBE_DOUBLE"] if double else [])]
-            key = self._key("probe", mode, text, opts)
+            key = self._key("probe", mode, text, opts, work_group)
             verdict = self._remembered(key)
             if verdict is None:
                 verdict = self._verify(key, {"op": "probe", "source": text, "options": opts,
                                              "bits": bits, "double": double,
-                                             "run": mode == "run", "work_group": 1,
+                                             "run": mode == "run",
+                                             "work_group": work_group,
                                              "cache_dir": str(cachedir.pyopencl_cache())},
                                        f"the {bits}-bit vector probe")
             if verdict.get("ok") and not verdict.get("wrong"):

@@ -80,8 +80,8 @@ class Runtime:
         self.health = DeviceHealth.of(traits, _index_among_namesakes(self.device))
         #: What the engine's choices depend on about the device (read once), its widest
         #: vectors from the vector probe.
-        self.traits = traits.limited_to(_tighter(self.health.vector_bits(self.options({})),
-                                                 _vector_bits_from_env()))
+        probed = self.health.vector_bits(self.options({}), self.work_group_size)
+        self.traits = traits.limited_to(_tighter(probed, _vector_bits_from_env()))
         self._programs: dict[tuple[str, tuple[str, ...]], cl.Program] = {}
         self._kernels: dict[tuple[str, tuple[str, ...], str], cl.Kernel] = {}
 

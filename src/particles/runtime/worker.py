@@ -115,14 +115,19 @@ class Worker:
             return {"ok": False, "error": "the built program has no kernels", "kind": "cache"}, None
         kernels = [cl.Kernel(program, n) for n in names]
         if self.is_pocl:
+            # PoCL reads POCL_BINARY_SPECIALIZE_WG once per process: the parent starts
+            # this process with the shapes it wants, and a new one for a program whose
+            # kernels require others (render.cl's tiles).
             shapes = {f"{request['work_group']}-1-1"}
             for k in kernels:
                 size = k.get_work_group_info(cl.kernel_work_group_info.COMPILE_WORK_GROUP_SIZE,
                                              self.device)
                 if any(size):
                     shapes.add("-".join(str(int(s)) for s in size))
-            os.environ["POCL_BINARY_SPECIALIZE_WG"] = ",".join(
-                f"{s}-goffs0-smallgrid" for s in sorted(shapes))
+            have = set(os.environ.get("POCL_BINARY_SPECIALIZE_WG", "").split(","))
+            missing = sorted(f"{s}-goffs0-smallgrid" for s in shapes)
+            if not set(missing) <= have:
+                return {"ok": False, "kind": "shapes", "shapes": missing}, None
             program.get_info(cl.program_info.BINARIES)
         return {"ok": True, "kernels": names}, program
 
@@ -130,11 +135,11 @@ class Worker:
         import numpy as np
 
         cl = self.cl
-        built, program = self._build({**request, "work_group": 1})
+        built, program = self._build(request)
         if not built["ok"] or not request.get("run", True):
             return built
         bits, double = int(request["bits"]), bool(request["double"])
-        ni, nl, items = bits // 32, bits // 64, 8
+        ni, nl, items = bits // 32, bits // 64, int(request["work_group"])
         rng = np.random.default_rng(20101)
         ia = rng.integers(-1000, 1000, ni * items, dtype=np.int32)
         ib = rng.integers(-1000, 1000, ni * items, dtype=np.int32)
@@ -153,7 +158,7 @@ class Worker:
         outs = [np.zeros((items, 3, ni), np.int32), np.zeros((items, 2, nl), np.int64),
                 np.zeros((items, 6, ni), np.float32), np.zeros((items, 5, nl), np.float64)]
         out_bufs = [cl.Buffer(self.context, mf.WRITE_ONLY, o.nbytes) for o in outs]
-        program.probe_vectors(queue, (items,), (1,), *(up(a) for a in
+        program.probe_vectors(queue, (items,), (items,), *(up(a) for a in
                                                        (ia, ib, la, lb, fa, fb, da, db)),
                               *out_bufs)
         for o, b in zip(outs, out_bufs, strict=True):
