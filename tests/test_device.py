@@ -10,8 +10,9 @@ from particles.runtime import device as devmod
 
 
 class FakePlatform:
-    def __init__(self, name):
+    def __init__(self, name, version="OpenCL 3.0"):
         self.name = name
+        self.version = version
 
 
 class FakeDevice:
@@ -37,6 +38,20 @@ def fake(monkeypatch):
 
 def test_default_is_pocl_cpu(fake):
     assert devmod.select_device().name == "pthread-Xeon"
+
+
+def test_default_is_the_pocl_shipped_with_the_package(fake, monkeypatch):
+    """A distribution's PoCL listed first does not become the default: the one
+    installed with the package (pocl-binary-distribution's version) stays it."""
+    monkeypatch.setattr(devmod, "_shipped_pocl_version", lambda: "3.0")
+    fake.insert(0, (3, 0, FakePlatform("Portable Computing Language",
+                                       "OpenCL 3.0 PoCL 3.1+debian  Linux"),
+                    FakeDevice("pthread-haswell")))
+    fake[3] = (2, 0, FakePlatform("Portable Computing Language",
+                                  "OpenCL 3.0 PoCL 3.0-rc2  Linux"), FakeDevice("pthread-Xeon"))
+    assert devmod.select_device().name == "pthread-Xeon"
+    monkeypatch.setattr(devmod, "_shipped_pocl_version", lambda: None)
+    assert devmod.select_device().name == "pthread-haswell"  # no shipped PoCL: the first
 
 
 def test_default_skips_oclgrind_without_pocl(fake):
