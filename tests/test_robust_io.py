@@ -130,13 +130,97 @@ def test_a_scene_that_is_not_a_regular_file_is_refused_without_blocking(
 def test_a_curve_file_that_is_not_a_regular_file_is_refused(tmp_path, capsys, kind):
     curve = _special(kind, tmp_path / "rate.json")
     path = tmp_path / "scene.psys"
-    path.write_text(json.dumps({"emitters": [{"birthRate": {"curve": str(curve)}}]}))
+    # A device cannot be made inside the scene's folder without root: /dev/zero is
+    # refused for being outside it, before its type is looked at.
+    name = str(curve) if kind == "device" else curve.name
+    path.write_text(json.dumps({"emitters": [{"birthRate": {"curve": name}}]}))
     assert in_thread(lambda: main(["run", str(path), "-n", "1", "-o",
                                    str(tmp_path / "out")])) == 2
     line = one_paragraph(capsys.readouterr().err)
-    assert "emitters[0].birthRate.curve" in line and str(curve) in line
-    assert "expected a regular file" in line
+    assert "emitters[0].birthRate.curve" in line and str(curve.name) in line
+    assert ("must be inside the scene's folder" if kind == "device"
+            else "expected a regular file") in line
     assert not (tmp_path / "out").exists()
+
+
+SECRET = "hunter2-do-not-show"
+
+
+@pytest.fixture
+def private(tmp_path) -> Path:
+    """A scene folder ``scenes/`` beside a private file, and links from inside it to
+    outside; a private text file and a private JSON file inside it too."""
+    outside = tmp_path / "private"
+    outside.mkdir()
+    (outside / "key.json").write_text(json.dumps({"keys": [[0, 1], [1, 2]], "x": SECRET}))
+    scenes = tmp_path / "scenes"
+    (scenes / "curves").mkdir(parents=True)
+    (scenes / "curves" / "ok.json").write_text('{"keys": [[0, 1], [10, 2]]}')
+    (scenes / "notes.txt").write_text(SECRET + "\n")
+    (scenes / "token.json").write_text(json.dumps({"token": SECRET}))
+    (scenes / "list.json").write_text(json.dumps([SECRET]))
+    if os.name == "posix":
+        (scenes / "curves" / "link.json").symlink_to(outside / "key.json")
+        (scenes / "elsewhere").symlink_to(outside)
+    return scenes
+
+
+def _with_curve(scenes: Path, name: str) -> Path:
+    path = scenes / "scene.psys"
+    path.write_text(json.dumps({"initialParticles": {"count": 4},
+                                "forces": [{"kernel": "wind", "strength": {"curve": name}}]}))
+    return path
+
+
+OUTSIDE = ["{private}/key.json", "../private/key.json", "curves/../../private/key.json"]
+LINKS = ["curves/link.json", "elsewhere/key.json"]
+
+
+@pytest.mark.parametrize("name", OUTSIDE + (LINKS if os.name == "posix" else []))
+def test_a_curve_file_outside_the_scenes_folder_is_refused(private, capsys, name):
+    name = name.format(private=private.parent / "private")
+    path = _with_curve(private, name)
+    with pytest.raises(SceneError) as info:
+        load(path)
+    message = str(info.value)
+    assert f"{path}: forces[0].strength.curve: a curve file must be inside the scene's " \
+           f"folder: got {json.dumps(name)[:20]}" in message
+    assert SECRET not in message
+    assert main(["run", str(path), "-n", "1", "--no-output"]) == 2
+    line = one_paragraph(capsys.readouterr().err)
+    assert "forces[0].strength.curve" in line and SECRET not in line
+
+
+@pytest.mark.parametrize(("name", "words"), [
+    ("notes.txt", "notes.txt: (top level): invalid JSON at line 1, column 1"),
+    ("token.json", "token.json: token: unknown key: got a string (not shown)"),
+    ("list.json", "list.json: (top level): wrong type: got a list (not shown)"),
+])
+def test_a_curve_files_content_is_never_quoted(private, name, words):
+    with pytest.raises(SceneError) as info:
+        load(_with_curve(private, name))
+    message = str(info.value)
+    assert words in message and SECRET not in message, message
+
+
+def test_curve_files_inside_the_folder_are_read(private):
+    assert load(_with_curve(private, "curves/ok.json")).forces[0].strength(5) == 1.5
+    assert load(_with_curve(private, "curves/../curves/ok.json")).forces[0].strength(10) == 2
+
+
+def test_a_scene_without_a_file_reads_curve_files_only_from_a_folder_it_names(private):
+    from particles.scene import from_dict, loads
+
+    doc = {"forces": [{"kernel": "wind", "strength": {"curve": "curves/ok.json"}}]}
+    with pytest.raises(SceneError, match="needs a scene file to be relative to"):
+        from_dict(doc)
+    assert from_dict(doc, folder=private).forces[0].strength(0) == 1
+    assert loads(json.dumps(doc), folder=private).forces[0].strength(0) == 1
+    doc["forces"][0]["strength"]["curve"] = "../private/key.json"
+    for build in (lambda: from_dict(doc, folder=private),
+                  lambda: loads(json.dumps(doc), folder=private)):
+        with pytest.raises(SceneError, match="must be inside the scene's folder"):
+            build()
 
 
 def test_scene_and_curve_files_have_a_size_limit(tmp_path, monkeypatch, capsys):

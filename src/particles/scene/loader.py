@@ -21,10 +21,11 @@ import os
 import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import replace
-from pathlib import Path
+from pathlib import Path, PureWindowsPath
 from typing import Any
 
 from particles.errors import TOP_LEVEL, SceneError
+from particles.messages import shown
 from particles.scene.curves import Curve, number_from_json
 from particles.scene.model import (
     CameraSpec,
@@ -91,12 +92,21 @@ _DECODER = json.JSONDecoder(
 )
 
 
-def _parse(text: str, source: str) -> Any:
+#: What an error about a curve file says instead of the file's text: a reference may
+#: name any file of the scene's folder, so its content is never echoed (a scene handed
+#: to someone must not make them show their files in a message).
+UNQUOTED = "text that is not shown (a curve file's content is never quoted)"
+
+
+def _parse(text: str, source: str, quote: bool = True) -> Any:
+    """``text`` parsed strictly; ``quote=False`` (a curve file): errors never quote it."""
     try:
         return _DECODER.decode(text)
     except json.JSONDecodeError as exc:
         rest = exc.doc[exc.pos :].split("\n", 1)[0].strip()
         got = format_value(rest[:30]) if rest else "the end of the file"
+        if not quote:
+            rest, got = None, UNQUOTED if rest else got
         raise scene_error(
             source, TOP_LEVEL, f"invalid JSON at line {exc.lineno}, column {exc.colno} ({exc.msg})",
             value=rest, got=got,
@@ -123,15 +133,17 @@ class _CurveFromFile(dict[str, Any]):
     source: str
 
 
-def _decode(raw: bytes, source: str) -> str:
+def _decode(raw: bytes, source: str, quote: bool = True) -> str:
     """A file's bytes as text (utf-8-sig: editors on Windows like to prepend a byte-order
-    mark), or the error naming the first byte that is not UTF-8."""
+    mark), or the error naming the first byte that is not UTF-8 (``quote=False``: where
+    it is, not what it is)."""
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw.count(b"\n", 0, exc.start) + 1
+        bad = raw[exc.start : exc.end]
         raise scene_error(source, TOP_LEVEL, f"not UTF-8 text (byte {exc.start} on line {line})",
-                          value=raw[exc.start : exc.end], got=repr(raw[exc.start : exc.end]),
+                          value=bad if quote else None, got=repr(bad) if quote else UNQUOTED,
                           expected="a UTF-8 encoded JSON file") from None
 
 
@@ -145,11 +157,8 @@ _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
           (stat.S_ISBLK, "a block device"))
 
 
-def _it(path: Path, named: bool) -> str:
-    if not named:
-        return "it"
-    text = str(path)
-    return text if len(text) <= 160 else f"{text[:78]}...{text[-78:]}"
+def _it(named: str | None) -> str:
+    return shown(named) if named is not None else "it"
 
 
 def _not_regular(mode: int, it: str) -> OSError:
@@ -164,16 +173,16 @@ def _too_large(size: int | None, limit: int, what: str, it: str) -> OSError:
                                 f"for {what}")
 
 
-def _read_bytes(path: Path, limit: int, what: str, *, named: bool = False) -> bytes:
+def _read_bytes(path: Path, limit: int, what: str, *, named: str | None = None) -> bytes:
     """The bytes of ``path``, a regular file (``what``, for messages) of at most ``limit``
-    bytes, or an OSError whose strerror says why not (naming the path if ``named``).
+    bytes, or an OSError whose strerror says why not (naming it ``named``, if given).
 
     Only a regular file is read: a FIFO, a device (``/dev/zero``), a socket or a folder
     is refused from its ``stat``, before it is opened, and it is opened non-blocking, so
     that even one swapped in meanwhile cannot block; its type is checked again on the
     open file. The size is checked from the ``stat`` and while reading (at most ``limit``
     + 1 bytes are read), so that a file growing meanwhile is refused too."""
-    it = _it(path, named)
+    it = _it(named)
     info = os.stat(path)
     if not stat.S_ISREG(info.st_mode):
         raise _not_regular(info.st_mode, it)
@@ -200,19 +209,56 @@ def _read_bytes(path: Path, limit: int, what: str, *, named: bool = False) -> by
 
 
 def _read_json(path: Path, source: str) -> Any:
-    """A JSON file (a curve file) parsed as strictly as a scene (OSError when it cannot be
-    read: not a regular file, over :data:`CURVE_FILE_LIMIT`, or the system's reason)."""
-    text = _decode(_read_bytes(path, CURVE_FILE_LIMIT, "a curve file", named=True), source)
-    return normalise(_parse(text, source), source, text)
+    """A curve file parsed as strictly as a scene (OSError when it cannot be read: not a
+    regular file, over :data:`CURVE_FILE_LIMIT`, or the system's reason); its errors
+    never quote it (:func:`_unquoted`)."""
+    text = _decode(_read_bytes(path, CURVE_FILE_LIMIT, "a curve file", named=source), source,
+                   quote=False)
+    try:
+        return normalise(_parse(text, source, quote=False), source, text)
+    except SceneError as exc:
+        raise _unquoted(exc) from None
+
+
+def _unquoted(error: SceneError) -> SceneError:
+    """``error`` (about a curve file) quoting numbers, booleans and null as the file has
+    them, anything else by its JSON type only: a curve is numbers, so this loses nothing
+    a curve's author needs, and a file that is not a curve shows nothing of itself."""
+    if error.problem is None or error.path_elements is None:
+        return error
+    value = error.value
+    if value is None or isinstance(value, (bool, int, float)):
+        return error
+    got = error.got if error.got == UNQUOTED else f"{json_type(value)} (not shown)"
+    return scene_error(error.path, error.path_elements, error.problem, value=None,
+                       expected=error.expected or "", got=got)
+
+
+def _inside(folder: Path, name: str) -> Path | None:
+    """The file a curve reference ``name`` names in ``folder``, with every link resolved,
+    or None when it is not inside ``folder``: an absolute path, a ``..`` that leaves it,
+    or a link (the file's or a folder's on the way) that resolves outside it. Checked on
+    the resolved path, which is also the path read, so that no link is followed after
+    the check."""
+    if (not name or "\0" in name or os.path.isabs(name)
+            or PureWindowsPath(name).drive or PureWindowsPath(name).root):
+        return None
+    base = os.path.realpath(folder)
+    target = os.path.realpath(os.path.join(base, name))
+    if target == base or os.path.commonpath([base, target]) != base:
+        return None
+    return Path(target)
 
 
 def _resolve_curve_files(node: Any, folder: Path | None, source: str, path: JsonPath = ()
                          ) -> tuple[Any, dict[JsonPath, str]]:
     """``node`` with every ``{"curve": "file.json"}`` replaced by the curve in that file
-    (relative to ``folder``, the scene's), and where each came from, by JSON path.
+    (relative to ``folder``, the scene's, and inside it: :func:`_inside`), and where each
+    came from, by JSON path.
 
-    A file that cannot be read is an error at the reference (``...strength.curve``);
-    errors inside one are reported in that file's terms by :func:`_in_curve_file`."""
+    A reference outside the folder, or a file that cannot be read, is an error at the
+    reference (``...strength.curve``); errors inside one are reported in that file's
+    terms by :func:`_in_curve_file`, never quoting its text."""
     files: dict[JsonPath, str] = {}
 
     def walk(item: Any, at: JsonPath) -> Any:
@@ -222,24 +268,32 @@ def _resolve_curve_files(node: Any, folder: Path | None, source: str, path: Json
                 if folder is None:
                     raise scene_error(source, (*at, "curve"),
                                       "a curve file needs a scene file to be relative to",
-                                      value=name, expected="the curve inline, or a scene "
-                                      "loaded from a file")
-                file = folder / name
+                                      value=name, expected="the curve inline, a scene "
+                                      "loaded from a file, or the folder its curve files "
+                                      "are in (folder=...)")
+                file = _inside(folder, name)
+                if file is None:
+                    raise scene_error(source, (*at, "curve"),
+                                      "a curve file must be inside the scene's folder",
+                                      value=name, expected="a path relative to the scene's "
+                                      f"folder ({shown(folder)}) that stays inside it: not "
+                                      "absolute, no '..' out of it, no link to outside it")
+                shown_as = str(folder / name)  # as the scene names it, not resolved
                 try:
-                    content = _read_json(file, str(file))
+                    content = _read_json(file, shown_as)
                 except OSError as exc:
                     reason = exc.strerror or type(exc).__name__
                     raise scene_error(source, (*at, "curve"),
                                       f"cannot read the curve file ({reason})", value=name,
                                       expected="a readable curve file, relative to the "
-                                               f"scene's folder ({folder})") from None
+                                               f"scene's folder ({shown(folder)})") from None
                 if not isinstance(content, dict):
-                    raise scene_error(str(file), TOP_LEVEL, "wrong type", value=content,
-                                      got=f"{format_value(content)} ({json_type(content)})",
+                    raise scene_error(shown_as, TOP_LEVEL, "wrong type", value=None,
+                                      got=f"{json_type(content)} (not shown)",
                                       expected='a curve {"keys": [[frame, value], ...]}')
-                files[at] = str(file)
+                files[at] = shown_as
                 marked = _CurveFromFile(content)
-                marked.source = str(file)
+                marked.source = shown_as
                 return marked
             return {k: walk(v, (*at, k)) for k, v in item.items()}
         if isinstance(item, list):
@@ -257,8 +311,9 @@ def _in_curve_file(error: SceneError, files: Mapping[JsonPath, str]) -> SceneErr
         return error
     for prefix, file in files.items():
         if tuple(where[: len(prefix)]) == prefix:
-            return scene_error(file, where[len(prefix):], error.problem, value=error.value,
-                               expected=error.expected or "", got=error.got)
+            return _unquoted(scene_error(file, where[len(prefix):], error.problem,
+                                         value=error.value, expected=error.expected or "",
+                                         got=error.got))
     return error
 
 
@@ -458,19 +513,25 @@ def _from_parsed(data: Any, source: str, text: str | None, folder: Path | None =
         raise
 
 
-def from_dict(data: dict[str, Any], source: str | None = None) -> System:
+def from_dict(data: dict[str, Any], source: str | None = None,
+              folder: str | os.PathLike[str] | None = None) -> System:
     """Validate an already-parsed scene (camelCase keys, as in the file) and build it.
 
     ``source`` names the scene in error messages (``"<dict>"`` when omitted). Tuples are
-    accepted where the file has lists. Raises :class:`SceneError` on any problem.
+    accepted where the file has lists. ``folder``: where its curve files are, each of
+    which must be inside it as for a scene file's folder (default: none may be used; a
+    dict has no folder of its own, and the current directory is an accident of where a
+    program runs, so it is never assumed). Raises :class:`SceneError` on any problem.
     """
-    return _from_parsed(data, source if source is not None else "<dict>", None)
+    return _from_parsed(data, source if source is not None else "<dict>", None,
+                        Path(folder) if folder is not None else None)
 
 
 def loads(text: str, source: str = "<string>", folder: str | os.PathLike[str] | None = None
           ) -> System:
     """Parse ``.psys`` JSON text and build it; ``source`` names it in error messages,
-    ``folder`` is where its curve files are (default: none may be used)."""
+    ``folder`` is where its curve files are, each inside it (default: none may be
+    used, as for :func:`from_dict`)."""
     if not isinstance(text, str):
         raise scene_error(source, TOP_LEVEL, "not text", value=text, got=json_type(text),
                           expected="a str of JSON text")

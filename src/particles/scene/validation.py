@@ -25,6 +25,7 @@ from typing import Any
 import jsonschema
 
 from particles.errors import TOP_LEVEL, SceneError
+from particles.messages import shown
 
 #: Longest rendering of a value inside a message; whole objects would drown the message.
 MAX_VALUE_CHARS = 60
@@ -101,7 +102,7 @@ def scene_error(
     ``source`` names the file (None: an object built in Python, which has no file)."""
     json_path = path if isinstance(path, str) else format_path(path)
     got_text = got if got is not None else format_value(value)
-    where = f"{source}: " if source is not None else ""
+    where = f"{shown(source)}: " if source is not None else ""
     message = f"{where}{json_path}: {problem}: got {got_text}; expected {expected}."
     return SceneError(message, path=source, json_path=json_path, value=value, expected=expected,
                       problem=problem, got=got,

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from particles.errors import OutputError, SceneError
+from particles.messages import shown
 
 
 def _read_umask() -> int:
@@ -60,19 +61,6 @@ def _unlink_quietly(path: str | os.PathLike[str]) -> None:
 RANDOM = r"[a-z0-9_]{8}"
 #: The prefix of the probe file :func:`check_writable_folder` creates and removes.
 PROBE_PREFIX = ".particles-sim-probe."
-#: The longest path or value quoted whole in a message; longer ones are shortened.
-SHOWN_CHARS = 160
-
-
-def shown(value: object) -> str:
-    """``value`` (a path) for a message: whole, or its start and end around "..."."""
-    text = str(value)
-    if len(text) <= SHOWN_CHARS:
-        return text
-    half = (SHOWN_CHARS - 3) // 2
-    return f"{text[:half]}...{text[-half:]}"
-
-
 def reason(exc: OSError) -> str:
     """The system's reason for ``exc``: "No space left on device (ENOSPC)"."""
     name = errno.errorcode.get(exc.errno) if exc.errno is not None else None
