@@ -9,7 +9,9 @@ import json
 import time
 import tracemalloc
 import warnings
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from particles.errors import SceneError
@@ -73,7 +75,7 @@ def test_lifetimes_beyond_the_frame_counter_are_refused():
 
 def test_stepping_past_the_frame_counter_is_refused(runtime):
     sim = Simulation(loads(json.dumps(FEW)), runtime=runtime)
-    with pytest.raises(ValueError, match="32-bit frame numbers"):
+    with pytest.raises(ValueError, match="32-bit"):
         sim.step(MAX_FRAMES + 1)
     assert sim.frame == 0
 
@@ -107,3 +109,89 @@ def test_memory_is_checked_before_it_is_allocated(runtime, doc, path):
     assert f": {path}" in str(info.value), str(info.value)
     assert peak < 64 * 2**20, f"{peak / 2**20:.0f} MiB allocated before refusing"
     assert time.perf_counter() - start < 5
+
+
+# -- render numbers, counts and frame counts ------------------------------------------
+
+VIEW = {"center": [0, 0], "width": 2, "resolution": [64, 48]}
+
+
+@pytest.mark.parametrize(("render", "path", "words"), [
+    ({**VIEW, "epsilon": 1e20}, "render.epsilon", "a disc wider than the renderers draw"),
+    ({"exposure": 1e300}, "render.exposure", "more light than float32 frames hold"),
+    ({"exposure": 1e-45}, "render.exposure", "less light than float32 frames resolve"),
+    ({"exposure": 1e29, "mode": "smooth", "epsilon": 10}, "render.exposure", "more light"),
+    ({"exposure": {"keys": [[0, 1e-20], [9, 1e20]]}}, "render.exposure", "keys too far"),
+    ({"color": {"by": "age", "range": [-3e38, 3e38]}}, "render.color.range",
+     "cannot divide by"),
+    ({"color": {"by": "age", "ramp": [[0, [1e39, 0, 0]]]}}, "render.color.ramp[0][1][0]",
+     "out of range"),
+    ({"fade": {"in": 1e-45}}, "render.fade.in", "out of range"),
+])
+def test_render_numbers_that_would_make_a_frame_nan_or_inf_are_refused(render, path, words):
+    refused({**FEW, "render": render}, path, words)
+
+
+@pytest.mark.parametrize(("doc", "path"), [
+    ({"integration": {"substeps": 3.5e38}}, "integration.substeps"),
+    ({"integration": {"substeps": 2**16 + 1}}, "integration.substeps"),
+    ({"initialParticles": {"count": 2**31}}, "initialParticles.count"),
+    ({"emitters": [{"bursts": [{"frame": 1, "count": 2**40}]}]},
+     "emitters[0].bursts[0].count"),
+])
+def test_counts_beyond_what_the_engine_finishes_or_holds_are_refused(doc, path):
+    refused(doc, path, "than the engine")
+
+
+@pytest.mark.parametrize(("mode", "method"), [("smooth", "exact"), ("smooth", "splat"),
+                                               ("cloudy", "exact")])
+@pytest.mark.parametrize("end", [0, 1])
+def test_frames_at_the_light_bounds_are_finite_and_not_black(runtime, mode, method, end):
+    from particles.render.modes import MODES
+    from particles.scene.limits import light_range
+
+    epsilon = 0.25
+    exposure = light_range()[end] / MODES[mode].peak(epsilon)
+    doc = {"initialParticles": {"particles": [{"position": [0, 0, 0]}] * 8},
+           "render": {**VIEW, "epsilon": epsilon, "mode": mode, "method": method,
+                      "exposure": exposure}}
+    image = Simulation(loads(json.dumps(doc)), runtime=runtime).render()
+    assert np.isfinite(image).all() and image.max() > 0
+
+
+def test_an_auto_exposure_stays_within_the_light_bounds():
+    from dataclasses import replace
+
+    from particles.render.auto import _within_light
+    from particles.scene.limits import light_range
+
+    render = replace(loads(json.dumps(FEW)).render, epsilon=0.5)
+    least, most = light_range()
+    assert _within_light(1e-300, render) * 0.5 == pytest.approx(least)
+    assert _within_light(1e300, render) * 0.5 == pytest.approx(most)
+    assert _within_light(3.0, render) == 3.0
+
+
+@pytest.mark.parametrize("frames", [np.int32(2**31 - 1), np.int64(2**40), 2**31, -1])
+def test_frame_counts_are_checked_as_python_integers(runtime, frames):
+    sim = Simulation(loads(json.dumps(FEW)), runtime=runtime)
+    start = time.perf_counter()
+    for call in (sim.step, lambda n: sim.run(n, out=None)):
+        with pytest.raises(ValueError, match="frame"):
+            call(frames)
+    assert sim.frame == 0 and time.perf_counter() - start < 1
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        sim.run(1, out=None, checkpoint=Path("c.npz"), checkpoint_every=np.int64(2**40))
+    sim.step(np.int32(2))  # a NumPy integer in range is a whole number
+    assert sim.frame == 2 and isinstance(sim.frame, int)
+
+
+def test_a_frame_count_beyond_the_counter_exits_2_before_the_device(tmp_path, capsys,
+                                                                    no_simulation):
+    from particles.cli import main
+
+    scene = tmp_path / "s.psys"
+    scene.write_text(json.dumps(FEW))
+    assert main(["run", str(scene), "--no-output", "--frames", str(10**12)]) == 2
+    err = capsys.readouterr().err
+    assert "--frames: got 1000000000000" in err and len(err.strip().splitlines()) == 1

@@ -306,11 +306,11 @@ class Checkpointer(OneFile):
 
     def __init__(self, path: str | os.PathLike[str], every: int = DEFAULT_EVERY, *,
                  resume: bool = False, overwrite: bool = False) -> None:
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 0:
-            raise ValueError(f"checkpoint_every takes a whole number of frames >= 0 (0: "
-                             f"none), not {every!r}")
+        from particles.scene.limits import MAX_FRAMES, whole_count
+
         self.path = Path(path)
-        self.every = int(every)
+        # 0: none; a Python int, so that frame % every cannot wrap.
+        self.every = whole_count(every, "checkpoint_every", 0, MAX_FRAMES)
         self.resume = resume
         self.overwrite = overwrite
         #: The frame of the last checkpoint this run wrote (None: none yet).

@@ -186,7 +186,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     outputs = _run_outputs(args)
     sinks = build_sinks(**{k: v for k, v in outputs.items()
                            if k not in ("checkpoint", "checkpoint_every")})
-    frames = args.frames or 120
+    from particles.scene.limits import MAX_FRAMES, whole_count
+
+    frames = whole_count(args.frames or 120, "--frames", 1, MAX_FRAMES)
     first = 1
     keeper = checkpointer_for(sinks, args.checkpoint, args.checkpoint_every,
                               resume=args.resume, overwrite=args.overwrite)

@@ -16,7 +16,9 @@ import numpy as np
 
 from particles.errors import PrecisionWarning, SceneError
 from particles.initial import InitialState
+from particles.messages import shown
 from particles.plan import FramePlan
+from particles.scene.limits import MAX_PARTICLES
 from particles.scene.model import most, reach
 
 #: Part of the device's global memory the particle state may take (the rest is for the
@@ -48,6 +50,15 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> No
     """Refuse ``capacity`` slots of ``plan``'s scene if they would not fit ``device``
     (a ``pyopencl.Device``) or this host."""
     system = plan.system
+    if capacity > MAX_PARTICLES:  # 32-bit counts on the device, whatever the memory
+        spec = system.initial_particles
+        json_path = "emitters" if capacity > spec.total + 2048 and system.emitters else (
+            "initialParticles.particles" if spec.particles else "initialParticles.count")
+        raise SceneError(
+            f"{shown(system.source or '<scene>')}: {json_path}: the scene needs "
+            f"{capacity:,} particle slots, more than the engine counts (32-bit counts); "
+            f"expected at most {MAX_PARTICLES:,}.", path=str(system.source),
+            json_path=json_path, value=capacity, expected=f"at most {MAX_PARTICLES} slots")
     per_particle = plan.bytes_per_particle
     need = capacity * per_particle
     largest = capacity * 4 * plan.real_bytes

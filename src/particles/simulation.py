@@ -351,16 +351,14 @@ class Simulation:
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames: emit, then ``substeps`` steps of the integrator each."""
-        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
-            raise TypeError(f"step() takes a whole number of frames, not {frames!r}")
-        if frames < 0:
-            raise ValueError(f"step() takes a number of frames >= 0, not {frames}")
-        from particles.scene.limits import MAX_FRAMES
+        from particles.scene.limits import MAX_FRAMES, whole_count
 
+        frames = whole_count(frames, "step() frames", 0, MAX_FRAMES)
         if self.frame + frames > MAX_FRAMES:
-            raise ValueError(f"step({frames}) from frame {self.frame} would pass frame "
+            raise SceneError(f"step({frames}) from frame {self.frame} would pass frame "
                              f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
-                             f"numbers)")
+                             f"numbers)", value=frames,
+                             expected=f"at most {MAX_FRAMES - self.frame} frames")
         per_frame, per_substep = self._per_frame, self._per_substep
         substeps = self.system.integration.substeps
         for _ in range(frames):
@@ -765,10 +763,11 @@ class Simulation:
         """
         from particles import checkpoint as checkpoints
         from particles.frames import RunSummary, run_frames
+        from particles.scene.limits import MAX_FRAMES, whole_count
         from particles.sinks.outputs import build_sinks
 
-        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
-            raise TypeError(f"run() takes a whole number of frames, not {frames!r}")
+        # A Python int from here on: a NumPy integer would wrap in frame arithmetic.
+        frames = whole_count(frames, "run() frames", 0, MAX_FRAMES)
         if not isinstance(resume, bool):
             raise TypeError(f"resume must be True or False, not {resume!r}")
         sinks = build_sinks(out, format=format, video=video, fps=fps, cache=cache,
@@ -777,7 +776,7 @@ class Simulation:
         keeper = checkpoints.checkpointer_for(sinks, checkpoint, checkpoint_every,
                                               resume=resume, overwrite=overwrite)
         if not resume:
-            return run_frames(self, int(frames), sinks, progress=progress, checkpointer=keeper)
+            return run_frames(self, frames, sinks, progress=progress, checkpointer=keeper)
         if self.frame != 0:
             raise ValueError(f"run(resume=True) continues a run from its checkpoint on a "
                              f"new Simulation; this one is at frame {self.frame}")
@@ -797,7 +796,7 @@ class Simulation:
         if saved.frame == frames:  # that run had finished: nothing is left to do
             return RunSummary(0, self.live_count, 0.0, None,
                               (f"already at frame {saved.frame} ({keeper.path})",))
-        summary = run_frames(self, int(frames) - saved.frame, sinks, progress=progress,
+        summary = run_frames(self, frames - saved.frame, sinks, progress=progress,
                              checkpointer=keeper)
         return dataclasses.replace(summary, outputs=(f"resumed from frame {saved.frame}",
                                                      *summary.outputs))

@@ -114,8 +114,21 @@ def resolve(system: System, runtime: Runtime, seed: int) -> Render:
             if frame % EXPOSURE_EVERY == 0 or frame == 1:
                 image = probe.render()
                 images.append(image.max(axis=2) if image.ndim == 3 else image)
-        render = render.with_exposure(auto_exposure(images, render.tonemap))
+        render = render.with_exposure(_within_light(auto_exposure(images, render.tonemap),
+                                                    render))
     return render
+
+
+def _within_light(exposure: float, render: Render) -> float:
+    """``exposure`` held within what float32 frames hold (particles.scene.limits): a
+    pre-roll whose lit pixels are barely lit (or blindingly) must not choose an exposure
+    the scene could not have been given."""
+    from particles.render.modes import MODES
+    from particles.scene.limits import light_range
+
+    peak = MODES[render.mode].peak(float(render.epsilon))
+    least, most = light_range()
+    return min(max(exposure, least / peak), most / peak)
 
 
 def auto_exposure(images: list[np.ndarray], tonemap: str) -> float:
