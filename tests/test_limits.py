@@ -195,3 +195,43 @@ def test_a_frame_count_beyond_the_counter_exits_2_before_the_device(tmp_path, ca
     assert main(["run", str(scene), "--no-output", "--frames", str(10**12)]) == 2
     err = capsys.readouterr().err
     assert "--frames: got 1000000000000" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("options", [["-o", "out"], ["-o", "out", "--format", "exr"]])
+def test_frames_too_big_for_memory_are_refused_before_simulating(tmp_path, monkeypatch,
+                                                                 capsys, options):
+    """The image, its sums, depth, the splat's grid and FFT and the frames being written
+    are counted before anything is simulated (a 16384 x 16384 scene once ran 38 s into a
+    MemoryError). The host is made 4 GiB, so that this holds on any machine."""
+    from particles import preflight
+    from particles.cli import main
+
+    monkeypatch.setattr(preflight, "host_memory", lambda: 4.0 * 2**30)
+    steps = []
+    monkeypatch.setattr(Simulation, "step", lambda self, frames=1: steps.append(frames))
+    monkeypatch.chdir(tmp_path)
+    scene = tmp_path / "big.psys"
+    scene.write_text(json.dumps({**FEW, "render": {"resolution": [16384, 16384]}}))
+    start = time.perf_counter()
+    assert main(["run", str(scene), "-n", "2", "-q", *options]) == 2
+    err = capsys.readouterr().err
+    assert f"{scene}: render.resolution: frames of 16,384 x 16,384 pixels need" in err, err
+    assert "expected a resolution of at most about" in err
+    assert steps == [] and not (tmp_path / "out").exists()
+    assert time.perf_counter() - start < 20
+    # A run that renders nothing needs none of it.
+    assert main(["run", str(scene), "-n", "1", "-q", "--no-output"]) == 0
+
+
+def test_rendering_from_python_is_checked_too(runtime, monkeypatch):
+    """render() and render_depth() check their buffers before the first is made: a
+    16384 x 16384 float32 image alone is 1 GiB, over 80 % of a host made 1 GiB."""
+    from particles import preflight
+
+    monkeypatch.setattr(preflight, "host_memory", lambda: 1.0 * 2**30)
+    sim = Simulation(loads(json.dumps({**FEW, "render": {"resolution": [16384, 16384]}})),
+                     runtime=runtime)
+    for draw in (sim.render, sim.render_depth):
+        with pytest.raises(SceneError, match=r"render\.resolution: frames of 16,384 x 16,384"):
+            draw()
+        assert sim._renderer is None

@@ -151,6 +151,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     depth = any(DEPTH in s.needs for s in sinks)
     renders = depth or any(IMAGE in s.needs for s in sinks)
     if renders:
+        # The frames' buffers fit, or the run is refused now: before a folder is made.
+        sim.preflight_render(depth=depth, written=True)
         sim.build_output_programs()  # compile before the clock: the summary times frames
     opened: list[Sink] = []
     completed = False

@@ -30,6 +30,25 @@ CHECK_ONLY = "on a check without a frame"
 
 
 @dataclass(frozen=True)
+class Footprint:
+    """The memory a part of a run holds at once: bytes on the device, bytes of the
+    host's, and the largest single device buffer (devices cap one allocation)."""
+
+    device: int = 0
+    host: int = 0
+    largest: int = 0
+
+    def __add__(self, other: Footprint) -> Footprint:
+        return Footprint(self.device + other.device, self.host + other.host,
+                         max(self.largest, other.largest))
+
+    @classmethod
+    def buffers(cls, *sizes: int, host: int = 0) -> Footprint:
+        """Device buffers of ``sizes`` bytes, and ``host`` bytes of the host's."""
+        return cls(sum(sizes), host, max(sizes, default=0))
+
+
+@dataclass(frozen=True)
 class ProgramBuild:
     """One ``.cl`` file built with one set of ``-D`` defines (the device's choices
     included: exactly what is built)."""

@@ -1,14 +1,16 @@
 """Checks a scene must pass on a device before anything is allocated or simulated.
 
 - :func:`check_memory`: the particle slots a scene needs at the start (or after
-  growing) fit the device and the host, refused with a :class:`SceneError` naming the
-  key that drives them;
+  growing) fit the device and the host, and beside them the buffers its frames need
+  (image, fixed-point sums, depth, the splat's grid and FFT, the frames being written)
+  once it renders, refused with a :class:`SceneError` naming the key that drives them;
 - :func:`warn_precision`: a :class:`PrecisionWarning` where float32 cannot resolve the
   scene's motion near its coordinates.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 
@@ -17,7 +19,7 @@ import numpy as np
 from particles.errors import PrecisionWarning, SceneError
 from particles.initial import InitialState
 from particles.messages import shown
-from particles.plan import FramePlan
+from particles.plan import Footprint, FramePlan
 from particles.scene.limits import MAX_PARTICLES
 from particles.scene.model import most, reach
 
@@ -33,6 +35,12 @@ HOST_BYTES_PER_SLOT = 24
 #: times, colours and the upload copies): measured 700 B at a million births a frame,
 #: slots included (tracemalloc's peak over Simulation() and two steps).
 HOST_BYTES_PER_BIRTH = 640
+#: Host bytes per image sample (a pixel's channel, depth included) held while frames are
+#: written, beyond the renderer's own: the frames queued for the writer threads (a few,
+#: particles.sinks.sequence) and each writer's encoding. Measured with tracemalloc (the
+#: peak over Simulation.run of 12 colour frames of 1024 x 768, less the renderer's
+#: footprint): 65 B for 8-bit PNG, 58 for 16-bit PNG, 18 for EXR with depth.
+HOST_BYTES_PER_WRITTEN_SAMPLE = 80
 #: Largest float32 spacing (scene units) near the scene's coordinates accepted silently.
 FLOAT32_SPACING = 1e-4
 #: ... and as a fraction of the largest initial displacement per step.
@@ -46,9 +54,12 @@ def host_memory() -> float:
         return float("inf")
 
 
-def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> None:
+def check_memory(plan: FramePlan, device, device_name: str, capacity: int,
+                 render: Footprint | None = None) -> None:
     """Refuse ``capacity`` slots of ``plan``'s scene if they would not fit ``device``
-    (a ``pyopencl.Device``) or this host."""
+    (a ``pyopencl.Device``) or this host; with ``render`` (what rendering its frames
+    holds, :func:`particles.render.pipeline.render_footprint`), refuse the frames too
+    where the slots fit but not beside them, at ``render.resolution``."""
     system = plan.system
     if capacity > MAX_PARTICLES:  # 32-bit counts on the device, whatever the memory
         spec = system.initial_particles
@@ -66,11 +77,13 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> No
     host_need = (system.initial_particles.total * HOST_BYTES_PER_INITIAL_PARTICLE
                  + capacity * HOST_BYTES_PER_SLOT + births * HOST_BYTES_PER_BIRTH)
     host_limit = MEMORY_FRACTION * host_memory()
-    if bool(device.type & cl_device_type_cpu()):
-        # A CPU device's buffers live in the same memory as the host's arrays.
+    cpu = bool(device.type & cl_device_type_cpu())
+    if cpu:  # a CPU device's buffers live in the same memory as the host's arrays
         host_need += need
     if (need <= MEMORY_FRACTION * device.global_mem_size and largest <= device.max_mem_alloc_size
             and host_need <= host_limit):
+        if render is not None:
+            _check_render(plan, device, device_name, need, host_need, render, cpu)
         return
     if births * HOST_BYTES_PER_BIRTH > host_limit / 2:
         index = max(range(len(system.emitters)),
@@ -96,6 +109,39 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int) -> No
         path=str(system.source), json_path=json_path, value=capacity,
         expected=f"at most {max_n} particles",
     )
+
+
+def _check_render(plan: FramePlan, device, device_name: str, need: float, host_need: float,
+                  render: Footprint, cpu: bool) -> None:
+    """Refuse the frames' buffers (``render``) that do not fit beside the particles' (of
+    ``need`` device bytes and ``host_need`` host bytes), naming the resolution that
+    would."""
+    system = plan.system
+    device_limit = MEMORY_FRACTION * device.global_mem_size
+    host_limit = MEMORY_FRACTION * host_memory()
+    host_render = render.host + (render.device if cpu else 0)
+    if (need + render.device <= device_limit and render.largest <= device.max_mem_alloc_size
+            and host_need + host_render <= host_limit):
+        return
+    w, h = system.render.resolution
+    # Nearly all of it grows with the pixels: the share that fits says the resolution.
+    share = min(max(device_limit - need, 0.0) / max(render.device, 1),
+                device.max_mem_alloc_size / max(render.largest, 1),
+                max(host_limit - host_need, 0.0) / max(host_render, 1))
+    scale = math.sqrt(max(share, 0.0))
+    fits = (f"at most about {max(1, int(w * scale)):,} x {max(1, int(h * scale)):,}"
+            if scale * min(w, h) >= 1 else "none at all beside the particles")
+    raise SceneError(
+        f"{shown(system.source or '<scene>')}: render.resolution: frames of {w:,} x {h:,} "
+        f"pixels need {render.device / 2**30:.2f} GiB on {device_name} (largest buffer "
+        f"{render.largest / 2**30:.2f} GiB, of at most "
+        f"{device.max_mem_alloc_size / 2**30:.2f}) and {host_render / 2**30:.2f} GiB of this "
+        f"host's memory (the image, its sums, depth, splat grid and FFT, and the frames "
+        f"being written), beside the particles' {need / 2**30:.2f} GiB; more than fits "
+        f"({device_limit / 2**30:.2f} GiB of the device, {host_limit / 2**30:.2f} GiB of the "
+        f"host); expected a resolution of {fits}.",
+        path=str(system.source), json_path="render.resolution", value=[w, h],
+        expected=f"a resolution of {fits}")
 
 
 def births_per_frame(system) -> float:

@@ -105,6 +105,10 @@ class Simulation:
         self.frame = 0
         #: The message of the SimulationError that found the state non-finite, if one did.
         self._broken: str | None = None
+        #: What the frames need once the simulation renders (depth, written), counted by
+        #: every memory check from then on (None: it has not rendered).
+        self._rendering: tuple[bool, bool] | None = None
+        self.state: ParticleState | None = None
 
         # Checked before anything is allocated, on the device or on the host.
         total = system.initial_particles.total
@@ -206,9 +210,40 @@ class Simulation:
         return -(-self.count // int(self._defines[source].get("LANES", 1)))
 
     def preflight_memory(self, capacity: int) -> None:
-        """Refuse ``capacity`` slots that would not fit (before allocating them)."""
+        """Refuse ``capacity`` slots that would not fit (before allocating them), with
+        the buffers of the frames once the simulation renders (:meth:`preflight_render`)."""
+        render = None
+        if self._rendering is not None:
+            render = self._render_footprint(capacity, *self._rendering)
         preflight.check_memory(self.plan, self.runtime.device, self.runtime.device_name,
-                               capacity)
+                               capacity, render)
+
+    def preflight_render(self, depth: bool = False, written: bool = False) -> None:
+        """Refuse rendering frames (``depth``: and their depth; ``written``: handed to
+        frame writers) that would not fit beside the particles, before any of it is
+        allocated; from then on every memory check (the slots' growth) counts them."""
+        wanted = (depth or (self._rendering or (False, False))[0],
+                  written or (self._rendering or (False, False))[1])
+        if wanted == self._rendering:
+            return
+        capacity = self.state.capacity if self.state is not None else 0
+        preflight.check_memory(self.plan, self.runtime.device, self.runtime.device_name,
+                               capacity, self._render_footprint(capacity, *wanted))
+        self._rendering = wanted
+
+    def _render_footprint(self, capacity: int, depth: bool, written: bool):
+        from particles.plan import Footprint
+        from particles.render.look import look_of
+        from particles.render.pipeline import render_footprint
+
+        render = self.system.render
+        footprint = render_footprint(render, self.runtime.traits, self.plan.real_bytes,
+                                     look_of(self.system), capacity, depth)
+        if written:
+            w, h = render.resolution
+            samples = w * h * (3 if self.system.colored else 1) + (w * h if depth else 0)
+            footprint += Footprint(host=samples * preflight.HOST_BYTES_PER_WRITTEN_SAMPLE)
+        return footprint
 
     def kernel(self, source: str, name: str) -> cl.Kernel:
         """Kernel ``name`` of one of the plan's programs, built with its defines."""
@@ -652,6 +687,8 @@ class Simulation:
             from particles.render.auto import preroll_frames, resolve
             from particles.render.look import look_of, look_params, tint_defines
 
+            # Before the pre-roll (which renders too) and before a buffer is made.
+            self.preflight_render()
             if preroll_frames(self.system):
                 # The default view and exposure "auto", chosen from a pre-roll of the run
                 # (particles.render.auto), before the first frame is drawn.
@@ -662,6 +699,8 @@ class Simulation:
                                       render=replace(resolved, auto_view=False))
                 # The chosen view can change what rendering runs (auto's method).
                 self.plan = plan_frame(self.system, self.runtime.traits)
+                if self._rendering is not None:  # and what it holds
+                    self.preflight_memory(self.state.capacity)
 
             self._renderer = Renderer(self.runtime, self.system.render.static,
                                       shared_defines(self.system), launcher=self.launcher,
@@ -704,6 +743,7 @@ class Simulation:
         nearest particle whose disc covers the pixel's centre, +inf where none; what an
         EXR's Z channel stores. An exact pass of its own, whatever ``render.method``."""
         self._raise_if_known_broken()
+        self.preflight_render(depth=True)
         renderer = self.renderer
         if not self.count:
             return renderer.depth(None, 0)

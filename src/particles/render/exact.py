@@ -31,7 +31,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import DeviceError
-from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.modes import MODES
 from particles.runtime.defines import Define
 from particles.runtime.launch import Launcher
@@ -243,6 +243,29 @@ class ExactRasteriser:
         )
         return PlanPart((ProgramBuild(source, defines, "on the first written frame"),),
                         launches, transfers)
+
+    @classmethod
+    def footprint(cls, settings: Render, traits: DeviceTraits, real_bytes: int,
+                  tint_channels: int = 0, depth_pass: bool = False) -> Footprint:
+        """What the rasteriser holds: its accumulator and image (or the depth image),
+        the tile tables, and tile lists up to their budget (and at least one entry a
+        tile: a chunk of one particle); on the host, the image it downloads (the depth
+        pass: in the precision, then as float32)."""
+        tile, _ = choose_layout(settings, traits)
+        tiles_x, tiles_y = tile_grid(settings, tile)
+        tiles = tiles_x * tiles_y
+        w, h = settings.resolution
+        pixels = w * h
+        tint = 0 if depth_pass else tint_channels
+        channels = image_channels(tint)
+        entry = entry_reals(settings, tint, depth_pass) * real_bytes
+        lists = max(min(DEFAULT_LIST_BUDGET_BYTES, traits.max_alloc_bytes), tiles * entry)
+        tables = 3 * (tiles + 1) * _INDEX.itemsize
+        if depth_pass:
+            return Footprint.buffers(pixels * real_bytes, tables, lists,
+                                     host=pixels * (real_bytes + 4))
+        return Footprint.buffers(pixels * 8 * channels, pixels * 4 * channels, tables, lists,
+                                 host=pixels * 4 * channels)
 
     def blank(self) -> np.ndarray:
         shape = (self.height, self.width) if self.channels == 1 else (

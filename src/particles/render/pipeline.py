@@ -22,7 +22,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import SceneError
-from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.camera import camera_at
 from particles.render.exact import ExactRasteriser
 from particles.render.look import Look
@@ -109,6 +109,29 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
     return RenderPlan(PlanPart((*programs, *part.programs), (*launches, *part.launches),
                                (flags, *part.transfers)), method, reason)
+
+
+def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
+                     look: Look | None, capacity: int, depth: bool = False) -> Footprint:
+    """What rendering frames of ``capacity`` slots holds at once, on the device and the
+    host (:class:`~particles.plan.Footprint`): the screen records (and the tint pass's
+    weights) of every slot, the rasteriser's buffers and, with ``depth``, the depth
+    pass's (an exact rasteriser of its own). Checked before anything is rendered
+    (:func:`particles.preflight.check_memory`)."""
+    method, _ = choose_method(settings)
+    channels = tint_channels(settings, look)
+    slots = round_up(max(capacity, 1), SCREEN_GRANULE) * 4 * real_bytes
+    per_slot = [slots, slots] if channels else [slots]
+    rasteriser = RASTERISERS[method]
+    if method == "splat":
+        part = rasteriser.footprint(settings, traits, real_bytes, channels, capacity)
+    else:
+        part = rasteriser.footprint(settings, traits, real_bytes, channels)
+    total = Footprint.buffers(*per_slot) + part
+    if depth:
+        total = total + ExactRasteriser.footprint(settings, traits, real_bytes,
+                                                  depth_pass=True)
+    return total
 
 
 def _check_representable(settings: Render, real: np.dtype) -> None:

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import numpy as np
 import pyopencl as cl
 
-from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
 from particles.runtime.defines import Define
 from particles.runtime.launch import Launcher
 from particles.runtime.programs import Runtime
@@ -97,6 +97,13 @@ class PreviewRasteriser:
                     f"slots in use ({DOT_PIXELS}x{DOT_PIXELS}-pixel dots)"),),
             (Transfer(f"dot mask ({w}x{h} x 4 B)", "device->host", w * h * 4, WRITTEN),
              Transfer("non-finite count (4 B)", "device->host", 4, WRITTEN)))
+
+    @classmethod
+    def footprint(cls, settings: Render, traits: DeviceTraits, real_bytes: int,
+                  tint_channels: int = 0) -> Footprint:
+        """The dot mask on the device; on the host, the mask and the RGB image of it."""
+        w, h = settings.resolution
+        return Footprint.buffers(w * h * 4, 4, host=w * h * (4 + 3 * 4))
 
     def blank(self) -> np.ndarray:
         return np.zeros((self.height, self.width, 3), np.float32)

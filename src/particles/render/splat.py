@@ -42,7 +42,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import DeviceError
-from particles.plan import WRITTEN, Launch, PlanPart, ProgramBuild, Transfer
+from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.modes import MODES
 from particles.runtime.defines import Define
 from particles.runtime.launch import Launcher
@@ -356,6 +356,32 @@ class SplatRasteriser:
         )
         return PlanPart((ProgramBuild(source, defines, "on the first written frame"),),
                         tuple(launches), transfers)
+
+    @classmethod
+    def footprint(cls, settings: Render, traits: DeviceTraits, real_bytes: int,
+                  tint_channels: int = 0, capacity: int = 0) -> Footprint:
+        """What the splat holds for ``capacity`` slots: its grid copies (and the FFT's
+        float64 rows), each slot's cell and weights; on the host, the grid it downloads
+        and, for one plane at a time, every array of the FFT convolution
+        (:func:`_convolve_rows`: the padded grid, its spectrum, the frequency columns,
+        the rows transformed back), the kernel's transform, and the image."""
+        planes = 3 if tint_channels == 3 else 1
+        layout = SplatLayout.of(settings, traits, planes)
+        k, _, gw, gh = grid_layout(settings)
+        ny, nx = _fft_size(gh), _fft_size(gw)
+        half = nx // 2 + 1
+        w, h = settings.resolution
+        rows = (h - 1) // k + 2
+        grids = layout.max_copies * gw * gh * planes * 8
+        slots = [8 * capacity] + ([4 * capacity] if tint_channels else [])
+        floats = [gh * planes * nx * 8] if layout.float_grid else []
+        download = gh * planes * (nx if layout.float_grid else 2 * gw) * 8
+        convolution = (gh * nx * 8 + gh * half * 16 + half * ny * 16 + rows * half * 16
+                       + rows * nx * 8 + (rows * w + h * w) * 8)
+        transform = half * ny * 8 + ny * nx * 8 + ny * half * 16
+        image = h * w * 4 * planes * (2 if planes > 1 else 1)
+        return Footprint.buffers(grids, *slots, *floats, 4 * layout.max_copies,
+                                 host=download + convolution + transform + image)
 
     # -- device ---------------------------------------------------------------------
 
