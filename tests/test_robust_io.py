@@ -716,3 +716,53 @@ def test_long_paths_and_messages_are_bounded(scene_file, tmp_path, monkeypatch, 
     assert main(["run", str(scene_file), "-n", "1", "-q", "-o", str(tmp_path / "o")]) == 1
     line = one_paragraph(capsys.readouterr().err)
     assert "characters left out" in line
+
+
+# -- writers from Python ----------------------------------------------------------------
+
+
+SPECIAL = ["/dev/full", "/dev/null"]
+
+
+@posix
+@pytest.mark.parametrize("target", SPECIAL)
+def test_save_checkpoint_refuses_a_device_as_the_command_line_does(runtime, target):
+    """As root, renaming the checkpoint over /dev/full replaced the device by a zip."""
+    if not os.path.exists(target):
+        pytest.skip(f"no {target}")
+    before = os.stat(target)
+    sim = Simulation(scene(), runtime=runtime)
+    sim.step(1)
+    with pytest.raises(SceneError, match="not a regular file"):
+        sim.save_checkpoint(target)
+    after = os.stat(target)
+    assert (after.st_ino, after.st_mode, after.st_rdev) == (before.st_ino, before.st_mode,
+                                                           before.st_rdev)
+
+
+@posix
+def test_every_atomic_writer_refuses_what_is_not_a_regular_file(tmp_path):
+    import numpy as np
+
+    from particles.sinks.atomic import atomic_path, publish, write_atomic
+    from particles.sinks.png import write_png
+
+    fifo = tmp_path / "pipe.png"
+    os.mkfifo(fifo)
+    folder = tmp_path / "folder.png"
+    folder.mkdir()
+    image = np.zeros((4, 4), np.float32)
+    for target in (fifo, folder, *(Path(p) for p in SPECIAL if os.path.exists(p))):
+        calls = [lambda t=target: write_atomic(t, lambda f: f.write(b"x")),
+                 lambda t=target: write_png(t, image)]
+        for call in calls:
+            with pytest.raises(SceneError, match=r"folder|not a regular file"):
+                call()
+        with pytest.raises(SceneError), atomic_path(target):
+            pass
+        tmp = tmp_path / "t.tmp"
+        tmp.write_bytes(b"x")
+        with pytest.raises(SceneError):
+            publish(tmp, target)
+    assert fifo.exists() and folder.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.png", "pipe.png", "t.tmp"]

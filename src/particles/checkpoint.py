@@ -288,7 +288,7 @@ def write_arrays(path: str | os.PathLike[str], meta: dict[str, Any],
     arrays = dict(arrays)
     text = json.dumps(meta, separators=(",", ":"))
     arrays["meta"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
-    write_atomic(path, lambda f: np.savez(f, **arrays))
+    write_atomic(path, lambda f: np.savez(f, **arrays), what="the checkpoint")
     return os.path.getsize(path)
 
 

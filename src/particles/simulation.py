@@ -236,7 +236,7 @@ class Simulation:
         from particles.render.look import look_of
         from particles.render.pipeline import render_footprint
 
-        render = self.system.render
+        render = self.system.render.static  # what the renderer is built for
         footprint = render_footprint(render, self.runtime.traits, self.plan.real_bytes,
                                      look_of(self.system), capacity, depth)
         if written:
@@ -846,7 +846,10 @@ class Simulation:
         returns its size in bytes. :meth:`restore_checkpoint` on a new Simulation of the
         same scene, seed and device continues from it exactly."""
         from particles.checkpoint import write
+        from particles.sinks.atomic import check_destination
 
+        # Refused before the state is copied back: a folder, a device or a pipe there.
+        check_destination(path, "the checkpoint")
         self._raise_if_known_broken()
         if self.count and self._healthy_frame != self.frame:
             self.check()

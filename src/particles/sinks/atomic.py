@@ -125,7 +125,9 @@ def temporary_beside(target: Path) -> Path:
 
 
 def publish(tmp: Path, target: Path) -> None:
-    """Give ``tmp`` ordinary permissions, flush it to disk and rename it over ``target``."""
+    """Give ``tmp`` ordinary permissions, flush it to disk and rename it over ``target``
+    (a regular file or nothing: :func:`check_destination`)."""
+    check_destination(target, "the file")
     os.chmod(tmp, FILE_MODE)
     _fsync(tmp)
     os.replace(tmp, target)
@@ -156,11 +158,14 @@ def publish_new(tmp: Path, target: Path, what: str) -> None:
 
 
 def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], None], *,
-                 replace: bool = True) -> None:
+                 replace: bool = True, what: str = "the file") -> None:
     """Write ``target`` whole through ``write(file)`` (a binary file open for writing).
 
-    ``replace=False``: never over an existing file (FileExistsError, and no file left)."""
+    ``replace=False``: never over an existing file (FileExistsError, and no file left).
+    A destination that is not a regular file is refused first (:func:`check_destination`,
+    a SceneError naming ``what``)."""
     target = Path(target)
+    check_destination(target, what)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -181,8 +186,10 @@ def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], Non
 def atomic_path(target: str | os.PathLike[str], *, replace: bool = True) -> Iterator[Path]:
     """A temporary path beside ``target`` (same extension) for a library that writes a
     file by name; when the block ends without error the file replaces ``target`` (or,
-    ``replace=False``, takes its place only where nothing is there)."""
+    ``replace=False``, takes its place only where nothing is there). A destination that
+    is not a regular file is refused first (:func:`check_destination`)."""
     target = Path(target)
+    check_destination(target, "the file")
     tmp = temporary_beside(target)
     try:
         yield tmp
@@ -233,16 +240,30 @@ def check_writable_folder(folder: Path, what: str, target: Path | None = None) -
             path=str(named), expected="a writable folder") from None
 
 
-def check_new_file(path: Path, *, overwrite: bool, what: str, option: str) -> None:
-    """Refuse a destination file that is taken (without ``overwrite``), is a folder or
-    sits where nothing can be written. ``option`` is how a user names it (``--video``)."""
+def check_destination(path: str | os.PathLike[str], what: str, option: str | None = None
+                      ) -> None:
+    """Refuse a destination that is a folder, or is taken by something that is not a
+    regular file (a device such as ``/dev/full``, a pipe, a socket): renaming a finished
+    file over it would replace that node (as root, even a device's). The one check every
+    writer makes, the command line's outputs before a run and every atomic write of the
+    API (:func:`write_atomic`, :func:`atomic_path`, :func:`publish`) before it writes.
+    ``option`` is how a user names it (``--video``)."""
+    path = Path(path)
+    named = f" ({option})" if option else ""
     if path.is_dir():
-        raise SceneError(f"{shown(path)}: is a folder; expected a file name for {what} "
-                         f"({option}).", path=str(path), expected="a file")
+        raise SceneError(f"{shown(path)}: is a folder; expected a file name for {what}"
+                         f"{named}.", path=str(path), expected="a file")
     if path.exists() and not path.is_file():
         raise SceneError(f"{shown(path)}: is taken by something that is not a regular file; "
                          f"expected a regular file or nothing there for {what}.",
                          path=str(path), expected="a regular file or nothing")
+
+
+def check_new_file(path: Path, *, overwrite: bool, what: str, option: str) -> None:
+    """Refuse a destination file that is taken (without ``overwrite``), is a folder or
+    not a regular file (:func:`check_destination`) or sits where nothing can be written.
+    ``option`` is how a user names it (``--video``)."""
+    check_destination(path, what, option)
     if path.exists() and not overwrite:
         raise SceneError(
             f"{shown(path)}: already exists; expected a new file for {what}. Pass --overwrite "

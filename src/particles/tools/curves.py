@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -90,19 +88,15 @@ def draw(curves: list[tuple[str, Any]], path: Path, frames: float | None = None)
     for ax in list(axes.flat)[len(curves):]:
         ax.axis("off")
     fig.tight_layout()
-    # Written beside the target and renamed: never a half-written picture.
-    fd, tmp = tempfile.mkstemp(prefix=".curves-", suffix=".png", dir=path.parent or ".")
-    os.close(fd)
+    from particles.sinks.atomic import atomic_path
+
+    # Written beside the target and renamed (never a half-written picture), as every
+    # output is, so that a device or a folder there is refused, not replaced.
     try:
-        fig.savefig(tmp, dpi=110)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is not what a picture should have
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -114,15 +108,15 @@ def main(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         raise SceneError(f"--frames: got {args.frames}; expected >= 1.", value=args.frames,
                          expected=">= 1")
+    from particles.sinks.atomic import check_new_file
+
     out = Path(args.out)
-    if out.exists() and not args.overwrite:
-        raise SceneError(f"{out}: exists; expected a new file name, or --overwrite to replace "
-                         f"it.", path=str(out), value=str(out),
-                         expected="a new file, or --overwrite")
     if not out.parent.is_dir():
         raise SceneError(f"{out}: its folder {out.parent} does not exist; expected an "
                          f"existing folder.", path=str(out), value=str(out.parent),
                          expected="an existing folder")
+    # The check every output makes: taken (without --overwrite), a folder, a device.
+    check_new_file(out, overwrite=args.overwrite, what="the curves' picture", option="-o FILE")
     system = load(args.scene)
     curves = scene_curves(system)
     if not curves:
