@@ -766,3 +766,55 @@ def test_every_atomic_writer_refuses_what_is_not_a_regular_file(tmp_path):
             publish(tmp, target)
     assert fifo.exists() and folder.is_dir()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.png", "pipe.png", "t.tmp"]
+
+
+# -- paths the system cannot name; what a refused run leaves ----------------------------
+
+
+LONG = {"a path over PATH_MAX": "/".join(["d" * 200] * 25),
+        "a name over NAME_MAX": "n" * 300,
+        "a name whose temporary names are over NAME_MAX": "m" * 250}
+
+
+FILE_OPTIONS = ["--energy-log {}.csv", "--video {}.mp4", "--checkpoint {}.npz",
+                "--cache {}.usdc"]
+
+
+# A folder's own name has no temporary names: only the first two lengths apply to -o.
+@pytest.mark.parametrize(("option", "long"), [
+    *(("-o {}", long) for long in list(LONG)[:2]),
+    *((option, long) for option in FILE_OPTIONS for long in LONG)])
+def test_a_path_the_system_cannot_name_is_refused_before_anything(
+        scene_file, tmp_path, monkeypatch, capsys, no_simulation, option, long):
+    monkeypatch.chdir(tmp_path)
+    flag, value = option.split()
+    path = f"new/{value.format(LONG[long])}"
+    others = {"-o": [], "--checkpoint": ["-o", "out"],
+              "--energy-log": ["--no-output"], "--video": ["--no-png"],
+              "--cache": ["--no-png"]}[flag]
+    assert main(["run", str(scene_file), "-n", "1", "-q", *others, flag, path]) == 2
+    line = one_paragraph(capsys.readouterr().err)
+    assert "PATH_MAX" in line or "NAME_MAX" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.psys"]
+
+
+def test_a_run_refused_after_it_made_its_folders_removes_them(runtime, tmp_path):
+    class Refusing:
+        needs, wants_initial = frozenset({STATE}), False
+
+        def check(self, sim, first, last): pass
+        def paths(self): return ()
+        def claims(self, path): return False
+        def close(self, completed): pass
+        def summary(self): return ""
+        def write(self, out): pass
+
+        def open(self, sim, first, last):
+            raise SceneError("refused while opening")
+
+    sim = Simulation(scene(), runtime=runtime)
+    sinks = [*build_sinks(tmp_path / "a" / "b" / "frames",
+                          energy_log=tmp_path / "logs" / "e.csv"), Refusing()]
+    with pytest.raises(SceneError, match="refused while opening"):
+        run_frames(sim, 2, sinks)
+    assert list(tmp_path.iterdir()) == [] and sim.frame == 0

@@ -44,6 +44,7 @@ from particles.errors import CheckpointError, SceneError
 from particles.sinks.atomic import (
     OneFile,
     _unlink_quietly,
+    check_destination,
     check_writable_folder,
     output_error,
     reason,
@@ -330,10 +331,7 @@ class Checkpointer(OneFile):
         itself saved at the frame it stands at is its own: a Simulation that ran k
         frames runs on from there, into the same folder."""
         path = self.path
-        if path.is_dir() or (path.exists() and not path.is_file()):
-            raise SceneError(f"{shown(path)}: is taken by something that is not a regular "
-                             f"file; expected the run's checkpoint file there.",
-                             path=str(path), expected="a regular file or nothing")
+        check_destination(path, "the run's checkpoint", "--checkpoint FILE")
         if self.resume:
             return
         if path.exists() and not self.overwrite and self.every and not self._own(sim):

@@ -225,6 +225,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         if checkpointer is not None:
             checkpointer.close()
         locks.release()
+        if not completed:  # a refused or stopped run leaves no folder it made, if empty
+            locks.remove_created()
         _STOP.holding = holding
     if error is not None:  # what stopped the run is what is reported
         raise error

@@ -204,9 +204,56 @@ def atomic_path(target: str | os.PathLike[str], *, replace: bool = True) -> Iter
         raise
 
 
+#: What a run adds to the name of a file it writes: its temporary names,
+#: ``.NAME.XXXXXXXX.tmp`` or ``.STEM.XXXXXXXX.tmpSUFFIX``.
+TEMPORARY_EXTRA = len("..XXXXXXXX.tmp")
+#: The longest name a run writes into a folder of its own (a temporary frame such as
+#: ``.frame_0001.png.XXXXXXXX.tmp``, the checkpoint's, the probe and the lock files),
+#: with room for frame numbers past 9999.
+LONGEST_INSIDE = 64
+
+
+def _system_limit(base: Path, name: str, default: int) -> int:
+    try:
+        return int(os.pathconf(base, name))
+    except (OSError, ValueError, AttributeError):  # not POSIX, or no such limit
+        return default
+
+
+def check_path_length(path: Path, what: str, *, folder: bool) -> None:
+    """Refuse, before anything is made, a path the system cannot name with what a run
+    writes there: over PATH_MAX (with :data:`LONGEST_INSIDE` more for a ``folder``, and
+    :data:`TEMPORARY_EXTRA` for a file), or a name on the way over NAME_MAX (a file's own
+    with its temporary names' extra). Without it, the first ``stat`` fails with
+    ENAMETOOLONG, an error of the run (exit 1) instead of a refusal."""
+    absolute = os.path.abspath(path)
+    base = _nearest_existing(Path(os.path.dirname(absolute)))
+    path_max = _system_limit(base, "PC_PATH_MAX", 4096)
+    name_max = _system_limit(base, "PC_NAME_MAX", 255)
+    length = len(os.fsencode(absolute)) + (LONGEST_INSIDE + 1 if folder else TEMPORARY_EXTRA)
+    if length >= path_max:  # PATH_MAX counts the terminating NUL
+        raise SceneError(
+            f"{shown(path)}: the path is {len(os.fsencode(absolute)):,} bytes long (as an "
+            f"absolute path), and with the names a run writes there over this system's "
+            f"limit of {path_max - 1:,} (PATH_MAX) for {what}; expected a shorter path.",
+            path=str(path), expected=f"a path under {path_max - 1} bytes")
+    parts = Path(absolute).parts
+    for i, part in enumerate(parts):
+        extra = TEMPORARY_EXTRA if i == len(parts) - 1 and not folder else 0
+        if len(os.fsencode(part)) + extra > name_max:
+            raise SceneError(
+                f"{shown(path)}: the name {shown(part)} is {len(os.fsencode(part)):,} bytes "
+                f"long, over this system's limit of {name_max:,} (NAME_MAX"
+                f"{', with the run' + chr(39) + 's temporary names' if extra else ''}) for "
+                f"{what}; expected a shorter name.", path=str(path),
+                expected=f"names of at most {name_max - extra} bytes")
+
+
 def _nearest_existing(path: Path) -> Path:
     here = path.absolute()
-    while not here.exists() and here != here.parent:
+    # os.path.exists, not Path.exists: a path over PATH_MAX does not exist either (the
+    # latter raises ENAMETOOLONG).
+    while not os.path.exists(here) and here != here.parent:
         here = here.parent
     return here
 
@@ -216,6 +263,7 @@ def check_writable_folder(folder: Path, what: str, target: Path | None = None) -
     one under a file, or whose nearest existing folder refuses a new file (checked by
     creating and removing one, :data:`PROBE_PREFIX`). ``target``: the file to be written
     there, which the message then names."""
+    check_path_length(folder, what, folder=True)
     base = _nearest_existing(folder)
     named = target if target is not None else folder
     if base == folder.absolute():
@@ -249,6 +297,7 @@ def check_destination(path: str | os.PathLike[str], what: str, option: str | Non
     API (:func:`write_atomic`, :func:`atomic_path`, :func:`publish`) before it writes.
     ``option`` is how a user names it (``--video``)."""
     path = Path(path)
+    check_path_length(path, what, folder=False)
     named = f" ({option})" if option else ""
     if path.is_dir():
         raise SceneError(f"{shown(path)}: is a folder; expected a file name for {what}"

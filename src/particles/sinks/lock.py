@@ -99,14 +99,8 @@ class FolderLocks:
                 self._held[folder] = [fd, merged[folder], alone]
         except BaseException:
             self.release()
-            for folder in reversed(self._created):
-                try:
-                    folder.rmdir()
-                except OSError:
-                    pass
+            self.remove_created()
             raise
-        finally:
-            self._created = []
 
     def _made(self, folder: Path) -> Path:
         missing = []
@@ -175,6 +169,17 @@ class FolderLocks:
         return [folder for folder, (_, _, alone) in self._held.items() if alone]
 
     # -- giving back -----------------------------------------------------------------
+
+    def remove_created(self) -> None:
+        """Remove the folders :meth:`acquire` created, the deepest first, where they are
+        still empty (after :meth:`release`): a run refused or stopped before it wrote
+        anything leaves nothing it made. A folder holding anything is left as it is."""
+        created, self._created = self._created, []
+        for folder in reversed(created):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
 
     def release(self) -> None:
         """Unlock every folder, removing the lock file where no other run holds it."""
