@@ -818,3 +818,41 @@ def test_a_run_refused_after_it_made_its_folders_removes_them(runtime, tmp_path)
     with pytest.raises(SceneError, match="refused while opening"):
         run_frames(sim, 2, sinks)
     assert list(tmp_path.iterdir()) == [] and sim.frame == 0
+
+
+# -- control characters in paths -------------------------------------------------------
+
+
+NASTY = "evil\x1b[2J\x1b]0;owned\x07\nline\r\x9b31m"
+ESCAPED = "evil\\x1b[2J\\x1b]0;owned\\x07\\nline\\r\\x9b31m"
+
+
+@posix
+def test_paths_in_messages_have_their_control_characters_escaped(tmp_path, monkeypatch,
+                                                                 capsys):
+    monkeypatch.chdir(tmp_path)
+    bad = tmp_path / f"{NASTY}.psys"
+    bad.write_text("{nope")
+    assert main(["run", str(bad), "-n", "1", "--no-output"]) == 2
+    err = capsys.readouterr().err
+    assert ESCAPED in err and not any(c in err[:-1] for c in "\x1b\x07\r\n\x9b"), repr(err)
+    # An output's path, refused and written: stderr and the summary line on stdout.
+    good = tmp_path / "small.psys"
+    good.write_text(json.dumps(scene().to_json()))
+    out = tmp_path / NASTY
+    out.mkdir()
+    (out / "frame_0001.png").write_text("theirs")
+    assert main(["run", str(good), "-n", "1", "-q", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert ESCAPED in err and not any(c in err[:-1] for c in "\x1b\x07\r\n\x9b"), repr(err)
+    assert main(["run", str(good), "-n", "1", "-q", "-o", str(out / "more")]) == 0
+    printed = capsys.readouterr().out
+    assert ESCAPED in printed and not any(c in printed[:-1] for c in "\x1b\x07\r\n\x9b")
+
+
+def test_the_one_helper_escapes_every_control_character():
+    from particles.messages import printable, shown
+
+    assert printable("a\tb\x00c\x7fd\u2028é") == "a\\tb\\x00c\\x7fd\\u2028é"
+    assert shown("x" * 100 + "\n" + "y" * 100).count("\\n") <= 1
+    assert "\n" not in shown("x" * 100 + "\n" + "y" * 100)

@@ -208,7 +208,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     stop_point()
     progress = not args.quiet and sys.stderr.isatty()
     summary = sim.run(frames, **outputs, progress=progress)
-    print(f"{summary.line()} on {sim.device_name}")
+    from particles.messages import printable
+
+    print(printable(f"{summary.line()} on {sim.device_name}"))  # it names the outputs' paths
     return 0
 
 
@@ -291,8 +293,12 @@ def _command(name: str):
 
 def _paragraph(text: object) -> str:
     """``text`` as one paragraph (its lines joined) of at most :data:`MESSAGE_LIMIT`
-    characters, the middle of a longer one left out."""
-    one = " ".join(str(text).split())
+    characters, the middle of a longer one left out, with no control character left
+    (:func:`particles.messages.printable`: a path that reached the message unshown, with
+    an escape sequence in its name, cannot recolour or clear the terminal)."""
+    from particles.messages import printable
+
+    one = printable(" ".join(str(text).split()))
     if len(one) <= MESSAGE_LIMIT:
         return one
     tail = MESSAGE_LIMIT // 4
@@ -309,9 +315,9 @@ def _os_message(exc: OSError) -> str:
     name = errno.errorcode.get(exc.errno) if exc.errno is not None else None
     why = exc.strerror or str(exc) or type(exc).__name__
     why = f"{why} ({name})" if name and name not in why else why
-    where = exc.filename if exc.filename is not None else None
-    if where is not None and len(str(where)) > 160:
-        where = f"{str(where)[:78]}...{str(where)[-78:]}"
+    from particles.messages import shown
+
+    where = shown(exc.filename) if exc.filename is not None else None
     return f"{where}: {why}." if where is not None else f"{why}."
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field, replace
 
+from particles.messages import shown
 from particles.runtime.defines import Define, define_flags
 from particles.runtime.traits import GENERIC_CPU, DeviceTraits
 from particles.scene.model import System, most
@@ -187,7 +188,7 @@ class FramePlan:
         s = self.system
         substeps = s.integration.substeps
         lines = [
-            f"scene: {s.source or '<in memory>'}",
+            f"scene: {shown(s.source) if s.source else '<in memory>'}",
             f"device: {self.device}",
             f"particles at start: {s.initial_particles.total}; emitters: {len(s.emitters)}; "
             f"forces: {', '.join(f.kernel for f in s.forces) or 'none'}",

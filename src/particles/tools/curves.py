@@ -108,6 +108,7 @@ def main(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         raise SceneError(f"--frames: got {args.frames}; expected >= 1.", value=args.frames,
                          expected=">= 1")
+    from particles.messages import shown
     from particles.sinks.atomic import check_new_file
 
     out = Path(args.out)
@@ -120,9 +121,9 @@ def main(args: argparse.Namespace) -> int:
     system = load(args.scene)
     curves = scene_curves(system)
     if not curves:
-        print(f"{args.scene}: no curves (nothing in the scene changes over time); "
+        print(f"{shown(args.scene)}: no curves (nothing in the scene changes over time); "
               f"nothing written")
         return 0
     draw(curves, out, args.frames)
-    print(f"{len(curves)} curve(s) of {args.scene} drawn in {out}")
+    print(f"{len(curves)} curve(s) of {shown(args.scene)} drawn in {shown(out)}")
     return 0
