@@ -207,16 +207,20 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     assert b"frame" in shown, shown
 
 
-def test_overwrite_leaves_exactly_this_runs_frames(tmp_path):
+def test_overwrite_replaces_only_the_names_this_run_writes(tmp_path):
     out = tmp_path / "out"
     scene = str(SYSTEMS / "figure-2.psys")
     assert cli("run", scene, "--frames", "12", "-o", str(out), "-q").returncode == 0
     (out / "notes.txt").write_text("mine")
+    earlier = (out / "frame_0003.png").read_bytes()
+    (out / "frame_0003.png").write_bytes(b"stale")
     result = cli("run", scene, "--frames", "5", "-o", str(out), "-q", "--overwrite")
     assert result.returncode == 0, result.stderr
+    # Frames 1..5 are this run's; 6..12 are no name it writes, so they stay.
     assert sorted(p.name for p in out.iterdir()) == [
-        ".particles-sim.checkpoint.npz", *(f"frame_{i:04d}.png" for i in range(1, 6)),
+        ".particles-sim.checkpoint.npz", *(f"frame_{i:04d}.png" for i in range(1, 13)),
         "notes.txt"]
+    assert (out / "frame_0003.png").read_bytes() == earlier
     # The checkpoint is this run's (the earlier run's went with its frames).
     from particles.checkpoint import read
 

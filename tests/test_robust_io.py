@@ -856,3 +856,25 @@ def test_the_one_helper_escapes_every_control_character():
     assert printable("a\tb\x00c\x7fd\u2028é") == "a\\tb\\x00c\\x7fd\\u2028é"
     assert shown("x" * 100 + "\n" + "y" * 100).count("\\n") <= 1
     assert "\n" not in shown("x" * 100 + "\n" + "y" * 100)
+
+
+def test_overwrite_removes_only_the_exact_names_of_this_runs_sequence(scene_file, tmp_path,
+                                                                      capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    theirs = ["frame_00005.png", "frame_99999.png", "frame_0004.PNG", "frame_5.png",
+              "points_0001.ply", "frame_0001.png.bak"]
+    for name in theirs:
+        (out / name).write_text("theirs")
+    (out / "frame_0002.png").write_text("an earlier run's")
+    # Without --overwrite only a name this run writes is taken (frame_00005.png is not).
+    once = ["run", str(scene_file), "-q", "-o", str(out), "--checkpoint-every", "0"]
+    assert main([*once, "-n", "1"]) == 0
+    assert main([*once, "-n", "3"]) == 2
+    assert "already holds frame_0001.png" in one_paragraph(capsys.readouterr().err)
+    (out / "frame_0001.png").unlink()
+    assert main(["run", str(scene_file), "-n", "3", "-q", "-o", str(out), "--overwrite"]) == 0
+    assert all((out / name).read_text() == "theirs" for name in theirs)
+    assert (out / "frame_0002.png").read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [".particles-sim.checkpoint.npz", *theirs, *frame_names(1, 2, 3)])

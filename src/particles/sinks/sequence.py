@@ -6,10 +6,11 @@ Blender's ``####``), more only past 9999. Each file is written atomically
 (:mod:`particles.sinks.atomic`) by a small pool of writer threads, so that encoding
 overlaps the simulation; an interrupted run leaves whole files only. Files an earlier
 run left are never replaced without ``overwrite`` (not even one that appears during the
-run: a file takes its place only where none is); with it, the folder ends up holding
-exactly this run's sequence (every file of the same pattern is removed when the run
-starts, so that also a run that stops early leaves only its own). Other files in the
-folder are left alone.
+run: a file takes its place only where none is); with it, the files this run's
+sequence writes (its frames' exact names) are removed when the run starts, so that also
+a run that stops early leaves none of an earlier run's among its own. Every other file
+in the folder is left alone, frames past this run's last and names the numbering never
+writes (``frame_00005.png``) included.
 
 A file that cannot be written (a full disk, an I/O error) stops the run: the sink waits
 for the frames in flight, removes those *after* the failed one that the writers had
@@ -94,15 +95,30 @@ class NumberedFilesSink:
     def name(self, number: int) -> str:
         return numbered_name(self.prefix, number, self.extension)
 
+    def number(self, name: str) -> int | None:
+        """The frame whose file this sequence names ``name`` (None: none, such as
+        ``frame_00005.png``, which matches the pattern but is not how frame 5 is
+        written): only such names are ever taken for the sequence's own."""
+        match = self.pattern.fullmatch(name)
+        if match is None:
+            return None
+        number = int(match.group(1))
+        return number if self.name(number) == name else None
+
+    def writes(self, name: str) -> bool:
+        """Whether this run's sequence (frames first .. last) writes a file ``name``."""
+        number = self.number(name)
+        return number is not None and self._first <= number <= self._last
+
     def paths(self) -> tuple[Path, ...]:
         return ()
 
     def claims(self, path: Path) -> bool:
-        """The folder itself, and every name of the sequence's pattern in it (whatever
-        its number: with ``overwrite`` they are all removed)."""
+        """The folder itself, and every name of the sequence in it (whatever its number:
+        a longer or resumed run would write it)."""
         if path.resolve() == self.folder.resolve():
             return True  # a file there would stand where the folder must be
-        return (self.pattern.fullmatch(path.name) is not None
+        return (self.number(path.name) is not None
                 and path.resolve().parent == self.folder.resolve())
 
     def folders(self) -> dict[Path, bool]:
@@ -133,8 +149,7 @@ class NumberedFilesSink:
                              f"{reason(exc)}; expected a readable folder.", path=str(out),
                              expected="a readable folder") from None
         for entry in entries:
-            match = self.pattern.fullmatch(entry.name)
-            if match is None or not first <= int(match.group(1)) <= last:
+            if not self.writes(entry.name):
                 continue
             if not entry.is_file():
                 path = out / entry.name
@@ -142,7 +157,7 @@ class NumberedFilesSink:
                     f"{shown(path)}: a file's name is taken by something that is not a "
                     f"regular file (a folder?); expected a regular file or nothing there.",
                     path=str(path), expected="a regular file or nothing")
-            taken.append((int(match.group(1)), entry.name))
+            taken.append((self.number(entry.name), entry.name))
         if taken and not (self.overwrite or self.resume):
             name = min(taken)[1]
             raise SceneError(
@@ -161,14 +176,13 @@ class NumberedFilesSink:
         self._first, self._last = first, last
         self._written, self._failures, self._reported = set(), {}, False
         if self.overwrite or self.resume:
-            # The folder is to hold exactly this run's sequence, also if the run stops
-            # early: every file of this pattern goes now (resumed: those from `first` on,
-            # which the interrupted run wrote after its checkpoint; they are redone).
+            # Exactly the names this run writes (frames first .. last, as this numbering
+            # writes them) go now, so that a run that stops early leaves none of an
+            # earlier run's among its own (resumed: those the interrupted run wrote after
+            # its checkpoint; they are redone). Nothing else is touched: not a file this
+            # run would never write (frame_00005.png, a frame past its last).
             for entry in list(os.scandir(self.folder)):
-                match = self.pattern.fullmatch(entry.name)
-                if match and self.resume and int(match.group(1)) < first:
-                    continue
-                if match and entry.is_file():
+                if self.writes(entry.name) and entry.is_file():
                     try:
                         os.unlink(entry.path)
                     except FileNotFoundError:
