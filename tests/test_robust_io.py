@@ -878,3 +878,32 @@ def test_overwrite_removes_only_the_exact_names_of_this_runs_sequence(scene_file
     assert (out / "frame_0002.png").read_bytes().startswith(b"\x89PNG")
     assert sorted(p.name for p in out.iterdir()) == sorted(
         [".particles-sim.checkpoint.npz", *theirs, *frame_names(1, 2, 3)])
+
+
+# -- the last resort --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("error", [ZeroDivisionError("division by zero"), MemoryError(),
+                                   RecursionError("maximum recursion depth exceeded"),
+                                   KeyError("x")])
+def test_any_other_exception_is_one_paragraph_with_exit_1(scene_file, monkeypatch, capsys,
+                                                          error):
+    def fail(self, *args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(Simulation, "__init__", fail)
+    assert main(["run", str(scene_file), "-n", "1", "--no-output"]) == 1
+    line = one_paragraph(capsys.readouterr().err)
+    assert line.startswith("particles-sim: error: unexpected error")
+    assert type(error).__name__ in line and "particles-sim --version" in line
+
+
+def test_the_last_resort_leaves_interrupts_alone(scene_file, monkeypatch, capsys):
+    from particles.errors import Interrupted
+
+    def stop(self, *args, **kwargs):
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(Simulation, "__init__", stop)
+    assert main(["run", str(scene_file), "-n", "1", "--no-output"]) == 143
+    assert "unexpected" not in capsys.readouterr().err

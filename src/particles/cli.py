@@ -4,7 +4,9 @@ Every error is one paragraph on stderr, at most :data:`MESSAGE_LIMIT` characters
 exit code: 2 for a bad scene, bad options or outputs refused before anything is
 simulated, 1 for a failure during the run (a device error, a full disk), 130 for SIGINT
 (Ctrl-C) and 143 for SIGTERM, each of which stops a run at a frame boundary with one
-line saying what is on disk (docs/robustness.md). No traceback is shown for any of them.
+line saying what is on disk (docs/robustness.md). No traceback is shown for any of them,
+nor for any other exception: the last resort in :func:`_main` says it in one paragraph
+(exit code 1) with a request to report it.
 """
 
 from __future__ import annotations
@@ -410,7 +412,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except Exception as exc:  # a tool's parser that fails to build: still no traceback
+        return _unexpected(exc)
     from particles.errors import OptionalDependencyError, ParticlesError, SceneError
 
     _running[:] = [args.command]
@@ -432,6 +437,20 @@ def _main(argv: Sequence[str] | None) -> int:
     except OSError as exc:  # a system call no part of the package expected to fail
         _say(f"error: {_os_message(exc)}")
         return 1
+    except Exception as exc:  # the last resort: a bug, said in one paragraph
+        return _unexpected(exc)
+
+
+def _unexpected(exc: Exception) -> int:
+    """An exception that is not the package's own error (a bug, or a failure nothing
+    foresaw: MemoryError, RecursionError) as one paragraph and exit code 1, never a
+    traceback; KeyboardInterrupt and SystemExit are not Exceptions and pass by."""
+    words = str(exc)
+    detail = f"{type(exc).__name__}: {words}" if words else type(exc).__name__
+    _say(f"error: unexpected error ({detail}). This is a bug of particles-sim, or a failure "
+         f"it did not foresee: please report it with the command line you ran and the "
+         f"output of `particles-sim --version`.")
+    return 1
 
 
 if __name__ == "__main__":
