@@ -235,3 +235,18 @@ def test_rendering_from_python_is_checked_too(runtime, monkeypatch):
         with pytest.raises(SceneError, match=r"render\.resolution: frames of 16,384 x 16,384"):
             draw()
         assert sim._renderer is None
+
+
+def test_collider_numbers_are_held_to_the_same_limits():
+    plane = {"shape": "plane", "normal": [0, 1e-300, 0]}
+    refused({**FEW, "colliders": [plane]}, "colliders[0].normal[1]", "out of range")
+    refused({**FEW, "colliders": [{"shape": "sphere", "radius": 1e39}]}, "colliders[0].radius",
+            "out of range")
+    # In float64 the normal is fine, and its direction is found without its square
+    # underflowing (it was packed as NaN).
+    from particles.colliders import SHAPES
+
+    system = loads(json.dumps({**FEW, "colliders": [plane],
+                               "integration": {"precision": "float64"}}))
+    record = SHAPES["plane"].pack(system.colliders[0])
+    assert record[3:6] == [0.0, 1.0, 0.0]

@@ -46,8 +46,9 @@ class ColliderShape:
 
 
 def _unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v)
+    from particles.scene.limits import direction
+
+    return direction(v)
 
 
 def _vec3_schema(default, expected: str = "a list of 3 numbers [x, y, z]") -> dict:

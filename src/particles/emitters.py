@@ -189,11 +189,13 @@ def _vector_slope(vector, times: np.ndarray) -> np.ndarray:
 
 
 def _unit(v: np.ndarray, fallback: tuple[float, float, float]) -> np.ndarray:
-    """Rows of v normalised; a zero row becomes ``fallback``."""
-    length = np.linalg.norm(v, axis=1)
-    out = np.where(length[:, None] > 0, v / np.where(length > 0, length, 1.0)[:, None],
-                   np.asarray(fallback, dtype=np.float64))
-    return out
+    """Rows of v normalised (:func:`~particles.scene.limits.direction`: no square under-
+    or overflows); a zero row becomes ``fallback``."""
+    from particles.scene.limits import direction
+
+    unit = direction(v)
+    return np.where(np.any(unit != 0, axis=1)[:, None], unit,
+                    np.asarray(fallback, dtype=np.float64))
 
 
 def basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

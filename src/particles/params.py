@@ -44,9 +44,9 @@ def point_header(force) -> list[float]:
     """The header of a point force's record (see POINT_HEADER), for a force whose curves
     are evaluated. An animated axis passing through zero is packed as zero: no swirl, a
     tube falloff measures |r| and a plane one 0 at that instant."""
-    axis = np.asarray(force.axis, dtype=np.float64)
-    length = np.linalg.norm(axis)
-    axis = axis / length if length > 0 else np.zeros(3)
+    from particles.scene.limits import direction
+
+    axis = direction(force.axis)  # zero stays zero; no square under- or overflows
     fall = force.falloff
     return [*force.position, force.strength, force.noise, *axis, fall.strength, fall.min,
             fall.max, float(FALLOFF_SHAPE_CODES[fall.shape])]

@@ -40,8 +40,9 @@ def falloff_potential(d: np.ndarray, strength: float, lo: float, hi: float) -> n
 
 
 def unit_axis(force) -> np.ndarray:
-    axis = np.asarray(force.axis, dtype=np.float64)
-    return axis / np.linalg.norm(axis)
+    from particles.scene.limits import direction
+
+    return direction(force.axis)
 
 
 def falloff_distance(r: np.ndarray, force) -> np.ndarray:

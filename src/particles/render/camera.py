@@ -38,8 +38,9 @@ CAMERA_REALS = 16
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 0 else v
+    from particles.scene.limits import direction
+
+    return direction(v)
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,8 @@ float32 scene becomes infinity on the device, a ``strength`` of 1e-50 becomes 0,
 lifetime of 1e12 frames wraps around. :func:`check_system` refuses every such value at
 its JSON path, with the limit, before anything runs:
 
-- every number of a force, an emitter, an explicit particle, the timestep and the
-  render settings (view, camera, colour ramp, fade): a magnitude at most the precision's
+- every number of a force, an emitter, a collider, an explicit particle, the timestep
+  and the render settings (view, camera, colour ramp, fade): a magnitude at most the precision's
   largest (3.4e38 for float32), and either 0 or at least its smallest normal number
   (1.2e-38; GPUs flush smaller ones to 0);
 - the timestep's square too (the integrators multiply accelerations by dt^2);
@@ -158,6 +158,18 @@ def whole_count(value: Any, what: str, least: int = 0, most: int = MAX_FRAMES) -
     return number
 
 
+def direction(vectors: Any) -> np.ndarray:
+    """``vectors`` (one, or rows) scaled to length 1 in float64, each divided by its
+    largest component first, so that the squares of the norm neither underflow (a
+    float64 axis of 1e-300 has a direction) nor overflow; a zero vector stays zero."""
+    v = np.asarray(vectors, dtype=np.float64)
+    scale = np.max(np.abs(v), axis=-1, keepdims=True)
+    safe = np.where(scale > 0, scale, 1.0)
+    scaled = v / safe
+    length = np.linalg.norm(scaled, axis=-1, keepdims=True)
+    return np.where(scale > 0, scaled / np.where(length > 0, length, 1.0), 0.0)
+
+
 def light_range() -> tuple[float, float]:
     """The (least, most) one particle's light may be: ``exposure`` times the mode's peak
     (``epsilon`` for smooth discs, 1 for cloudy ones and the preview), what a lone
@@ -297,6 +309,9 @@ def check_system(system) -> None:
     if not math.isfinite(square) or square == 0.0:
         raise _problem(("integration", "timestep"), dt, precision,
                        "a timestep whose square the kernels can hold")
+    for i, collider in enumerate(system.colliders):
+        for path, v in _numbers(collider, ("colliders", i)):
+            check_number(v, path, precision)
     _check_counts(system)
     _check_render(system.render, precision)
 
