@@ -172,6 +172,11 @@ class Renderer:
         self.defines: dict[str, Define] = {k: v for k, v in (defines or {}).items()
                                            if v is not False}
         self.real = np.dtype(np.float64 if "PRECISION_DOUBLE" in self.defines else np.float32)
+        # Settings given to the renderer directly meet the scene's limits too (no frame
+        # of inf or NaN), and every quantity must survive the cast to the kernels' real.
+        from particles.scene.limits import check_render
+
+        check_render(settings, self.real.name)
         _check_representable(settings, self.real)
         self.launcher = launcher or Launcher(runtime)
         self.width, self.height = settings.resolution

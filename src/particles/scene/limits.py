@@ -182,7 +182,10 @@ def light_range() -> tuple[float, float]:
     return _FRAME_TINY * _FIXED_ONE, _FRAME_MAX / MAX_PARTICLES
 
 
-def _check_render(render, precision: str) -> None:
+def check_render(render, precision: str = "float32") -> None:
+    """The render settings' limits (the module docstring): a SceneError at the first
+    value beyond one. Part of :func:`check_system`; the renderer checks settings it is
+    given directly too."""
     from particles.render.modes import MODES
 
     for key in ("epsilon", "width"):
@@ -313,7 +316,7 @@ def check_system(system) -> None:
         for path, v in _numbers(collider, ("colliders", i)):
             check_number(v, path, precision)
     _check_counts(system)
-    _check_render(system.render, precision)
+    check_render(system.render, precision)
 
 
 def _check_counts(system) -> None:
