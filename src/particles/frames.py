@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from particles.errors import Interrupted, SceneError
+from particles.errors import Interrupted, OptionalDependencyError, SceneError
 from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
 from particles.sinks.atomic import shown
 from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
@@ -225,7 +225,9 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         if checkpointer is not None:
             checkpointer.close()
         locks.release()
-        if not completed:  # a refused or stopped run leaves no folder it made, if empty
+        if isinstance(error, (SceneError, OptionalDependencyError)) and done is None:
+            # Refused (exit 2) before any frame: it leaves no folder it made (each only
+            # where still empty). A run that failed while it ran keeps its folders.
             locks.remove_created()
         _STOP.holding = holding
     if error is not None:  # what stopped the run is what is reported

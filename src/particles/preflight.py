@@ -89,7 +89,7 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int,
         index = max(range(len(system.emitters)),
                     key=lambda i: most(system.emitters[i].birth_rate))
         raise SceneError(
-            f"{system.source or '<scene>'}: emitters[{index}].birthRate: the scene gives "
+            f"{shown(system.source or '<scene>')}: emitters[{index}].birthRate: the scene gives "
             f"birth to {births:,.0f} particles a frame, whose making alone needs "
             f"{births * HOST_BYTES_PER_BIRTH / 2**30:.2f} GiB of this host's memory; "
             f"expected at most about {int(host_limit / 2 / HOST_BYTES_PER_BIRTH):,} a frame.",
@@ -103,7 +103,7 @@ def check_memory(plan: FramePlan, device, device_name: str, capacity: int,
     json_path = "emitters" if grow else (
         "initialParticles.particles" if spec.particles else "initialParticles.count")
     raise SceneError(
-        f"{system.source or '<scene>'}: {json_path}: the scene needs {capacity:,} particle "
+        f"{shown(system.source or '<scene>')}: {json_path}: the scene needs {capacity:,} particle "
         f"slots ({need / 2**30:.2f} GiB), more than fits on {device_name}; expected at most "
         f"about {max_n:,} particles.",
         path=str(system.source), json_path=json_path, value=capacity,
@@ -177,7 +177,7 @@ def warn_precision(plan: FramePlan, init: InitialState, timestep: float) -> None
     step = max(speeds) * timestep
     if spacing > FLOAT32_SPACING or (step > 0 and spacing > FLOAT32_STEP_FRACTION * step):
         warnings.warn(
-            f"{system.source or '<scene>'}: the scene reaches {far:.3g} from the origin, "
+            f"{shown(system.source or '<scene>')}: the scene reaches {far:.3g} from the origin, "
             f"where float32 positions are {spacing:.2g} apart (steps move about {step:.2g}), "
             f"so its motion is lost to rounding; recentre the scene near the origin or set "
             f'"integration": {{"precision": "float64"}}.',

@@ -23,6 +23,7 @@ from particles.errors import DeviceError, SceneError, SimulationError
 from particles.grid import NeighbourGrid
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
+from particles.messages import shown
 from particles.params import layout as param_layout
 from particles.params import pack, step_bytes, varies_in_time
 from particles.plan import (
@@ -94,7 +95,7 @@ class Simulation:
         self.plan: FramePlan = plan_frame(system, self.runtime.traits)
         if system.integration.precision == "float64" and not self.runtime.has_fp64:
             raise SceneError(
-                f"{system.source or '<scene>'}: integration.precision: float64 is not "
+                f"{shown(system.source or '<scene>')}: integration.precision: float64 is not "
                 f"supported by {self.runtime.device_name}; expected float32 on this device.",
                 path=str(system.source), json_path="integration.precision", value="float64",
                 expected="float32 on this device",
@@ -824,7 +825,7 @@ class Simulation:
         saved.verify(self)
         if saved.frame > frames:
             raise SceneError(
-                f"{keeper.path}: the checkpoint is of frame {saved.frame}, past the "
+                f"{shown(keeper.path)}: the checkpoint is of frame {saved.frame}, past the "
                 f"{int(frames)} frames asked for; expected --frames {saved.frame} or more.",
                 path=str(keeper.path), value=int(frames),
                 expected=f"frames >= {saved.frame}")
@@ -835,7 +836,7 @@ class Simulation:
         checkpoints.restore(self, saved)  # verified above
         if saved.frame == frames:  # that run had finished: nothing is left to do
             return RunSummary(0, self.live_count, 0.0, None,
-                              (f"already at frame {saved.frame} ({keeper.path})",))
+                              (f"already at frame {saved.frame} ({shown(keeper.path)})",))
         summary = run_frames(self, frames - saved.frame, sinks, progress=progress,
                              checkpointer=keeper)
         return dataclasses.replace(summary, outputs=(f"resumed from frame {saved.frame}",

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from particles.errors import SceneError
+from particles.messages import shown
 from particles.scene.model import Force, Softening, System
 
 
@@ -100,7 +101,7 @@ def no_potential(system: System, index: int) -> SceneError:
     why = ("has no potential" if force.kind.potential_energy is None
            else "has no potential with this falloff")
     return SceneError(
-        f"{system.source or '<scene>'}: forces[{index}]: a {force.kernel} force {why}, so "
+        f"{shown(system.source or '<scene>')}: forces[{index}]: a {force.kernel} force {why}, so "
         f"the scene's energy is undefined: got {force.kernel}; expected forces with a "
         f"potential only ({', '.join(with_potential)}; gravity with the default falloff, "
         f"normal with a spherical one).",

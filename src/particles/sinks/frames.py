@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particles.errors import SceneError
+from particles.messages import shown
 from particles.resources import require
 from particles.sinks.base import DEPTH, IMAGE, FrameOutput
 from particles.sinks.sequence import MAX_PENDING_FRAMES as MAX_PENDING_FRAMES
@@ -121,7 +122,7 @@ class FrameSequenceSink(NumberedFilesSink):
         self.format.encode(path, image, depth, self._tonemap, self.overwrite)
 
     def summary(self) -> str:
-        return f"{self.format.label} in {self.folder}"
+        return f"{self.format.label} in {shown(self.folder)}"
 
 
 class PngSink(FrameSequenceSink):

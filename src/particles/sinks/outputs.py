@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from particles.errors import SceneError
+from particles.messages import shown
 from particles.sinks.base import Sink
 from particles.sinks.energy_log import EnergyLogSink
 from particles.sinks.frames import FORMATS, FrameSequenceSink, frame_format
@@ -95,13 +96,13 @@ def cache_format_for(path: PathLike, name: str | None = None) -> CacheFormat:
         fmt = CACHE_FORMATS[name]
         if fmt.suffixes and suffix not in fmt.suffixes:
             raise SceneError(
-                f"{path}: a {name} cache is {fmt.description}; expected a path ending in "
+                f"{shown(path)}: a {name} cache is {fmt.description}; expected a path ending in "
                 f"{' or '.join(fmt.suffixes)}.", path=str(path), value=path.suffix,
                 expected=" or ".join(fmt.suffixes))
         if not fmt.suffixes and suffix in _file_suffixes() and not path.is_dir():
             raise SceneError(
-                f"{path}: a {name} cache is {fmt.description}; expected a folder name, not a "
-                f"file's (--cache DIR).", path=str(path), expected="a folder")
+                f"{shown(path)}: a {name} cache is {fmt.description}; expected a folder name, "
+                f"not a file's (--cache DIR).", path=str(path), expected="a folder")
         return fmt
     for fmt in CACHE_FORMATS.values():
         if suffix in fmt.suffixes:
@@ -109,7 +110,7 @@ def cache_format_for(path: PathLike, name: str | None = None) -> CacheFormat:
     if not suffix or path.is_dir():
         return CACHE_FORMATS["ply"]
     raise SceneError(
-        f"{path}: cannot tell the cache format from {path.suffix!r}; expected a USD file "
+        f"{shown(path)}: cannot tell the cache format from {path.suffix!r}; expected a USD file "
         f"({', '.join(USD_SUFFIXES)}) or a folder, or --cache-format "
         f"({', '.join(CACHE_FORMATS)}).", path=str(path), value=path.suffix,
         expected="a .usd/.usdc/.usda file, a folder or --cache-format")

@@ -229,7 +229,7 @@ class NumberedFilesSink:
         self._stop_on_failure()
 
     def summary(self) -> str:
-        return f"{self.what} in {self.folder}"
+        return f"{self.what} in {shown(self.folder)}"
 
     def written(self) -> tuple[int, int] | None:
         """The frames on disk, ``(first, last)`` (None: none): after :meth:`close`

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from particles.errors import ParticlesError
+from particles.messages import shown
 from particles.resources import require
 from particles.sinks.base import STATE, FrameOutput
 from particles.sinks.whole import WholeFileSink
@@ -150,7 +151,8 @@ class UsdCacheSink(WholeFileSink):
 
     def _save(self) -> None:
         if not self._stage.GetRootLayer().Save():
-            raise ParticlesError(f"{self.path}: usd-core could not write the USD point cache.")
+            raise ParticlesError(f"{shown(self.path)}: usd-core could not write the USD point "
+                                 f"cache.")
 
     def abort(self) -> None:
         self._release()

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from particles.errors import OptionalDependencyError, ParticlesError, SimulationError
+from particles.messages import shown
 from particles.resources import require
 from particles.sinks.base import IMAGE, FrameOutput
 from particles.sinks.whole import WholeFileSink
@@ -149,7 +150,7 @@ class VideoSink(WholeFileSink):
                                              stdout=subprocess.DEVNULL, stderr=self._log,
                                              **group)
         except OSError as exc:
-            raise ParticlesError(f"{self.path}: cannot start ffmpeg ({command[0]}) for the "
+            raise ParticlesError(f"{shown(self.path)}: cannot start ffmpeg ({command[0]}) for the "
                                  f"video: {exc.strerror}.") from None
 
     def write(self, out: FrameOutput) -> None:
@@ -195,7 +196,7 @@ class VideoSink(WholeFileSink):
             self._log.seek(0)
             said = self._log.read().decode("utf-8", "replace").strip()[-LOG_TAIL:]
         said = " ".join(said.split()) or "no message"
-        return ParticlesError(f"{self.path}: ffmpeg failed encoding the video (exit code "
+        return ParticlesError(f"{shown(self.path)}: ffmpeg failed encoding the video (exit code "
                               f"{code}): {said}")
 
     def _close_log(self) -> None:

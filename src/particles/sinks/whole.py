@@ -62,7 +62,7 @@ class WholeFileSink(OneFile):
         path = self.path
         if path.suffix.lower() not in self.suffixes:
             raise SceneError(
-                f"{path}: {self.what} ({self.option}) must end in "
+                f"{shown(path)}: {self.what} ({self.option}) must end in "
                 f"{' or '.join(self.suffixes)}; got {path.suffix or 'no extension'}.",
                 path=str(path), value=path.suffix, expected=" or ".join(self.suffixes))
 
@@ -79,7 +79,7 @@ class WholeFileSink(OneFile):
         path = self.path
         self._check_suffix()
         if last < first:
-            raise SceneError(f"{path}: {self.what} needs at least one frame; expected "
+            raise SceneError(f"{shown(path)}: {self.what} needs at least one frame; expected "
                              f"frames >= 1.", path=str(path), expected="frames >= 1")
         check_new_file(path, overwrite=self.overwrite, what=self.what, option=self.option)
 

@@ -113,8 +113,8 @@ def main(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if not out.parent.is_dir():
-        raise SceneError(f"{out}: its folder {out.parent} does not exist; expected an "
-                         f"existing folder.", path=str(out), value=str(out.parent),
+        raise SceneError(f"{shown(out)}: its folder {shown(out.parent)} does not exist; "
+                         f"expected an existing folder.", path=str(out), value=str(out.parent),
                          expected="an existing folder")
     # The check every output makes: taken (without --overwrite), a folder, a device.
     check_new_file(out, overwrite=args.overwrite, what="the curves' picture", option="-o FILE")
