@@ -288,9 +288,13 @@ def test_the_cli_refuses_what_resume_cannot_do(saved, tmp_path, capsys):
 def test_overwrite_starts_again_and_zero_writes_no_checkpoint(saved, tmp_path):
     doc, out = saved
     first = checkpoints.read(out / CHECKPOINT_NAME, arrays=False).meta
+    earlier = frames_of(out)
     Simulation(from_dict(doc)).run(4, out=out, overwrite=True, checkpoint_every=0)
-    assert not (out / CHECKPOINT_NAME).exists()  # the earlier run's is gone with its frames
-    assert len(frames_of(out)) == 4
+    assert not (out / CHECKPOINT_NAME).exists()  # the earlier run's went: it started again
+    # Frames 1..4 are this run's; 5 and 6 are no names it writes, so they are left.
+    assert sorted(frames_of(out)) == sorted(earlier)
+    assert {n: frames_of(out)[n] for n in ("frame_0005.png", "frame_0006.png")} == {
+        n: earlier[n] for n in ("frame_0005.png", "frame_0006.png")}
     Simulation(from_dict(doc)).run(4, out=out, overwrite=True)
     assert checkpoints.read(out / CHECKPOINT_NAME, arrays=False).frame == 4 != first["frame"]
 

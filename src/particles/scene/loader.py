@@ -229,9 +229,8 @@ def _unquoted(error: SceneError) -> SceneError:
     value = error.value
     if value is None or isinstance(value, (bool, int, float)):
         return error
-    got = error.got if error.got == UNQUOTED else f"{json_type(value)} (not shown)"
     return scene_error(error.path, error.path_elements, error.problem, value=None,
-                       expected=error.expected or "", got=got)
+                       expected=error.expected or "", got=f"{json_type(value)} (not shown)")
 
 
 def _inside(folder: Path, name: str) -> Path | None:
