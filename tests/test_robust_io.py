@@ -130,13 +130,97 @@ def test_a_scene_that_is_not_a_regular_file_is_refused_without_blocking(
 def test_a_curve_file_that_is_not_a_regular_file_is_refused(tmp_path, capsys, kind):
     curve = _special(kind, tmp_path / "rate.json")
     path = tmp_path / "scene.psys"
-    path.write_text(json.dumps({"emitters": [{"birthRate": {"curve": str(curve)}}]}))
+    # A device cannot be made inside the scene's folder without root: /dev/zero is
+    # refused for being outside it, before its type is looked at.
+    name = str(curve) if kind == "device" else curve.name
+    path.write_text(json.dumps({"emitters": [{"birthRate": {"curve": name}}]}))
     assert in_thread(lambda: main(["run", str(path), "-n", "1", "-o",
                                    str(tmp_path / "out")])) == 2
     line = one_paragraph(capsys.readouterr().err)
-    assert "emitters[0].birthRate.curve" in line and str(curve) in line
-    assert "expected a regular file" in line
+    assert "emitters[0].birthRate.curve" in line and str(curve.name) in line
+    assert ("must be inside the scene's folder" if kind == "device"
+            else "expected a regular file") in line
     assert not (tmp_path / "out").exists()
+
+
+SECRET = "hunter2-do-not-show"
+
+
+@pytest.fixture
+def private(tmp_path) -> Path:
+    """A scene folder ``scenes/`` beside a private file, and links from inside it to
+    outside; a private text file and a private JSON file inside it too."""
+    outside = tmp_path / "private"
+    outside.mkdir()
+    (outside / "key.json").write_text(json.dumps({"keys": [[0, 1], [1, 2]], "x": SECRET}))
+    scenes = tmp_path / "scenes"
+    (scenes / "curves").mkdir(parents=True)
+    (scenes / "curves" / "ok.json").write_text('{"keys": [[0, 1], [10, 2]]}')
+    (scenes / "notes.txt").write_text(SECRET + "\n")
+    (scenes / "token.json").write_text(json.dumps({"token": SECRET}))
+    (scenes / "list.json").write_text(json.dumps([SECRET]))
+    if os.name == "posix":
+        (scenes / "curves" / "link.json").symlink_to(outside / "key.json")
+        (scenes / "elsewhere").symlink_to(outside)
+    return scenes
+
+
+def _with_curve(scenes: Path, name: str) -> Path:
+    path = scenes / "scene.psys"
+    path.write_text(json.dumps({"initialParticles": {"count": 4},
+                                "forces": [{"kernel": "wind", "strength": {"curve": name}}]}))
+    return path
+
+
+OUTSIDE = ["{private}/key.json", "../private/key.json", "curves/../../private/key.json"]
+LINKS = ["curves/link.json", "elsewhere/key.json"]
+
+
+@pytest.mark.parametrize("name", OUTSIDE + (LINKS if os.name == "posix" else []))
+def test_a_curve_file_outside_the_scenes_folder_is_refused(private, capsys, name):
+    name = name.format(private=private.parent / "private")
+    path = _with_curve(private, name)
+    with pytest.raises(SceneError) as info:
+        load(path)
+    message = str(info.value)
+    assert f"{path}: forces[0].strength.curve: a curve file must be inside the scene's " \
+           f"folder: got {json.dumps(name)[:20]}" in message
+    assert SECRET not in message
+    assert main(["run", str(path), "-n", "1", "--no-output"]) == 2
+    line = one_paragraph(capsys.readouterr().err)
+    assert "forces[0].strength.curve" in line and SECRET not in line
+
+
+@pytest.mark.parametrize(("name", "words"), [
+    ("notes.txt", "notes.txt: (top level): invalid JSON at line 1, column 1"),
+    ("token.json", "token.json: token: unknown key: got a string (not shown)"),
+    ("list.json", "list.json: (top level): wrong type: got a list (not shown)"),
+])
+def test_a_curve_files_content_is_never_quoted(private, name, words):
+    with pytest.raises(SceneError) as info:
+        load(_with_curve(private, name))
+    message = str(info.value)
+    assert words in message and SECRET not in message, message
+
+
+def test_curve_files_inside_the_folder_are_read(private):
+    assert load(_with_curve(private, "curves/ok.json")).forces[0].strength(5) == 1.5
+    assert load(_with_curve(private, "curves/../curves/ok.json")).forces[0].strength(10) == 2
+
+
+def test_a_scene_without_a_file_reads_curve_files_only_from_a_folder_it_names(private):
+    from particles.scene import from_dict, loads
+
+    doc = {"forces": [{"kernel": "wind", "strength": {"curve": "curves/ok.json"}}]}
+    with pytest.raises(SceneError, match="needs a scene file to be relative to"):
+        from_dict(doc)
+    assert from_dict(doc, folder=private).forces[0].strength(0) == 1
+    assert loads(json.dumps(doc), folder=private).forces[0].strength(0) == 1
+    doc["forces"][0]["strength"]["curve"] = "../private/key.json"
+    for build in (lambda: from_dict(doc, folder=private),
+                  lambda: loads(json.dumps(doc), folder=private)):
+        with pytest.raises(SceneError, match="must be inside the scene's folder"):
+            build()
 
 
 def test_scene_and_curve_files_have_a_size_limit(tmp_path, monkeypatch, capsys):
@@ -542,8 +626,12 @@ def test_a_later_run_removes_what_a_killed_run_left(scene_file, tmp_path):
                              "-n", "2", "-o", "out", "--overwrite"], cwd=tmp_path,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert sorted(p.name for p in out.iterdir()) == sorted([*frame_names(1, 2), *keep,
-                                                            CHECKPOINT_NAME])
+    names = sorted(p.name for p in out.iterdir())
+    # The killed run's frames past this run's last are no names this run writes: kept.
+    theirs = [n for n in names if n.startswith("frame_") and n not in frame_names(1, 2)]
+    assert theirs == frame_names(*range(3, 3 + len(theirs))) and len(theirs) >= 1
+    assert sorted(set(names) - set(theirs)) == sorted([*frame_names(1, 2), *keep,
+                                                       CHECKPOINT_NAME])
 
 
 def test_stale_temporaries_of_a_video_are_removed_only_where_the_run_is_alone(
@@ -632,3 +720,194 @@ def test_long_paths_and_messages_are_bounded(scene_file, tmp_path, monkeypatch, 
     assert main(["run", str(scene_file), "-n", "1", "-q", "-o", str(tmp_path / "o")]) == 1
     line = one_paragraph(capsys.readouterr().err)
     assert "characters left out" in line
+
+
+# -- writers from Python ----------------------------------------------------------------
+
+
+SPECIAL = ["/dev/full", "/dev/null"]
+
+
+@posix
+@pytest.mark.parametrize("target", SPECIAL)
+def test_save_checkpoint_refuses_a_device_as_the_command_line_does(runtime, target):
+    """As root, renaming the checkpoint over /dev/full replaced the device by a zip."""
+    if not os.path.exists(target):
+        pytest.skip(f"no {target}")
+    before = os.stat(target)
+    sim = Simulation(scene(), runtime=runtime)
+    sim.step(1)
+    with pytest.raises(SceneError, match="not a regular file"):
+        sim.save_checkpoint(target)
+    after = os.stat(target)
+    assert (after.st_ino, after.st_mode, after.st_rdev) == (before.st_ino, before.st_mode,
+                                                           before.st_rdev)
+
+
+@posix
+def test_every_atomic_writer_refuses_what_is_not_a_regular_file(tmp_path):
+    import numpy as np
+
+    from particles.sinks.atomic import atomic_path, publish, write_atomic
+    from particles.sinks.png import write_png
+
+    fifo = tmp_path / "pipe.png"
+    os.mkfifo(fifo)
+    folder = tmp_path / "folder.png"
+    folder.mkdir()
+    image = np.zeros((4, 4), np.float32)
+    for target in (fifo, folder, *(Path(p) for p in SPECIAL if os.path.exists(p))):
+        calls = [lambda t=target: write_atomic(t, lambda f: f.write(b"x")),
+                 lambda t=target: write_png(t, image)]
+        for call in calls:
+            with pytest.raises(SceneError, match=r"folder|not a regular file"):
+                call()
+        with pytest.raises(SceneError), atomic_path(target):
+            pass
+        tmp = tmp_path / "t.tmp"
+        tmp.write_bytes(b"x")
+        with pytest.raises(SceneError):
+            publish(tmp, target)
+    assert fifo.exists() and folder.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.png", "pipe.png", "t.tmp"]
+
+
+# -- paths the system cannot name; what a refused run leaves ----------------------------
+
+
+LONG = {"a path over PATH_MAX": "/".join(["d" * 200] * 25),
+        "a name over NAME_MAX": "n" * 300,
+        "a name whose temporary names are over NAME_MAX": "m" * 250}
+
+
+FILE_OPTIONS = ["--energy-log {}.csv", "--video {}.mp4", "--checkpoint {}.npz",
+                "--cache {}.usdc"]
+
+
+# A folder's own name has no temporary names: only the first two lengths apply to -o.
+@pytest.mark.parametrize(("option", "long"), [
+    *(("-o {}", long) for long in list(LONG)[:2]),
+    *((option, long) for option in FILE_OPTIONS for long in LONG)])
+def test_a_path_the_system_cannot_name_is_refused_before_anything(
+        scene_file, tmp_path, monkeypatch, capsys, no_simulation, option, long):
+    monkeypatch.chdir(tmp_path)
+    flag, value = option.split()
+    path = f"new/{value.format(LONG[long])}"
+    others = {"-o": [], "--checkpoint": ["-o", "out"],
+              "--energy-log": ["--no-output"], "--video": ["--no-png"],
+              "--cache": ["--no-png"]}[flag]
+    assert main(["run", str(scene_file), "-n", "1", "-q", *others, flag, path]) == 2
+    line = one_paragraph(capsys.readouterr().err)
+    assert "PATH_MAX" in line or "NAME_MAX" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.psys"]
+
+
+def test_a_run_refused_after_it_made_its_folders_removes_them(runtime, tmp_path):
+    class Refusing:
+        needs, wants_initial = frozenset({STATE}), False
+
+        def check(self, sim, first, last): pass
+        def paths(self): return ()
+        def claims(self, path): return False
+        def close(self, completed): pass
+        def summary(self): return ""
+        def write(self, out): pass
+
+        def open(self, sim, first, last):
+            raise SceneError("refused while opening")
+
+    sim = Simulation(scene(), runtime=runtime)
+    sinks = [*build_sinks(tmp_path / "a" / "b" / "frames",
+                          energy_log=tmp_path / "logs" / "e.csv"), Refusing()]
+    with pytest.raises(SceneError, match="refused while opening"):
+        run_frames(sim, 2, sinks)
+    assert list(tmp_path.iterdir()) == [] and sim.frame == 0
+
+
+# -- control characters in paths -------------------------------------------------------
+
+
+NASTY = "evil\x1b[2J\x1b]0;owned\x07\nline\r\x9b31m"
+ESCAPED = "evil\\x1b[2J\\x1b]0;owned\\x07\\nline\\r\\x9b31m"
+
+
+@posix
+def test_paths_in_messages_have_their_control_characters_escaped(tmp_path, monkeypatch,
+                                                                 capsys):
+    monkeypatch.chdir(tmp_path)
+    bad = tmp_path / f"{NASTY}.psys"
+    bad.write_text("{nope")
+    assert main(["run", str(bad), "-n", "1", "--no-output"]) == 2
+    err = capsys.readouterr().err
+    assert ESCAPED in err and not any(c in err[:-1] for c in "\x1b\x07\r\n\x9b"), repr(err)
+    # An output's path, refused and written: stderr and the summary line on stdout.
+    good = tmp_path / "small.psys"
+    good.write_text(json.dumps(scene().to_json()))
+    out = tmp_path / NASTY
+    out.mkdir()
+    (out / "frame_0001.png").write_text("theirs")
+    assert main(["run", str(good), "-n", "1", "-q", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert ESCAPED in err and not any(c in err[:-1] for c in "\x1b\x07\r\n\x9b"), repr(err)
+    assert main(["run", str(good), "-n", "1", "-q", "-o", str(out / "more")]) == 0
+    printed = capsys.readouterr().out
+    assert ESCAPED in printed and not any(c in printed[:-1] for c in "\x1b\x07\r\n\x9b")
+
+
+def test_the_one_helper_escapes_every_control_character():
+    from particles.messages import printable, shown
+
+    assert printable("a\tb\x00c\x7fd\u2028é") == "a\\tb\\x00c\\x7fd\\u2028é"
+    assert shown("x" * 100 + "\n" + "y" * 100).count("\\n") <= 1
+    assert "\n" not in shown("x" * 100 + "\n" + "y" * 100)
+
+
+def test_overwrite_removes_only_the_exact_names_of_this_runs_sequence(scene_file, tmp_path,
+                                                                      capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    theirs = ["frame_00005.png", "frame_99999.png", "frame_0004.PNG", "frame_5.png",
+              "points_0001.ply", "frame_0001.png.bak"]
+    for name in theirs:
+        (out / name).write_text("theirs")
+    (out / "frame_0002.png").write_text("an earlier run's")
+    # Without --overwrite only a name this run writes is taken (frame_00005.png is not).
+    once = ["run", str(scene_file), "-q", "-o", str(out), "--checkpoint-every", "0"]
+    assert main([*once, "-n", "1"]) == 0
+    assert main([*once, "-n", "3"]) == 2
+    assert "already holds frame_0001.png" in one_paragraph(capsys.readouterr().err)
+    (out / "frame_0001.png").unlink()
+    assert main(["run", str(scene_file), "-n", "3", "-q", "-o", str(out), "--overwrite"]) == 0
+    assert all((out / name).read_text() == "theirs" for name in theirs)
+    assert (out / "frame_0002.png").read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [".particles-sim.checkpoint.npz", *theirs, *frame_names(1, 2, 3)])
+
+
+# -- the last resort --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("error", [ZeroDivisionError("division by zero"), MemoryError(),
+                                   RecursionError("maximum recursion depth exceeded"),
+                                   KeyError("x")])
+def test_any_other_exception_is_one_paragraph_with_exit_1(scene_file, monkeypatch, capsys,
+                                                          error):
+    def fail(self, *args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(Simulation, "__init__", fail)
+    assert main(["run", str(scene_file), "-n", "1", "--no-output"]) == 1
+    line = one_paragraph(capsys.readouterr().err)
+    assert line.startswith("particles-sim: error: unexpected error")
+    assert type(error).__name__ in line and "particles-sim --version" in line
+
+
+def test_the_last_resort_leaves_interrupts_alone(scene_file, monkeypatch, capsys):
+    from particles.errors import Interrupted
+
+    def stop(self, *args, **kwargs):
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(Simulation, "__init__", stop)
+    assert main(["run", str(scene_file), "-n", "1", "--no-output"]) == 143
+    assert "unexpected" not in capsys.readouterr().err

@@ -44,6 +44,7 @@ from particles.errors import CheckpointError, SceneError
 from particles.sinks.atomic import (
     OneFile,
     _unlink_quietly,
+    check_destination,
     check_writable_folder,
     output_error,
     reason,
@@ -288,7 +289,7 @@ def write_arrays(path: str | os.PathLike[str], meta: dict[str, Any],
     arrays = dict(arrays)
     text = json.dumps(meta, separators=(",", ":"))
     arrays["meta"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
-    write_atomic(path, lambda f: np.savez(f, **arrays))
+    write_atomic(path, lambda f: np.savez(f, **arrays), what="the checkpoint")
     return os.path.getsize(path)
 
 
@@ -306,11 +307,11 @@ class Checkpointer(OneFile):
 
     def __init__(self, path: str | os.PathLike[str], every: int = DEFAULT_EVERY, *,
                  resume: bool = False, overwrite: bool = False) -> None:
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 0:
-            raise ValueError(f"checkpoint_every takes a whole number of frames >= 0 (0: "
-                             f"none), not {every!r}")
+        from particles.scene.limits import MAX_FRAMES, whole_count
+
         self.path = Path(path)
-        self.every = int(every)
+        # 0: none; a Python int, so that frame % every cannot wrap.
+        self.every = whole_count(every, "checkpoint_every", 0, MAX_FRAMES)
         self.resume = resume
         self.overwrite = overwrite
         #: The frame of the last checkpoint this run wrote (None: none yet).
@@ -330,10 +331,7 @@ class Checkpointer(OneFile):
         itself saved at the frame it stands at is its own: a Simulation that ran k
         frames runs on from there, into the same folder."""
         path = self.path
-        if path.is_dir() or (path.exists() and not path.is_file()):
-            raise SceneError(f"{shown(path)}: is taken by something that is not a regular "
-                             f"file; expected the run's checkpoint file there.",
-                             path=str(path), expected="a regular file or nothing")
+        check_destination(path, "the run's checkpoint", "--checkpoint FILE")
         if self.resume:
             return
         if path.exists() and not self.overwrite and self.every and not self._own(sim):

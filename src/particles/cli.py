@@ -4,7 +4,9 @@ Every error is one paragraph on stderr, at most :data:`MESSAGE_LIMIT` characters
 exit code: 2 for a bad scene, bad options or outputs refused before anything is
 simulated, 1 for a failure during the run (a device error, a full disk), 130 for SIGINT
 (Ctrl-C) and 143 for SIGTERM, each of which stops a run at a frame boundary with one
-line saying what is on disk (docs/robustness.md). No traceback is shown for any of them.
+line saying what is on disk (docs/robustness.md). No traceback is shown for any of them,
+nor for any other exception: the last resort in :func:`_main` says it in one paragraph
+(exit code 1) with a request to report it.
 """
 
 from __future__ import annotations
@@ -186,7 +188,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     outputs = _run_outputs(args)
     sinks = build_sinks(**{k: v for k, v in outputs.items()
                            if k not in ("checkpoint", "checkpoint_every")})
-    frames = args.frames or 120
+    from particles.scene.limits import MAX_FRAMES, whole_count
+
+    frames = whole_count(args.frames or 120, "--frames", 1, MAX_FRAMES)
     first = 1
     keeper = checkpointer_for(sinks, args.checkpoint, args.checkpoint_every,
                               resume=args.resume, overwrite=args.overwrite)
@@ -206,7 +210,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     stop_point()
     progress = not args.quiet and sys.stderr.isatty()
     summary = sim.run(frames, **outputs, progress=progress)
-    print(f"{summary.line()} on {sim.device_name}")
+    from particles.messages import printable
+
+    print(printable(f"{summary.line()} on {sim.device_name}"))  # it names the outputs' paths
     return 0
 
 
@@ -322,8 +328,12 @@ def _command(name: str):
 
 def _paragraph(text: object) -> str:
     """``text`` as one paragraph (its lines joined) of at most :data:`MESSAGE_LIMIT`
-    characters, the middle of a longer one left out."""
-    one = " ".join(str(text).split())
+    characters, the middle of a longer one left out, with no control character left
+    (:func:`particles.messages.printable`: a path that reached the message unshown, with
+    an escape sequence in its name, cannot recolour or clear the terminal)."""
+    from particles.messages import printable
+
+    one = printable(" ".join(str(text).split()))
     if len(one) <= MESSAGE_LIMIT:
         return one
     tail = MESSAGE_LIMIT // 4
@@ -340,9 +350,9 @@ def _os_message(exc: OSError) -> str:
     name = errno.errorcode.get(exc.errno) if exc.errno is not None else None
     why = exc.strerror or str(exc) or type(exc).__name__
     why = f"{why} ({name})" if name and name not in why else why
-    where = exc.filename if exc.filename is not None else None
-    if where is not None and len(str(where)) > 160:
-        where = f"{str(where)[:78]}...{str(where)[-78:]}"
+    from particles.messages import shown
+
+    where = shown(exc.filename) if exc.filename is not None else None
     return f"{where}: {why}." if where is not None else f"{why}."
 
 
@@ -446,7 +456,10 @@ def _notes() -> None:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except Exception as exc:  # a tool's parser that fails to build: still no traceback
+        return _unexpected(exc)
     _notes()
     from particles.errors import OptionalDependencyError, ParticlesError, SceneError
 
@@ -469,6 +482,20 @@ def _main(argv: Sequence[str] | None) -> int:
     except OSError as exc:  # a system call no part of the package expected to fail
         _say(f"error: {_os_message(exc)}")
         return 1
+    except Exception as exc:  # the last resort: a bug, said in one paragraph
+        return _unexpected(exc)
+
+
+def _unexpected(exc: Exception) -> int:
+    """An exception that is not the package's own error (a bug, or a failure nothing
+    foresaw: MemoryError, RecursionError) as one paragraph and exit code 1, never a
+    traceback; KeyboardInterrupt and SystemExit are not Exceptions and pass by."""
+    words = str(exc)
+    detail = f"{type(exc).__name__}: {words}" if words else type(exc).__name__
+    _say(f"error: unexpected error ({detail}). This is a bug of particles-sim, or a failure "
+         f"it did not foresee: please report it with the command line you ran and the "
+         f"output of `particles-sim --version`.")
+    return 1
 
 
 if __name__ == "__main__":

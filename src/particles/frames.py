@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from particles.errors import Interrupted, SceneError
+from particles.errors import Interrupted, OptionalDependencyError, SceneError
 from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
 from particles.sinks.atomic import shown
 from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
@@ -135,9 +135,14 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     ``checkpointer`` (:mod:`particles.checkpoint`) saves the state every few frames,
     once the outputs hold every frame up to it, at a stop at a frame boundary (after the
     outputs were closed) and at the end."""
-    if frames < 0:
-        raise SceneError(f"frames: got {frames}; expected a non-negative number of frames.",
-                         value=frames, expected="frames >= 0")
+    from particles.scene.limits import MAX_FRAMES, whole_count
+
+    frames = whole_count(frames, "frames", 0, MAX_FRAMES)
+    if sim.frame + frames > MAX_FRAMES:
+        raise SceneError(f"frames: {frames} frames from frame {sim.frame} would pass frame "
+                         f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
+                         f"numbers).", value=frames,
+                         expected=f"at most {MAX_FRAMES - sim.frame} frames")
     first, last = sim.frame + 1, sim.frame + frames
     check_outputs(sim, sinks, first, last, checkpointer)
     keeper = [checkpointer] if checkpointer is not None else []
@@ -146,6 +151,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     depth = any(DEPTH in s.needs for s in sinks)
     renders = depth or any(IMAGE in s.needs for s in sinks)
     if renders:
+        # The frames' buffers fit, or the run is refused now: before a folder is made.
+        sim.preflight_render(depth=depth, written=True)
         sim.build_output_programs()  # compile before the clock: the summary times frames
     opened: list[Sink] = []
     completed = False
@@ -218,6 +225,10 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         if checkpointer is not None:
             checkpointer.close()
         locks.release()
+        if isinstance(error, (SceneError, OptionalDependencyError)) and done is None:
+            # Refused (exit 2) before any frame: it leaves no folder it made (each only
+            # where still empty). A run that failed while it ran keeps its folders.
+            locks.remove_created()
         _STOP.holding = holding
     if error is not None:  # what stopped the run is what is reported
         raise error

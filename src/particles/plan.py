@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field, replace
 
+from particles.messages import shown
 from particles.runtime.defines import Define, define_flags
 from particles.runtime.traits import GENERIC_CPU, DeviceTraits
 from particles.scene.model import System, most
@@ -27,6 +28,25 @@ START, FRAME, SUBSTEP, WRITTEN = "start", "frame", "substep", "written frame"
 CHECKPOINT = "checkpoint"
 #: When check.cl is built: written frames check the state on the projection's pass.
 CHECK_ONLY = "on a check without a frame"
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """The memory a part of a run holds at once: bytes on the device, bytes of the
+    host's, and the largest single device buffer (devices cap one allocation)."""
+
+    device: int = 0
+    host: int = 0
+    largest: int = 0
+
+    def __add__(self, other: Footprint) -> Footprint:
+        return Footprint(self.device + other.device, self.host + other.host,
+                         max(self.largest, other.largest))
+
+    @classmethod
+    def buffers(cls, *sizes: int, host: int = 0) -> Footprint:
+        """Device buffers of ``sizes`` bytes, and ``host`` bytes of the host's."""
+        return cls(sum(sizes), host, max(sizes, default=0))
 
 
 @dataclass(frozen=True)
@@ -168,7 +188,7 @@ class FramePlan:
         s = self.system
         substeps = s.integration.substeps
         lines = [
-            f"scene: {s.source or '<in memory>'}",
+            f"scene: {shown(s.source) if s.source else '<in memory>'}",
             f"device: {self.device}",
             f"particles at start: {s.initial_particles.total}; emitters: {len(s.emitters)}; "
             f"forces: {', '.join(f.kernel for f in s.forces) or 'none'}",

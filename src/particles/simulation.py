@@ -23,6 +23,7 @@ from particles.errors import DeviceError, SceneError, SimulationError
 from particles.grid import NeighbourGrid
 from particles.initial import InitialState, initial_state
 from particles.integrators import INTEGRATORS
+from particles.messages import shown
 from particles.params import layout as param_layout
 from particles.params import pack, step_bytes, varies_in_time
 from particles.plan import (
@@ -90,23 +91,27 @@ class Simulation:
         self.seed = system.seed if seed is None else _checked_seed(seed)
         self.integrator = INTEGRATORS[system.integration.kernel]
         self.runtime = runtime or Runtime(device)
-        #: What every frame compiles, launches and copies, on this device.
-        # Every program of the plan is checked in a child process first; one that crashes
-        # the device's compiler narrows the vectors and the plan is made again.
-        self.plan: FramePlan = self.runtime.settle(lambda traits: plan_frame(system, traits))
         if system.integration.precision == "float64" and not self.runtime.has_fp64:
             raise SceneError(
-                f"{system.source or '<scene>'}: integration.precision: float64 is not "
+                f"{shown(system.source or '<scene>')}: integration.precision: float64 is not "
                 f"supported by {self.runtime.device_name}; expected float32 on this device.",
                 path=str(system.source), json_path="integration.precision", value="float64",
                 expected="float32 on this device",
             )
+        #: What every frame compiles, launches and copies, on this device. Every program
+        #: of it is checked in a child process first; one that crashes the device's
+        #: compiler narrows the vectors and the plan is made again (Runtime.settle).
+        self.plan: FramePlan = self.runtime.settle(lambda traits: plan_frame(system, traits))
         #: Counted launches and transfers (the renderer's too).
         self.launcher = Launcher(self.runtime)
         #: Frames simulated so far.
         self.frame = 0
         #: The message of the SimulationError that found the state non-finite, if one did.
         self._broken: str | None = None
+        #: What the frames need once the simulation renders (depth, written), counted by
+        #: every memory check from then on (None: it has not rendered).
+        self._rendering: tuple[bool, bool] | None = None
+        self.state: ParticleState | None = None
 
         # Checked before anything is allocated, on the device or on the host.
         total = system.initial_particles.total
@@ -208,9 +213,40 @@ class Simulation:
         return -(-self.count // int(self._defines[source].get("LANES", 1)))
 
     def preflight_memory(self, capacity: int) -> None:
-        """Refuse ``capacity`` slots that would not fit (before allocating them)."""
+        """Refuse ``capacity`` slots that would not fit (before allocating them), with
+        the buffers of the frames once the simulation renders (:meth:`preflight_render`)."""
+        render = None
+        if self._rendering is not None:
+            render = self._render_footprint(capacity, *self._rendering)
         preflight.check_memory(self.plan, self.runtime.device, self.runtime.device_name,
-                               capacity)
+                               capacity, render)
+
+    def preflight_render(self, depth: bool = False, written: bool = False) -> None:
+        """Refuse rendering frames (``depth``: and their depth; ``written``: handed to
+        frame writers) that would not fit beside the particles, before any of it is
+        allocated; from then on every memory check (the slots' growth) counts them."""
+        wanted = (depth or (self._rendering or (False, False))[0],
+                  written or (self._rendering or (False, False))[1])
+        if wanted == self._rendering:
+            return
+        capacity = self.state.capacity if self.state is not None else 0
+        preflight.check_memory(self.plan, self.runtime.device, self.runtime.device_name,
+                               capacity, self._render_footprint(capacity, *wanted))
+        self._rendering = wanted
+
+    def _render_footprint(self, capacity: int, depth: bool, written: bool):
+        from particles.plan import Footprint
+        from particles.render.look import look_of
+        from particles.render.pipeline import render_footprint
+
+        render = self.system.render.static  # what the renderer is built for
+        footprint = render_footprint(render, self.runtime.traits, self.plan.real_bytes,
+                                     look_of(self.system), capacity, depth)
+        if written:
+            w, h = render.resolution
+            samples = w * h * (3 if self.system.colored else 1) + (w * h if depth else 0)
+            footprint += Footprint(host=samples * preflight.HOST_BYTES_PER_WRITTEN_SAMPLE)
+        return footprint
 
     def kernel(self, source: str, name: str) -> cl.Kernel:
         """Kernel ``name`` of one of the plan's programs, built with its defines."""
@@ -353,16 +389,14 @@ class Simulation:
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames: emit, then ``substeps`` steps of the integrator each."""
-        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
-            raise TypeError(f"step() takes a whole number of frames, not {frames!r}")
-        if frames < 0:
-            raise ValueError(f"step() takes a number of frames >= 0, not {frames}")
-        from particles.scene.limits import MAX_FRAMES
+        from particles.scene.limits import MAX_FRAMES, whole_count
 
+        frames = whole_count(frames, "step() frames", 0, MAX_FRAMES)
         if self.frame + frames > MAX_FRAMES:
-            raise ValueError(f"step({frames}) from frame {self.frame} would pass frame "
+            raise SceneError(f"step({frames}) from frame {self.frame} would pass frame "
                              f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
-                             f"numbers)")
+                             f"numbers)", value=frames,
+                             expected=f"at most {MAX_FRAMES - self.frame} frames")
         per_frame, per_substep = self._per_frame, self._per_substep
         substeps = self.system.integration.substeps
         for _ in range(frames):
@@ -656,6 +690,8 @@ class Simulation:
             from particles.render.auto import preroll_frames, resolve
             from particles.render.look import look_of, look_params, tint_defines
 
+            # Before the pre-roll (which renders too) and before a buffer is made.
+            self.preflight_render()
             if preroll_frames(self.system):
                 # The default view and exposure "auto", chosen from a pre-roll of the run
                 # (particles.render.auto), before the first frame is drawn.
@@ -667,6 +703,8 @@ class Simulation:
                 # The chosen view can change what rendering runs (auto's method).
                 self.plan = self.runtime.settle(
                     lambda traits: plan_frame(self.system, traits))
+                if self._rendering is not None:  # and what it holds
+                    self.preflight_memory(self.state.capacity)
 
             self._renderer = Renderer(self.runtime, self.system.render.static,
                                       shared_defines(self.system), launcher=self.launcher,
@@ -709,6 +747,7 @@ class Simulation:
         nearest particle whose disc covers the pixel's centre, +inf where none; what an
         EXR's Z channel stores. An exact pass of its own, whatever ``render.method``."""
         self._raise_if_known_broken()
+        self.preflight_render(depth=True)
         renderer = self.renderer
         if not self.count:
             return renderer.depth(None, 0)
@@ -768,10 +807,11 @@ class Simulation:
         """
         from particles import checkpoint as checkpoints
         from particles.frames import RunSummary, run_frames
+        from particles.scene.limits import MAX_FRAMES, whole_count
         from particles.sinks.outputs import build_sinks
 
-        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
-            raise TypeError(f"run() takes a whole number of frames, not {frames!r}")
+        # A Python int from here on: a NumPy integer would wrap in frame arithmetic.
+        frames = whole_count(frames, "run() frames", 0, MAX_FRAMES)
         if not isinstance(resume, bool):
             raise TypeError(f"resume must be True or False, not {resume!r}")
         sinks = build_sinks(out, format=format, video=video, fps=fps, cache=cache,
@@ -780,7 +820,7 @@ class Simulation:
         keeper = checkpoints.checkpointer_for(sinks, checkpoint, checkpoint_every,
                                               resume=resume, overwrite=overwrite)
         if not resume:
-            return run_frames(self, int(frames), sinks, progress=progress, checkpointer=keeper)
+            return run_frames(self, frames, sinks, progress=progress, checkpointer=keeper)
         if self.frame != 0:
             raise ValueError(f"run(resume=True) continues a run from its checkpoint on a "
                              f"new Simulation; this one is at frame {self.frame}")
@@ -788,7 +828,7 @@ class Simulation:
         saved.verify(self)
         if saved.frame > frames:
             raise SceneError(
-                f"{keeper.path}: the checkpoint is of frame {saved.frame}, past the "
+                f"{shown(keeper.path)}: the checkpoint is of frame {saved.frame}, past the "
                 f"{int(frames)} frames asked for; expected --frames {saved.frame} or more.",
                 path=str(keeper.path), value=int(frames),
                 expected=f"frames >= {saved.frame}")
@@ -799,8 +839,8 @@ class Simulation:
         checkpoints.restore(self, saved)  # verified above
         if saved.frame == frames:  # that run had finished: nothing is left to do
             return RunSummary(0, self.live_count, 0.0, None,
-                              (f"already at frame {saved.frame} ({keeper.path})",))
-        summary = run_frames(self, int(frames) - saved.frame, sinks, progress=progress,
+                              (f"already at frame {saved.frame} ({shown(keeper.path)})",))
+        summary = run_frames(self, frames - saved.frame, sinks, progress=progress,
                              checkpointer=keeper)
         return dataclasses.replace(summary, outputs=(f"resumed from frame {saved.frame}",
                                                      *summary.outputs))
@@ -810,7 +850,10 @@ class Simulation:
         returns its size in bytes. :meth:`restore_checkpoint` on a new Simulation of the
         same scene, seed and device continues from it exactly."""
         from particles.checkpoint import write
+        from particles.sinks.atomic import check_destination
 
+        # Refused before the state is copied back: a folder, a device or a pipe there.
+        check_destination(path, "the checkpoint")
         self._raise_if_known_broken()
         if self.count and self._healthy_frame != self.frame:
             self.check()

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from particles.errors import OutputError, SceneError
+from particles.messages import shown
 
 
 def _read_umask() -> int:
@@ -60,19 +61,6 @@ def _unlink_quietly(path: str | os.PathLike[str]) -> None:
 RANDOM = r"[a-z0-9_]{8}"
 #: The prefix of the probe file :func:`check_writable_folder` creates and removes.
 PROBE_PREFIX = ".particles-sim-probe."
-#: The longest path or value quoted whole in a message; longer ones are shortened.
-SHOWN_CHARS = 160
-
-
-def shown(value: object) -> str:
-    """``value`` (a path) for a message: whole, or its start and end around "..."."""
-    text = str(value)
-    if len(text) <= SHOWN_CHARS:
-        return text
-    half = (SHOWN_CHARS - 3) // 2
-    return f"{text[:half]}...{text[-half:]}"
-
-
 def reason(exc: OSError) -> str:
     """The system's reason for ``exc``: "No space left on device (ENOSPC)"."""
     name = errno.errorcode.get(exc.errno) if exc.errno is not None else None
@@ -137,7 +125,9 @@ def temporary_beside(target: Path) -> Path:
 
 
 def publish(tmp: Path, target: Path) -> None:
-    """Give ``tmp`` ordinary permissions, flush it to disk and rename it over ``target``."""
+    """Give ``tmp`` ordinary permissions, flush it to disk and rename it over ``target``
+    (a regular file or nothing: :func:`check_destination`)."""
+    check_destination(target, "the file")
     os.chmod(tmp, FILE_MODE)
     _fsync(tmp)
     os.replace(tmp, target)
@@ -168,11 +158,14 @@ def publish_new(tmp: Path, target: Path, what: str) -> None:
 
 
 def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], None], *,
-                 replace: bool = True) -> None:
+                 replace: bool = True, what: str = "the file") -> None:
     """Write ``target`` whole through ``write(file)`` (a binary file open for writing).
 
-    ``replace=False``: never over an existing file (FileExistsError, and no file left)."""
+    ``replace=False``: never over an existing file (FileExistsError, and no file left).
+    A destination that is not a regular file is refused first (:func:`check_destination`,
+    a SceneError naming ``what``)."""
     target = Path(target)
+    check_destination(target, what)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -193,8 +186,10 @@ def write_atomic(target: str | os.PathLike[str], write: Callable[[BinaryIO], Non
 def atomic_path(target: str | os.PathLike[str], *, replace: bool = True) -> Iterator[Path]:
     """A temporary path beside ``target`` (same extension) for a library that writes a
     file by name; when the block ends without error the file replaces ``target`` (or,
-    ``replace=False``, takes its place only where nothing is there)."""
+    ``replace=False``, takes its place only where nothing is there). A destination that
+    is not a regular file is refused first (:func:`check_destination`)."""
     target = Path(target)
+    check_destination(target, "the file")
     tmp = temporary_beside(target)
     try:
         yield tmp
@@ -209,9 +204,56 @@ def atomic_path(target: str | os.PathLike[str], *, replace: bool = True) -> Iter
         raise
 
 
+#: What a run adds to the name of a file it writes: its temporary names,
+#: ``.NAME.XXXXXXXX.tmp`` or ``.STEM.XXXXXXXX.tmpSUFFIX``.
+TEMPORARY_EXTRA = len("..XXXXXXXX.tmp")
+#: The longest name a run writes into a folder of its own (a temporary frame such as
+#: ``.frame_0001.png.XXXXXXXX.tmp``, the checkpoint's, the probe and the lock files),
+#: with room for frame numbers past 9999.
+LONGEST_INSIDE = 64
+
+
+def _system_limit(base: Path, name: str, default: int) -> int:
+    try:
+        return int(os.pathconf(base, name))
+    except (OSError, ValueError, AttributeError):  # not POSIX, or no such limit
+        return default
+
+
+def check_path_length(path: Path, what: str, *, folder: bool) -> None:
+    """Refuse, before anything is made, a path the system cannot name with what a run
+    writes there: over PATH_MAX (with :data:`LONGEST_INSIDE` more for a ``folder``, and
+    :data:`TEMPORARY_EXTRA` for a file), or a name on the way over NAME_MAX (a file's own
+    with its temporary names' extra). Without it, the first ``stat`` fails with
+    ENAMETOOLONG, an error of the run (exit 1) instead of a refusal."""
+    absolute = os.path.abspath(path)
+    base = _nearest_existing(Path(os.path.dirname(absolute)))
+    path_max = _system_limit(base, "PC_PATH_MAX", 4096)
+    name_max = _system_limit(base, "PC_NAME_MAX", 255)
+    length = len(os.fsencode(absolute)) + (LONGEST_INSIDE + 1 if folder else TEMPORARY_EXTRA)
+    if length >= path_max:  # PATH_MAX counts the terminating NUL
+        raise SceneError(
+            f"{shown(path)}: the path is {len(os.fsencode(absolute)):,} bytes long (as an "
+            f"absolute path), and with the names a run writes there over this system's "
+            f"limit of {path_max - 1:,} (PATH_MAX) for {what}; expected a shorter path.",
+            path=str(path), expected=f"a path under {path_max - 1} bytes")
+    parts = Path(absolute).parts
+    for i, part in enumerate(parts):
+        extra = TEMPORARY_EXTRA if i == len(parts) - 1 and not folder else 0
+        if len(os.fsencode(part)) + extra > name_max:
+            raise SceneError(
+                f"{shown(path)}: the name {shown(part)} is {len(os.fsencode(part)):,} bytes "
+                f"long, over this system's limit of {name_max:,} (NAME_MAX"
+                f"{', with the run' + chr(39) + 's temporary names' if extra else ''}) for "
+                f"{what}; expected a shorter name.", path=str(path),
+                expected=f"names of at most {name_max - extra} bytes")
+
+
 def _nearest_existing(path: Path) -> Path:
     here = path.absolute()
-    while not here.exists() and here != here.parent:
+    # os.path.exists, not Path.exists: a path over PATH_MAX does not exist either (the
+    # latter raises ENAMETOOLONG).
+    while not os.path.exists(here) and here != here.parent:
         here = here.parent
     return here
 
@@ -221,6 +263,7 @@ def check_writable_folder(folder: Path, what: str, target: Path | None = None) -
     one under a file, or whose nearest existing folder refuses a new file (checked by
     creating and removing one, :data:`PROBE_PREFIX`). ``target``: the file to be written
     there, which the message then names."""
+    check_path_length(folder, what, folder=True)
     base = _nearest_existing(folder)
     named = target if target is not None else folder
     if base == folder.absolute():
@@ -245,16 +288,31 @@ def check_writable_folder(folder: Path, what: str, target: Path | None = None) -
             path=str(named), expected="a writable folder") from None
 
 
-def check_new_file(path: Path, *, overwrite: bool, what: str, option: str) -> None:
-    """Refuse a destination file that is taken (without ``overwrite``), is a folder or
-    sits where nothing can be written. ``option`` is how a user names it (``--video``)."""
+def check_destination(path: str | os.PathLike[str], what: str, option: str | None = None
+                      ) -> None:
+    """Refuse a destination that is a folder, or is taken by something that is not a
+    regular file (a device such as ``/dev/full``, a pipe, a socket): renaming a finished
+    file over it would replace that node (as root, even a device's). The one check every
+    writer makes, the command line's outputs before a run and every atomic write of the
+    API (:func:`write_atomic`, :func:`atomic_path`, :func:`publish`) before it writes.
+    ``option`` is how a user names it (``--video``)."""
+    path = Path(path)
+    check_path_length(path, what, folder=False)
+    named = f" ({option})" if option else ""
     if path.is_dir():
-        raise SceneError(f"{shown(path)}: is a folder; expected a file name for {what} "
-                         f"({option}).", path=str(path), expected="a file")
+        raise SceneError(f"{shown(path)}: is a folder; expected a file name for {what}"
+                         f"{named}.", path=str(path), expected="a file")
     if path.exists() and not path.is_file():
         raise SceneError(f"{shown(path)}: is taken by something that is not a regular file; "
                          f"expected a regular file or nothing there for {what}.",
                          path=str(path), expected="a regular file or nothing")
+
+
+def check_new_file(path: Path, *, overwrite: bool, what: str, option: str) -> None:
+    """Refuse a destination file that is taken (without ``overwrite``), is a folder or
+    not a regular file (:func:`check_destination`) or sits where nothing can be written.
+    ``option`` is how a user names it (``--video``)."""
+    check_destination(path, what, option)
     if path.exists() and not overwrite:
         raise SceneError(
             f"{shown(path)}: already exists; expected a new file for {what}. Pass --overwrite "
