@@ -41,10 +41,15 @@ def runtime(request):
 
 @pytest.fixture
 def seed() -> int:
-    """A fresh random seed per test, reported on failure so that it can be reproduced."""
+    """A fresh random seed per test, reported on failure so that it can be reproduced.
+
+    PARTICLES_TEST_SEED (an integer) replays one: every test that takes this fixture
+    then draws that seed instead of a fresh one.
+    """
     import secrets
 
-    return secrets.randbits(32)
+    fixed = os.environ.get("PARTICLES_TEST_SEED", "").strip()
+    return int(fixed) if fixed else secrets.randbits(32)
 
 
 @pytest.fixture

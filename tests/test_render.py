@@ -19,8 +19,6 @@ Tolerances, and why:
 
 from __future__ import annotations
 
-import os
-import secrets
 from dataclasses import replace
 from pathlib import Path
 
@@ -37,13 +35,6 @@ from particles.sinks.png import to_gray8, write_png
 BOUNDARY_MARGIN = 2e-5
 SMOOTH_ATOL_PER_HIT = 2e-6
 RTOL = 1e-6
-
-
-@pytest.fixture
-def seed() -> int:
-    """A fresh seed per test (PARTICLES_TEST_SEED replays one); reported on failure."""
-    fixed = os.environ.get("PARTICLES_TEST_SEED")
-    return int(fixed) if fixed else secrets.randbits(32)
 
 
 def settings(mode: str = "smooth", **kw) -> Render:
