@@ -26,6 +26,13 @@ from particles.scene.model import (
 from particles.simulation import Simulation
 
 TOL = {"float32": 1e-4, "float64": 1e-12}
+#: A particle with another at a radius (perception or separation) within TIE is left
+#: out of the comparison: the kernel's d2 < r*r in the test's precision and the float64
+#: reference's may then disagree on whether that one is a neighbour, which changes both
+#: particles' sums by a whole neighbour (seed 3340211848: a pair 1.6e-11 from 0.2). In
+#: float32 d2 carries ~5 roundings of 2^-24 relative, so d is off by < 4e-8 at r = 0.2;
+#: 1e-6 is 25 times that and leaves out ~1 particle of 3000 (float64: ~1e-16 and 1e-12).
+TIE = {"float32": 1e-6, "float64": 1e-12}
 # Some particles are far out on purpose (the grid's outer cells): float32 says so.
 pytestmark = pytest.mark.filterwarnings("ignore::particles.PrecisionWarning")
 FLOCK = Force("boids", cohesion=0.6, separation=2.0, separation_radius=0.05, alignment=0.4,
@@ -47,6 +54,17 @@ def scene(pos, vel, forces, precision, emitters=()):
         integration=Integration(timestep=0.01, precision=precision))
 
 
+def near_a_radius(pos: np.ndarray, radii, within: float) -> np.ndarray:
+    """Particles with another at a distance within ``within`` of one of ``radii``."""
+    out = np.zeros(len(pos), bool)
+    for lo in range(0, len(pos), 512):
+        r = pos[None, :, :] - pos[lo:lo + 512, None, :]
+        d = np.sqrt((r * r).sum(axis=2))
+        for radius in radii:
+            out[lo:lo + 512] |= (np.abs(d - radius) < within).any(axis=1)
+    return out
+
+
 def check(runtime, system, seed):
     sim = Simulation(system, runtime=runtime)
     sim.step(2)
@@ -59,8 +77,13 @@ def check(runtime, system, seed):
     want[alive] = ref.total_accel(system, pos[alive], (pos[alive] - prev[alive]) / sim.timestep,
                                   mass[alive])
     precision = system.integration.precision
-    scale = max(1e-30, float(np.abs(want[alive]).max()))
-    err = float(np.abs(got[alive] - want[alive]).max())
+    radii = [r for f in system.forces if f.kernel == "boids"
+             for r in (f.radius, f.separation_radius) if r is not None]
+    keep = alive.copy()
+    keep[alive] = ~near_a_radius(pos[alive], radii, TIE[precision])
+    assert keep.sum() >= 0.99 * alive.sum(), f"seed {seed}: {alive.sum() - keep.sum()} ties"
+    scale = max(1e-30, float(np.abs(want[keep]).max(initial=0.0)))
+    err = float(np.abs(got[keep] - want[keep]).max(initial=0.0))
     assert err <= TOL[precision] * scale, f"seed {seed}: {err:.3g} against {scale:.3g}"
     return got
 
