@@ -118,9 +118,18 @@ def ref_bezier(keys: list[CurveKey], t):
         px, py = poly(xs), poly(ys)
         roots = np.roots(np.trim_zeros([px[0], px[1], px[2], px[3] - x], "f")
                          if abs(px[0]) > 1e-14 else [px[1], px[2], px[3] - x])
-        candidates = [min(max(r.real, 0.0), 1.0) for r in np.atleast_1d(roots)
-                      if abs(r.imag) < 1e-6] + [0.0, 1.0]
-        s = min(candidates, key=lambda r: abs(np.polyval(px, r) - x))
+        # The ends first, and the residual in Bernstein form (exact at s = 0 and 1): a
+        # handle lying flat on a key makes x(s) - key ~ (1 - s)^3 there, so roots within
+        # eps^(1/3) ~ 6e-6 of the end solve x(s) = key to rounding as well as the end
+        # does, with values off by ~1e-5 (seed 1688066670); the key's own value wins the tie.
+        candidates = [0.0, 1.0] + [min(max(r.real, 0.0), 1.0) for r in np.atleast_1d(roots)
+                                   if abs(r.imag) < 1e-6]
+
+        def bernstein(p, r):
+            return ((1 - r)**3 * p[0] + 3 * (1 - r)**2 * r * p[1] + 3 * (1 - r) * r**2 * p[2]
+                    + r**3 * p[3])
+
+        s = min(candidates, key=lambda r: abs(bernstein(xs, r) - x))
         out.append(np.polyval(py, s))
     return np.array(out)
 
