@@ -19,7 +19,7 @@ from particles.reference.render import render_screen_reference
 from particles.render import Renderer
 from particles.render.camera import camera_at
 from particles.render.look import Look, look_of, tint_reference
-from particles.render.preview import PREVIEW_COLOR, preview_reference
+from particles.render.preview import PREVIEW_COLOR, dot_mask, preview_reference
 from particles.render.splat import TINT_ONE
 from particles.scene.loader import from_dict
 from particles.scene.model import CameraSpec, Render
@@ -378,7 +378,20 @@ def test_preview_is_a_red_dot_per_particle(runtime, seed):
     drawn = np.isfinite(u) & np.isfinite(v)
     ref = preview_reference(u[drawn], v[drawn], st.resolution)
     assert result.image.shape == (43, 61, 3)
-    assert np.array_equal(result.image, ref), f"seed={seed}"
+    # A dot starts at the column floor(u) (a row likewise): where u lies within 1e-3 px
+    # of a whole number, the device's float32 projection (~1e-5 px off here) may start it
+    # one column over (seed 1918835390). Every pixel such a dot could cover, either way,
+    # is left out; the margin is near_edges', and leaves out ~2 dots of 500 (~0.7% of
+    # the pixels; 10% would take some 30).
+    du, dv = u[drawn], v[drawn]
+    tie = (np.abs(du - np.round(du)) < 1e-3) | (np.abs(dv - np.round(dv)) < 1e-3)
+    unsure = np.zeros(st.resolution[::-1], bool)
+    for su in (-1e-3, 1e-3):
+        for sv in (-1e-3, 1e-3):
+            unsure |= dot_mask(du[tie] + su, dv[tie] + sv, st.resolution)
+    assert unsure.mean() < 0.1, f"seed={seed}"
+    keep = ~unsure
+    assert np.array_equal(result.image[keep], ref[keep]), f"seed={seed}"
     assert result.nonfinite == len(q[::31])
     assert set(map(tuple, result.image.reshape(-1, 3))) <= {(0.0, 0.0, 0.0),
                                                             tuple(np.float32(PREVIEW_COLOR))}
