@@ -54,22 +54,23 @@ __kernel void probe_vectors(__global const int *ia, __global const int *ib,
     lo[0] = max(c, d);
     lo[1] = min(c, d);
 
-    const vfloat x = ((__global const vfloat *)fa)[g], y = ((__global const vfloat *)fb)[g];
-    __global vfloat *fo = (__global vfloat *)fout + 6 * g;
-    fo[0] = fmax(x, y);
-    fo[1] = fmin(x, y);
-    fo[2] = fabs(x);
-    fo[3] = floor(x);
-    fo[4] = sqrt(fabs(y));
-    fo[5] = select(x, y, x < y);
-
+/* The five real built-ins, on vectors of type T read from a and b, into out. */
+#define PROBE_REALS(T, a, b, out, per)                                           \
+    {                                                                           \
+        const T x = ((__global const T *)(a))[g], y = ((__global const T *)(b))[g]; \
+        __global T *o = (__global T *)(out) + (per) * g;                        \
+        o[0] = fmax(x, y);                                                      \
+        o[1] = fmin(x, y);                                                      \
+        o[2] = fabs(x);                                                         \
+        o[3] = floor(x);                                                        \
+        o[4] = sqrt(fabs(y));                                                   \
+    }
+    PROBE_REALS(vfloat, fa, fb, fout, 6)
+    {
+        const vfloat x = ((__global const vfloat *)fa)[g], y = ((__global const vfloat *)fb)[g];
+        ((__global vfloat *)fout)[6 * g + 5] = select(x, y, x < y);
+    }
 #ifdef PROBE_DOUBLE
-    const vdouble u = ((__global const vdouble *)da)[g], v = ((__global const vdouble *)db)[g];
-    __global vdouble *dout_v = (__global vdouble *)dout + 5 * g;
-    dout_v[0] = fmax(u, v);
-    dout_v[1] = fmin(u, v);
-    dout_v[2] = fabs(u);
-    dout_v[3] = floor(u);
-    dout_v[4] = sqrt(fabs(v));
+    PROBE_REALS(vdouble, da, db, dout, 5)
 #endif
 }

@@ -135,14 +135,9 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     ``checkpointer`` (:mod:`particles.checkpoint`) saves the state every few frames,
     once the outputs hold every frame up to it, at a stop at a frame boundary (after the
     outputs were closed) and at the end."""
-    from particles.scene.limits import MAX_FRAMES, whole_count
+    from particles.scene.limits import frames_from
 
-    frames = whole_count(frames, "frames", 0, MAX_FRAMES)
-    if sim.frame + frames > MAX_FRAMES:
-        raise SceneError(f"frames: {frames} frames from frame {sim.frame} would pass frame "
-                         f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
-                         f"numbers).", value=frames,
-                         expected=f"at most {MAX_FRAMES - sim.frame} frames")
+    frames = frames_from(sim.frame, frames, "frames")
     first, last = sim.frame + 1, sim.frame + frames
     check_outputs(sim, sinks, first, last, checkpointer)
     keeper = [checkpointer] if checkpointer is not None else []

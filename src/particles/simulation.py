@@ -389,14 +389,9 @@ class Simulation:
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames: emit, then ``substeps`` steps of the integrator each."""
-        from particles.scene.limits import MAX_FRAMES, whole_count
+        from particles.scene.limits import frames_from
 
-        frames = whole_count(frames, "step() frames", 0, MAX_FRAMES)
-        if self.frame + frames > MAX_FRAMES:
-            raise SceneError(f"step({frames}) from frame {self.frame} would pass frame "
-                             f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
-                             f"numbers)", value=frames,
-                             expected=f"at most {MAX_FRAMES - self.frame} frames")
+        frames = frames_from(self.frame, frames, "step() frames")
         per_frame, per_substep = self._per_frame, self._per_substep
         substeps = self.system.integration.substeps
         for _ in range(frames):

@@ -114,10 +114,11 @@ class Worker:
             # PoCL 3.0 gives an empty kernel list for a cache entry it cannot read back.
             return {"ok": False, "error": "the built program has no kernels", "kind": "cache"}, None
         kernels = [cl.Kernel(program, n) for n in names]
-        if self.is_pocl:
+        if self.is_pocl and "POCL_BINARY_SPECIALIZE_WG" in os.environ:
             # PoCL reads POCL_BINARY_SPECIALIZE_WG once per process: the parent starts
             # this process with the shapes it wants, and a new one for a program whose
-            # kernels require others (render.cl's tiles).
+            # kernels require others (render.cl's tiles). (Without it, a Worker used in
+            # a process of its own, as the tests do, builds and runs only.)
             shapes = {f"{request['work_group']}-1-1"}
             for k in kernels:
                 size = k.get_work_group_info(cl.kernel_work_group_info.COMPILE_WORK_GROUP_SIZE,

@@ -158,6 +158,20 @@ def whole_count(value: Any, what: str, least: int = 0, most: int = MAX_FRAMES) -
     return number
 
 
+def frames_from(start: int, value: Any, what: str) -> int:
+    """``value`` frames more after frame ``start`` (:func:`whole_count`), refused where
+    they would pass :data:`MAX_FRAMES`."""
+    from particles.errors import SceneError
+
+    frames = whole_count(value, what, 0, MAX_FRAMES)
+    if start + frames > MAX_FRAMES:
+        raise SceneError(f"{what}: {frames} frames from frame {start} would pass frame "
+                         f"{MAX_FRAMES:,}, the most the engine counts (32-bit frame "
+                         f"numbers).", value=frames,
+                         expected=f"at most {MAX_FRAMES - start} frames")
+    return frames
+
+
 def direction(vectors: Any) -> np.ndarray:
     """``vectors`` (one, or rows) scaled to length 1 in float64, each divided by its
     largest component first, so that the squares of the norm neither underflow (a
