@@ -203,3 +203,42 @@ def test_checkpoint_table_times_save_and_restore_beside_a_frame(runtime, tmp_pat
     runs = [r for r in rows if r["case"].startswith("run")]
     assert len(runs) == 2 and float(runs[1]["ratio"]) > 0
     assert "checkpoint every 10" in capsys.readouterr().out
+
+
+def test_layouts_table_has_every_limit_and_case_with_its_layout(runtime, tmp_path, capsys,
+                                                                 monkeypatch):
+    """``bench --layouts --quick``: every case under every vector limit, each limit's
+    layout narrower than the one before it, scalars at 64 bits, the no-limit row the
+    reference of its ratios; ``PARTICLES_VECTOR_BITS`` is as it was after."""
+    import csv
+    import os
+
+    from particles.tools import layouts_bench
+
+    monkeypatch.setenv("PARTICLES_VECTOR_BITS", "512")
+    path = tmp_path / "layouts.csv"
+    assert cli_main(["bench", "--layouts", "--quick", "--devices", _spec(runtime),
+                     "--csv", str(path)]) == 0
+    assert os.environ["PARTICLES_VECTOR_BITS"] == "512"
+    text = capsys.readouterr().out
+    rows = list(csv.DictReader(path.open()))
+    limits = [layouts_bench.limit_name(b) for b in layouts_bench.LIMITS]
+    assert [(r["limit"], r["case"]) for r in rows] == [
+        (limit, case) for case in layouts_bench.CASES for limit in limits]
+    for r in rows:
+        assert float(r["ms"]) > 0 and math.isfinite(float(r["ratio"])), r
+        if r["limit"] == "none":
+            assert float(r["ratio"]) == 1.0
+    by_limit = {r["limit"]: r for r in rows if r["case"] == "exact render"}
+    lanes = [int(by_limit[limit]["lanes"]) for limit in limits]
+    pixels = [int(by_limit[limit]["pixel_vec"]) for limit in limits]
+    assert lanes == sorted(lanes, reverse=True) and pixels == sorted(pixels, reverse=True)
+    scalars = by_limit["64 (scalars)"]
+    assert (scalars["lanes"], scalars["pair_vw"], scalars["pixel_vec"]) == ("1", "scalar", "1")
+    assert int(by_limit["256"]["lanes"]) <= 8 and int(by_limit["128"]["pixel_vec"]) <= 2
+    lines = [line for line in text.splitlines() if line.startswith("|")]
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert head[:5] == list(layouts_bench.LAYOUT_COLUMNS)
+    assert len(head) == 5 + 2 * len(layouts_bench.CASES)
+    assert len(lines) == 2 + len(limits)
+    assert all(len(line.strip("|").split("|")) == len(head) for line in lines)

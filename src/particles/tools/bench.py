@@ -22,7 +22,9 @@ One table goes to stdout; ``--csv``, ``--out-md`` and ``--chart`` keep the numbe
 a Markdown report (machine, devices, table) and a bar chart in the style of the
 paper's figure 7. ``--from-csv`` redraws those from earlier runs (several CSV files:
 a CPU run and a GPU run side by side) without measuring. ``--sweep`` times every
-layout of the pair-force kernel (see particles.tuning) instead.
+layout of the pair-force kernel (see particles.tuning) instead; ``--layouts`` and
+``--first-run`` (particles.tools.layouts_bench) what the vector limits of the kernels
+and their checks in a child process cost.
 
 This module stays import-light (the CLI imports it to build its parser): NumPy,
 pyopencl and matplotlib are imported inside the functions that need them.
@@ -122,11 +124,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="measure nothing: redraw table, report and chart from CSV files")
     parser.add_argument("--sweep", action="store_true",
                         help="time every pair-force kernel layout on each device instead")
-    from particles.tools import checkpoint_bench, effects_bench, shots_bench
+    from particles.tools import checkpoint_bench, effects_bench, layouts_bench, shots_bench
 
     effects_bench.configure(parser)
     shots_bench.configure(parser)
     checkpoint_bench.configure(parser)
+    layouts_bench.configure(parser)
 
 
 # -- entry point ---------------------------------------------------------------------------
@@ -163,6 +166,10 @@ def main(args: argparse.Namespace) -> int:
         from particles.tools import checkpoint_bench
 
         return checkpoint_bench.main(args)
+    elif args.layouts or args.first_run:
+        from particles.tools import layouts_bench
+
+        return layouts_bench.main(args)
     else:
         for name in ("frames", "repeats", "growth_frames", "two_forces_count"):
             value = getattr(args, name)
@@ -497,18 +504,20 @@ def device_spec(device) -> str:
 def bench_first_run(device, scene: Path, frames: int) -> Row:
     """The README's quick start as a user first meets it: ``particles-sim run`` of
     ``frames`` frames with PNG output in a fresh process, with every kernel cache empty
-    (PoCL's, pyopencl's and NVIDIA's, each pointed at a new folder), then again with
-    the caches it left (warm). A run must build a bounded number of kernel variants
-    whatever its particle count (particles.runtime.launch): the PoCL cache's count of
-    work-group functions is reported."""
+    (the project's, which holds PoCL's and pyopencl's, and NVIDIA's, each pointed at a
+    new folder), then again with the caches it left (warm). A run must build a bounded
+    number of kernel variants whatever its particle count (particles.runtime.launch):
+    the PoCL cache's count of work-group functions is reported (the kernel checks'
+    builds in a child process among them: ``bench --first-run`` times them apart)."""
     from particles.runtime.traits import DeviceTraits
+    from particles.tools.layouts_bench import first_run_env, machine_code_files
 
     name = f"{device.name.strip()} ({device.platform.name.strip()})"
     with tempfile.TemporaryDirectory(prefix="particles-first-run-") as tmp:
         root = Path(tmp)
-        env = os.environ | {"POCL_CACHE_DIR": str(root / "pocl"),
-                            "XDG_CACHE_HOME": str(root / "xdg"),
-                            "CUDA_CACHE_PATH": str(root / "cuda")}
+        # PARTICLES_CACHE_DIR: the engine points PoCL at its own folder, whatever
+        # POCL_CACHE_DIR says (particles.runtime.cachedir).
+        env = first_run_env(root)
         times = []
         for run in ("cold", "warm"):
             cmd = [sys.executable, "-m", "particles", "run", str(scene), "--frames",
@@ -519,7 +528,7 @@ def bench_first_run(device, scene: Path, frames: int) -> Row:
             if result.returncode != 0:
                 return Row(FIRST_RUN, "firstrun", name, 0,
                            note=f"skipped: the run failed ({result.stderr.strip()[:120]})")
-        variants = len(list((root / "pocl").rglob("*.so")))
+        variants = machine_code_files(root)
     cold, warm = times
     built = (f"{variants} kernel variants built (PoCL's cache)"
              if DeviceTraits.of(device).is_pocl else "variants not counted off PoCL")
@@ -1107,7 +1116,21 @@ def write_markdown(path: Path, rows: list[Row], machine: dict[str, str], section
                 line += f" ({r.note})"
             parts.append(line)
         parts.append("")
-    text = "\n".join(parts)
+    replace_section(path, section, "\n".join(parts))
+
+
+def write_section(path: Path, section: str, machine: dict[str, str], intro: str,
+                  table: str) -> None:
+    """A report of one table (``bench --layouts``, ``--first-run``): ``intro``, the
+    machine's lines, the table, between ``section``'s markers in ``path``."""
+    parts = [intro, "", *(f"- {key}: {value}" for key, value in machine.items()), "",
+             table, ""]
+    replace_section(path, section, "\n".join(parts))
+
+
+def replace_section(path: Path, section: str, text: str) -> None:
+    """``text`` between the ``<!-- bench:SECTION begin/end -->`` markers of ``path``
+    (the rest of the file kept), or as a new file when it has none."""
     begin, end = f"<!-- bench:{section} begin -->", f"<!-- bench:{section} end -->"
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.exists():
