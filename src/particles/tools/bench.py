@@ -492,13 +492,22 @@ def bench_simple_gravity(runtime, system, size: Sizes, no_png: bool) -> list[Row
 
 
 def device_spec(device) -> str:
-    """The ``platform:device`` index of ``device``, for a child process's --device."""
+    """A ``--device`` for a child process that finds ``device`` again: its name where
+    no other device's matches it, else its ``platform:device`` index. The name first:
+    the indices follow the loader's list of platforms, which changes when an ICD file
+    comes or goes between two processes (an Oclgrind platform installed for a test
+    run takes index 0, and the child's 0:0 is then the simulator)."""
     from particles.runtime.device import all_devices
 
-    for pi, di, _, d in all_devices():
+    entries = all_devices()
+    name = device.name.strip()
+    matching = [d for _, _, p, d in entries if name.lower() in f"{p.name} {d.name}".lower()]
+    if matching == [device]:
+        return name
+    for pi, di, _, d in entries:
         if d == device:
             return f"{pi}:{di}"
-    return device.name.strip()
+    return name
 
 
 def bench_first_run(device, scene: Path, frames: int) -> Row:
@@ -510,7 +519,7 @@ def bench_first_run(device, scene: Path, frames: int) -> Row:
     the PoCL cache's count of work-group functions is reported (the kernel checks'
     builds in a child process among them: ``bench --first-run`` times them apart)."""
     from particles.runtime.traits import DeviceTraits
-    from particles.tools.layouts_bench import first_run_env, machine_code_files
+    from particles.tools.layouts_bench import first_run_env, machine_code_files, run_seconds
 
     name = f"{device.name.strip()} ({device.platform.name.strip()})"
     with tempfile.TemporaryDirectory(prefix="particles-first-run-") as tmp:
@@ -520,14 +529,10 @@ def bench_first_run(device, scene: Path, frames: int) -> Row:
         env = first_run_env(root)
         times = []
         for run in ("cold", "warm"):
-            cmd = [sys.executable, "-m", "particles", "run", str(scene), "--frames",
-                   str(frames), "-o", str(root / run), "-q", "--device", device_spec(device)]
-            began = time.perf_counter()
-            result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
-            times.append(time.perf_counter() - began)
-            if result.returncode != 0:
-                return Row(FIRST_RUN, "firstrun", name, 0,
-                           note=f"skipped: the run failed ({result.stderr.strip()[:120]})")
+            seconds, why = run_seconds(device, scene, frames, root / run, env)
+            if seconds is None:
+                return Row(FIRST_RUN, "firstrun", name, 0, note=f"skipped: {why}")
+            times.append(seconds)
         variants = machine_code_files(root)
     cold, warm = times
     built = (f"{variants} kernel variants built (PoCL's cache)"

@@ -390,7 +390,7 @@ def first_run_env(root: Path, **extra: str) -> dict[str, str]:
 def run_seconds(device, scene: Path, frames: int, out: Path, env: dict[str, str]
                 ) -> tuple[float | None, str]:
     """Seconds of ``particles-sim run SCENE --frames N -o OUT`` in a new process on
-    ``device`` (None and the error's start when it fails)."""
+    ``device`` (None and why not when it fails or ran on another device)."""
     from particles.tools.bench import device_spec
 
     cmd = [sys.executable, "-m", "particles", "run", str(scene), "--frames", str(frames),
@@ -399,7 +399,12 @@ def run_seconds(device, scene: Path, frames: int, out: Path, env: dict[str, str]
     result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
     seconds = time.perf_counter() - began
     if result.returncode != 0:
-        return None, (result.stderr.strip() or f"exit code {result.returncode}")[:160]
+        why = result.stderr.strip() or f"exit code {result.returncode}"
+        return None, f"the run failed ({why[:120]})"
+    name = f"{device.name.strip()} ({device.platform.name.strip()})"
+    if f"on {name}" not in result.stdout:
+        # Its summary names the device it ran on: another device's time is no figure.
+        return None, f"the run did not say it ran on {name}: {result.stdout.strip()[:120]}"
     return seconds, ""
 
 
@@ -438,7 +443,7 @@ def bench_first_runs(device, scene: Path, frames: int, rounds: int) -> list[Firs
     for mode in modes:
         if mode in errors:
             rows.append(FirstRunRow(name, mode, frames, None, None,
-                                    note=f"the run failed: {errors[mode]}"))
+                                    note=f"not measured: {errors[mode]}"))
             continue
         ratios = {}
         if mode != "off" and "off" not in errors:
