@@ -491,6 +491,13 @@ def _functions(r: FirstRunRow) -> str:
     return f"{r.functions} ({r.probe_functions})" if r.probe_functions else str(r.functions)
 
 
+def _load() -> str:
+    try:
+        return f"{os.getloadavg()[0]:.1f}"
+    except OSError:
+        return "unknown"
+
+
 # -- entry point -------------------------------------------------------------------------------
 
 
@@ -504,12 +511,16 @@ def main(args: argparse.Namespace) -> int:
             raise SceneError(f"--{name.replace('_', '-')}: got {value}; expected >= 1.",
                              value=value, expected=">= 1")
     machine = machine_info()
+    load_before = _load()
     if args.layouts:
         rows: list = measure_layouts(args, machine)
         table, row_class = layout_table(rows), LayoutRow
     else:
         rows = measure_first_runs(args, machine)
         table, row_class = first_run_table(rows), FirstRunRow
+    # What else ran meanwhile: a loaded machine stretches every launch, and the ratios
+    # of the short ones most (they are measured in turns, so both sides see it).
+    machine["load average (1 minute), start / end"] = f"{load_before} / {_load()}"
     print(table)
     if args.csv:
         write_csv(args.csv, rows, row_class)
