@@ -25,6 +25,13 @@ from particles.scene.model import (
 from particles.simulation import Simulation
 
 TOL = {"float32": 2e-5, "float64": 1e-12}
+#: Boids switch a neighbour's terms on at separationRadius and radius, so no pair is
+#: drawn within TIE of either: the device's float32 distance (positions rounded to
+#: float32, ~1.5e-8 here, and d^2 to a few ulps: < 4e-8 at radius 0.25) and the float64
+#: reference's could disagree on a pair that close, a whole neighbour's jump in its
+#: force (seed 2507235900: a pair 1.9e-9 from radius 0.25). 1e-6 is 25 times that and
+#: moves ~1 particle in 10 draws.
+TIE = 1e-6
 
 
 def random_particles(rng: np.random.Generator, n: int, spread: float = 1.0):
@@ -32,6 +39,20 @@ def random_particles(rng: np.random.Generator, n: int, spread: float = 1.0):
     vel = rng.normal(0.0, 0.2, (n, 3))
     mass = rng.uniform(0.5, 2.0, n) * 1e9
     return pos, vel, mass
+
+
+def clear_of_radii(rng: np.random.Generator, pos: np.ndarray, force: Force, spread: float):
+    """``pos`` with particles redrawn until no pair lies within TIE of a boids radius."""
+    if force.kernel != "boids":
+        return pos
+    radii = [r for r in (force.separation_radius, force.radius) if r is not None]
+    pos = pos.copy()
+    while True:
+        d = np.sqrt(((pos[None, :, :] - pos[:, None, :]) ** 2).sum(axis=2))
+        tied = np.flatnonzero(np.any([np.abs(d - r) < TIE for r in radii], axis=(0, 2)))
+        if not len(tied):
+            return pos
+        pos[tied[0]] = rng.uniform(-spread, spread, 3)
 
 
 def scene(pos, vel, mass, forces, precision="float64", dt=0.5, fixed=None) -> System:
@@ -109,6 +130,7 @@ def test_pair_force_step_matches_numpy(runtime, seed, variant, precision):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, 200, spread=0.3)
     force = sample(variant, rng)
+    pos = clear_of_radii(rng, pos, force, 0.3)
     if force.kernel == "nbody":
         mass = mass * 20
     check_step(runtime, scene(pos, vel, mass, [force], precision), pos, vel, mass, seed)
@@ -137,6 +159,7 @@ def test_boids_step_matches_numpy(runtime, seed, precision):
     rng = np.random.default_rng(seed)
     pos, vel, mass = random_particles(rng, 200, spread=0.3)
     boids = Force("boids", cohesion=0.5, separation=2.0, separation_radius=0.1, alignment=0.3)
+    pos = clear_of_radii(rng, pos, boids, 0.3)
     check_step(runtime, scene(pos, vel, mass, [boids], precision), pos, vel, mass, seed)
 
 
