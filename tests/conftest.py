@@ -7,6 +7,13 @@ from pathlib import Path
 
 import pytest
 
+# The suite builds about a thousand kernel variants. Each one compiled first in a child
+# process (particles.runtime.health, the default for users) would nearly double a cold
+# suite's time, so the tests keep the vector probe (no device gets layouts it computes
+# wrongly) and build in-process; tests/test_kernel_health.py runs the whole check, crash,
+# fallback and signals included, in processes of its own with the default.
+os.environ.setdefault("PARTICLES_KERNEL_CHECK", "probe")
+
 REPO = Path(__file__).resolve().parents[1]
 SYSTEMS = REPO / "systems"
 SHARED_SYSTEMS = REPO.parent / "shared" / "original-systems"

@@ -31,6 +31,7 @@ def _env(cache: Path, **extra: str) -> dict[str, str]:
                PYTHONPATH=os.pathsep.join(p for p in (str(REPO / "src"),
                                                       os.environ.get("PYTHONPATH")) if p))
     env.pop("PARTICLES_TEST_CRASH", None)
+    env.pop("PARTICLES_KERNEL_CHECK", None)  # the default, whole check (conftest.py)
     env.update(extra)
     return env
 

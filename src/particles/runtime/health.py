@@ -25,7 +25,9 @@ owns is removed, then or, after a SIGKILL of the whole run, at the next verifica
 
 ``PARTICLES_KERNEL_CHECK``: ``run`` (default), ``compile`` (build and compile only, the
 probe's results not compared: for a compiler that targets another CPU, as in CI's
-mismatch check), ``off`` (no child: every variant is trusted, the probe assumed right).
+mismatch check), ``probe`` (the probe only: variants are built in the process itself, as
+the test suite does for speed, tests/conftest.py), ``off`` (no child: every variant is
+trusted, the probe assumed right).
 ``PARTICLES_BUILD_TIMEOUT``: seconds a child may take for one variant (default 900).
 """
 
@@ -74,9 +76,9 @@ class VariantCrash(KernelBuildError):
 
 def check_mode() -> str:
     mode = os.environ.get("PARTICLES_KERNEL_CHECK", "run").strip().lower() or "run"
-    if mode not in ("run", "compile", "off"):
+    if mode not in ("run", "compile", "probe", "off"):
         raise KernelBuildError(
-            f"PARTICLES_KERNEL_CHECK={mode!r}: expected run, compile or off")
+            f"PARTICLES_KERNEL_CHECK={mode!r}: expected run, compile, probe or off")
     return mode
 
 
@@ -330,6 +332,7 @@ class DeviceHealth:
         mode = check_mode()
         if mode == "off":
             return None
+        mode = "run" if mode == "probe" else mode
         memo = (mode, tuple(options), work_group)
         if memo not in self._bits:
             self._bits[memo] = self._probe(mode, options, work_group)
@@ -378,7 +381,7 @@ class DeviceHealth:
         here; raise :class:`VariantCrash` if it crashes the compiler, or
         :class:`KernelBuildError` with the compiler's log if it does not build."""
         mode = check_mode()
-        if mode == "off":
+        if mode in ("off", "probe"):
             return
         key = self._key("build", mode, source, text, _includes_digest(options),
                         list(options), work_group)
