@@ -296,6 +296,12 @@ class DeviceHealth:
                         self._child.close()
                         self._child = None
                     answer = self._ask(request, what)
+                    if answer.get("kind") == "cache":
+                        # Built afresh and still no kernels: the compiler's own failure
+                        # (PoCL 3.0 does this with a kernel library of the wrong ABI).
+                        why = "built a program with no kernels"
+                        answer = {"ok": False, "kind": "crash", "why": why,
+                                  "error": f"the OpenCL compiler {why} building {what}"}
             finally:
                 entries = set(_entries())
                 verdict = None
