@@ -74,10 +74,6 @@ def _is_cpu(device) -> bool:
     return _traits(device).is_cpu
 
 
-def _is_nvidia(device) -> bool:
-    return _traits(device).is_nvidia
-
-
 def pair_layout(device, double: bool) -> PairLayout:
     """The layout of ``pair_forces`` for ``device`` (``double``: a float64 build)."""
     traits = _traits(device)
