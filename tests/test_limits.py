@@ -250,3 +250,31 @@ def test_collider_numbers_are_held_to_the_same_limits():
                                "integration": {"precision": "float64"}}))
     record = SHAPES["plane"].pack(system.colliders[0])
     assert record[3:6] == [0.0, 1.0, 0.0]
+
+
+def test_a_small_scene_is_not_refused_for_tile_lists_it_cannot_fill(runtime, monkeypatch):
+    """The exact rasteriser's tile lists grow only as far as a frame needs, one entry per
+    slot and tile at most, so the memory check counts no more than that: a small scene
+    rendered with its depth pass on a device of 128 MiB (Oclgrind's) was refused for
+    two 64 MiB list budgets it could never fill. The lists a frame does grow stay within
+    what was counted."""
+    from particles.render.exact import ExactRasteriser
+
+    doc = {"initialParticles": {"count": 40},
+           "render": {"resolution": [48, 32], "method": "exact", "epsilon": 0.1}}
+    sim = Simulation(loads(json.dumps(doc)), runtime=runtime)
+    settings, traits = sim.system.render, runtime.traits
+    capacity = sim.state.capacity
+    counted = ExactRasteriser.footprint(settings, traits, sim.plan.real_bytes,
+                                        capacity=capacity)
+    assert counted.device < 2**20
+    unbounded = ExactRasteriser.footprint(settings, traits, sim.plan.real_bytes)
+    assert unbounded.device > 32 * 2**20  # without the slots, the whole budget
+    image = sim.render()
+    depth = sim.render_depth()
+    assert image.shape[:2] == depth.shape[:2] == (32, 48)
+    renderer = sim._renderer
+    for raster in (renderer.rasteriser, renderer._depth_rasteriser):
+        if raster is not None and raster._list is not None:
+            grown = raster._list_entries * raster._entry_bytes
+            assert grown <= counted.device, (grown, counted)

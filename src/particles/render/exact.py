@@ -250,11 +250,17 @@ class ExactRasteriser:
 
     @classmethod
     def footprint(cls, settings: Render, traits: DeviceTraits, real_bytes: int,
-                  tint_channels: int = 0, depth_pass: bool = False) -> Footprint:
+                  tint_channels: int = 0, depth_pass: bool = False,
+                  capacity: int | None = None) -> Footprint:
         """What the rasteriser holds: its accumulator and image (or the depth image),
         the tile tables, and tile lists up to their budget (and at least one entry a
         tile: a chunk of one particle); on the host, the image it downloads (the depth
-        pass: in the precision, then as float32)."""
+        pass: in the precision, then as float32).
+
+        The lists grow only as far as a frame needs (:meth:`_ensure_list`) and one slot
+        is in each tile at most once, so with ``capacity`` slots they never pass
+        ``capacity`` entries a tile: a small scene on a small device is not refused for
+        a budget it cannot fill."""
         tile, _ = choose_layout(settings, traits)
         tiles_x, tiles_y = tile_grid(settings, tile)
         tiles = tiles_x * tiles_y
@@ -263,7 +269,10 @@ class ExactRasteriser:
         tint = 0 if depth_pass else tint_channels
         channels = image_channels(tint)
         entry = entry_reals(settings, tint, depth_pass) * real_bytes
-        lists = max(min(DEFAULT_LIST_BUDGET_BYTES, traits.max_alloc_bytes), tiles * entry)
+        budget = min(DEFAULT_LIST_BUDGET_BYTES, traits.max_alloc_bytes)
+        if capacity is not None:
+            budget = min(budget, max(capacity, 1) * tiles * entry)
+        lists = max(budget, tiles * entry)
         tables = 3 * (tiles + 1) * _INDEX.itemsize
         if depth_pass:
             return Footprint.buffers(pixels * real_bytes, tables, lists,

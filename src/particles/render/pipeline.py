@@ -123,14 +123,11 @@ def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
     slots = round_up(max(capacity, 1), SCREEN_GRANULE) * 4 * real_bytes
     per_slot = [slots, slots] if channels else [slots]
     rasteriser = RASTERISERS[method]
-    if method == "splat":
-        part = rasteriser.footprint(settings, traits, real_bytes, channels, capacity)
-    else:
-        part = rasteriser.footprint(settings, traits, real_bytes, channels)
+    part = rasteriser.footprint(settings, traits, real_bytes, channels, capacity=capacity)
     total = Footprint.buffers(*per_slot) + part
     if depth:
         total = total + ExactRasteriser.footprint(settings, traits, real_bytes,
-                                                  depth_pass=True)
+                                                  depth_pass=True, capacity=capacity)
     return total
 
 
