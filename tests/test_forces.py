@@ -46,7 +46,7 @@ def device_accel(runtime, pos, vel, forces, precision="float64", dt=0.01, seed=0
     sim = Simulation(scene(pos, vel, forces, precision, dt, seed), runtime=runtime)
     if steps:
         sim.step(steps)
-    return sim, sim._device_accel()
+    return sim, sim.accelerations()
 
 
 POINT_KINDS = sorted(k.name for k in kinds().values() if k.role == POINT)

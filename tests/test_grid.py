@@ -68,7 +68,7 @@ def near_a_radius(pos: np.ndarray, radii, within: float) -> np.ndarray:
 def check(runtime, system, seed):
     sim = Simulation(system, runtime=runtime)
     sim.step(2)
-    got = sim._device_accel()
+    got = sim.accelerations()
     pos = sim.download("particle_pos")[:, :3].astype(np.float64)
     prev = sim.download("particle_prev_pos")[:, :3].astype(np.float64)
     mass = sim.download("particle_mass").astype(np.float64)

@@ -67,7 +67,7 @@ def scene(seed: int, kernel: str, precision: str, n: int, pairs: bool) -> System
 def frames(runtime, monkeypatch, system: System, lanes: int) -> list[np.ndarray]:
     monkeypatch.setenv("PARTICLES_LANES", str(lanes))
     sim = Simulation(system, runtime=runtime)
-    assert sim._lane_items() == -(-sim.count // lanes)
+    assert sim.stepper.lane_items(sim.state) == -(-sim.count // lanes)
     out = []
     for _ in range(5):
         sim.step()
@@ -113,14 +113,14 @@ def test_check_counts_every_broken_particle_at_every_width(runtime, monkeypatch,
         ExplicitParticle(tuple(map(float, p))) for p in pos))), runtime=runtime)
     sim.check()  # healthy: no error
     state = np.zeros((sim.state.capacity, 4), np.float32)
-    cl.enqueue_copy(sim.runtime.queue, state, sim.state.particle_pos)
+    cl.enqueue_copy(sim.runtime.queue, state, sim.state.buffers.particle_pos)
     broken = rng.choice(n, size=min(n, 7), replace=False)
     kinds = rng.integers(0, 4, len(broken))  # NaN, +inf, -inf in one axis; far in one axis
     values = (np.nan, np.inf, -np.inf, 1e30)
     for i, k in zip(broken, kinds, strict=True):
         state[i, rng.integers(0, 3)] = values[k]
     state[n:, :3] = np.nan  # slots past the count are never counted
-    cl.enqueue_copy(sim.runtime.queue, sim.state.particle_pos, state)
+    cl.enqueue_copy(sim.runtime.queue, sim.state.buffers.particle_pos, state)
     nonfinite, exploded = int((kinds < 3).sum()), int((kinds == 3).sum())
     with pytest.raises(SimulationError) as err:
         sim.check() if via == "check" else sim.render()

@@ -14,6 +14,7 @@ import pyopencl as cl
 import pytest
 
 from particles.errors import PrecisionWarning, SimulationError
+from particles.integrators import INTEGRATORS as REGISTRY
 from particles.reference import physics as ref
 from particles.reference.orbits import kepler_position, periapsis_state, period
 from particles.scene.model import (
@@ -30,8 +31,9 @@ from particles.scene.model import (
 )
 from particles.simulation import Simulation
 
-INTEGRATORS = ["verlet", "euler", "symplectic-euler", "leapfrog", "rk4"]
-VELOCITY_INTEGRATORS = [name for name in INTEGRATORS if name != "verlet"]
+#: Every registered integrator: a new one is tested without editing this file.
+INTEGRATORS = list(REGISTRY)
+VELOCITY_INTEGRATORS = [name for name, i in REGISTRY.items() if i.stores_velocity]
 NEWTON = Softening("plummer", 0.0)
 #: A well with G * M = 1 at the origin: circular speed 1 at radius 1, period 2 pi.
 UNIT_WELL = Force("gravity", mass=1.0 / GRAVITATIONAL_CONSTANT, softening=NEWTON)
@@ -117,19 +119,19 @@ def test_verlet_velocity_estimate_is_second_order(runtime):
 
 # -- convergence order ---------------------------------------------------------------
 
-ORDERS = {  # (steps per orbit for the coarse run, expected order, tolerance)
-    "verlet": (2000, 2.0, 0.1),
-    "leapfrog": (2000, 2.0, 0.1),
-    "rk4": (400, 4.0, 0.3),
-    "euler": (10000, 1.0, 0.15),
-    "symplectic-euler": (4000, 1.0, 0.15),
-}
+#: By the order an integrator declares: (steps per orbit for the coarse run, tolerance
+#: on the measured order); a run long enough to be in the asymptotic range.
+BY_ORDER = {1: (10000, 0.15), 2: (2000, 0.1), 4: (400, 0.3)}
+#: Where one integrator needs another coarse run than its order's.
+COARSE_STEPS = {"symplectic-euler": 4000}
 
 
 @pytest.mark.parametrize("kernel", INTEGRATORS)
 def test_convergence_order(runtime, kernel):
     """Halving dt divides the one-orbit error by 2^order (eccentric orbit, e = 0.5)."""
-    steps, order, tol = ORDERS[kernel]
+    order = REGISTRY[kernel].order
+    steps, tol = BY_ORDER[order]
+    steps = COARSE_STEPS.get(kernel, steps)
     coarse = orbit_error(runtime, 0.5, kernel, steps)
     fine = orbit_error(runtime, 0.5, kernel, 2 * steps)
     measured = math.log2(coarse / fine)
@@ -137,11 +139,14 @@ def test_convergence_order(runtime, kernel):
                                         f"{fine:.3g})"
 
 
-def test_a_wrong_verlet_start_breaks_second_order(runtime):
-    """With p_prev = p - v dt (no a dt^2/2) Verlet is globally first order: the test above
-    would catch it."""
-    coarse = orbit_error(runtime, 0.5, "verlet", 2000, second_order_start=False)
-    fine = orbit_error(runtime, 0.5, "verlet", 4000, second_order_start=False)
+def test_a_wrong_verlet_start_breaks_second_order(runtime, monkeypatch):
+    """With p_prev = p - v dt (no a dt^2/2: Verlet registered without its start kernel)
+    Verlet is globally first order: the test above would catch it."""
+    import dataclasses
+
+    monkeypatch.setitem(REGISTRY, "verlet", dataclasses.replace(REGISTRY["verlet"], start=None))
+    coarse = orbit_error(runtime, 0.5, "verlet", 2000)
+    fine = orbit_error(runtime, 0.5, "verlet", 4000)
     assert math.log2(coarse / fine) < 1.5
 
 
@@ -265,7 +270,7 @@ CANARY = np.float32(-12345.678)
 
 def _fill_canaries(sim) -> dict[str, np.ndarray]:
     """Write a pattern into every slot past the count, for every buffer; return it."""
-    s, q = sim.state, sim.runtime.queue
+    s, q = sim.state.buffers, sim.runtime.queue
     seen = {}
     for name, size in s.item_bytes.items():
         buf = getattr(s, name)
@@ -282,7 +287,7 @@ def _fill_canaries(sim) -> dict[str, np.ndarray]:
 
 
 def _check_canaries(sim, seen) -> None:
-    s, q = sim.state, sim.runtime.queue
+    s, q = sim.state.buffers, sim.runtime.queue
     for name, tail in seen.items():
         total = s.capacity * s.item_bytes[name]
         current = np.empty(total, np.uint8)
@@ -390,7 +395,7 @@ def test_shuffling_changes_nbody_forces_only_at_round_off(runtime, seed):
     for order in (np.arange(n), perm):
         system = particles_scene(pos[order], np.zeros((n, 3)), mass[order], (Force("nbody"),),
                                  precision="float32")
-        accels.append(Simulation(system, runtime=runtime)._device_accel())
+        accels.append(Simulation(system, runtime=runtime).accelerations())
     a, b = accels[0][perm], accels[1]
     scale = np.abs(a).max()
     assert np.abs(a - b).max() <= 1e-5 * scale, f"seed {seed}"

@@ -189,8 +189,8 @@ def test_plain_verlet_is_the_papers_formula_in_float32(runtime, seed):
     wind = Force("wind", strength=1.0, position=(0.25, -0.5, 1.0))  # falloff 0: a constant
     system = scene(pos, vel, np.ones(100), [wind], "float32", dt=0.125)
     sim = Simulation(system, runtime=runtime)
-    p = sim.state.download("particle_pos", 100)[:, :3]
-    q = sim.state.download("particle_prev_pos", 100)[:, :3]
+    p = sim.state.buffers.download("particle_pos", 100)[:, :3]
+    q = sim.state.buffers.download("particle_prev_pos", 100)[:, :3]
     sim.step()
     f32 = np.float32
     a = np.array([0.25, -0.5, 1.0], f32)

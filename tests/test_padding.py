@@ -30,7 +30,7 @@ SCENE = {
 
 def _whole(sim: Simulation, name: str) -> np.ndarray:
     """Every slot of one state buffer, capacity included."""
-    state = sim.state
+    state = sim.state.buffers
     attribute = state.attributes[name]
     raw = np.empty(state.capacity * state.item_bytes[name], np.uint8)
     cl.enqueue_copy(sim.runtime.queue, raw, getattr(state, name))
@@ -40,7 +40,7 @@ def _whole(sim: Simulation, name: str) -> np.ndarray:
 def _assert_padding_zero(sim: Simulation) -> None:
     count = sim.count
     assert count < sim.state.capacity
-    for name in sim.state.item_bytes:
+    for name in sim.state.buffers.item_bytes:
         if name == "particle_kill_list":
             continue  # a list of slots, not per-slot state
         tail = _whole(sim, name)[count:]

@@ -304,7 +304,7 @@ def _reference_frame(sim: Simulation) -> np.ndarray:
     remaining = np.where(death >= 0, death + 1.0 - sim.frame, np.inf)
     speeds = None
     if look_of(system).by == "speed":
-        if sim.state.motion == "particle_vel":
+        if sim.state.buffers.stores_velocity:
             speeds = np.linalg.norm(sim.velocities, axis=1)
         else:  # the tint pass's first-order difference (kernels/tint.cl)
             pos = sim.download("particle_pos")[:, :3].astype(np.float64)

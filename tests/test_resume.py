@@ -148,15 +148,17 @@ def test_restore_puts_back_every_piece_of_state(tmp_path):
     sim.save_checkpoint(tmp_path / "c.npz")
     other = Simulation(system)
     other.restore_checkpoint(tmp_path / "c.npz")
-    for attr in ("frame", "time", "timestep", "_step_index", "_pairs_current", "count",
-                 "_healthy_frame"):
+    for attr in ("frame", "time", "timestep", "count"):
         assert getattr(other, attr) == getattr(sim, attr), attr
+    for attr in ("pairs_current", "healthy_frame"):
+        assert getattr(other.state, attr) == getattr(sim.state, attr), attr
+    assert other.state.clock == sim.state.clock
     assert other.dt == sim.dt and other.dt_prev == sim.dt_prev and sim.dt != sim.dt_prev
     assert other.state.capacity == sim.state.capacity
-    for name in other.state.attributes:
-        if other.state.attributes[name].persistent:
-            np.testing.assert_array_equal(other.state.download(name, other.count),
-                                          sim.state.download(name, sim.count), err_msg=name)
+    for name in other.state.buffers.attributes:
+        if other.state.buffers.attributes[name].persistent:
+            np.testing.assert_array_equal(other.state.download(name),
+                                          sim.state.download(name), err_msg=name)
     a, b = sim.emitters.slots, other.emitters.slots
     for field in a.ARRAYS:
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))

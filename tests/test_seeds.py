@@ -107,9 +107,10 @@ def test_device_noise_is_the_documented_hash_of_the_whole_seed(runtime, seed):
         integration=Integration(precision="float64"), seed=seed)
     sim = Simulation(system, runtime=runtime)
     sim.step(2)
-    got = sim._device_accel()
-    offset = sim._params_layout.point_groups[0].offset  # the force's record: its stream
-    u = _signed_unit(turbulence.stream_seed(seed), np.arange(64), sim._step_index, offset)
+    got = sim.accelerations()
+    offset = sim.build.params.point_groups[0].offset  # the force's record: its stream
+    step = sim.state.clock.step_index
+    u = _signed_unit(turbulence.stream_seed(seed), np.arange(64), step, offset)
     want = np.asarray(wind.position)[None, :] * (1 + 0.5 * u)[:, None]
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
 

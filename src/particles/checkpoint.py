@@ -98,30 +98,29 @@ def capture(sim: Simulation, outputs: dict[str, Any] | None = None, last: int | 
             ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The metadata and arrays of ``sim``'s state now (at a frame boundary); ``last``: the
     last frame of the run that saves it (what ``--resume`` continues to)."""
-    slots = sim.emitters.slots
     state = sim.state
+    slots = state.slots
     n = slots.count
     arrays: dict[str, np.ndarray] = {}
-    for name, attribute in state.attributes.items():
+    for name, attribute in state.buffers.attributes.items():
         if attribute.persistent:
-            arrays[f"state/{name}"] = state.download(name, n)
+            arrays[f"state/{name}"] = state.buffers.download(name, n)
     cap = slots.capacity
     for name in slots.ARRAYS:
         arrays[f"slots/{name}"] = getattr(slots, name)[:cap].copy()
     arrays["slots/free"] = np.asarray(slots._free, dtype=np.int64)
     arrays["slots/dying"] = np.asarray(slots._dying, dtype=np.int64).reshape(-1, 2)
-    arrays["emitters/accumulated"] = sim.emitters._accumulated.copy()
+    arrays["emitters/accumulated"] = state.emitters._accumulated.copy()
     meta = {
         "format": FORMAT, "version": VERSION, **identity(sim),
         "scene_name": str(sim.scene_source or "<scene>"),
-        "frame": int(sim.frame), "time": float(sim._time), "step_index": int(sim._step_index),
-        "timestep": float(sim._timestep), "dt": float(sim.dt), "dt_prev": float(sim.dt_prev),
-        "pairs_current": bool(sim._pairs_current),
-        "healthy_frame": sim._healthy_frame,
+        **state.clock.to_meta(),
+        "pairs_current": bool(state.pairs_current),
+        "healthy_frame": state.healthy_frame,
         "capacity": int(state.capacity), "count": int(n),
         "slot_capacity": int(cap), "grow_events": int(slots.grow_events),
         "next_id": int(slots.next_id),
-        "streams": [stream.bit_generator.state for stream in sim.emitters.streams],
+        "streams": [stream.bit_generator.state for stream in state.emitters.streams],
         "outputs": outputs or {},
         "last": last,
     }
@@ -134,7 +133,8 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
     from particles.state import ParticleState
 
     meta = checkpoint.meta
-    slots = sim.emitters.slots
+    state = sim.state
+    slots = state.slots
     n, cap, capacity = meta["count"], meta["slot_capacity"], meta["capacity"]
     sim.preflight_memory(capacity)
     slots.capacity = cap
@@ -147,36 +147,34 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
     slots._free = [int(v) for v in checkpoint.array("slots/free", np.int64)]
     slots._dying = [(int(d), int(s)) for d, s in checkpoint.array("slots/dying", np.int64)]
     accumulated = checkpoint.array("emitters/accumulated", np.float64,
-                                   (len(sim.emitters.emitters),))
-    sim.emitters._accumulated = accumulated
-    if len(meta["streams"]) != len(sim.emitters.streams):
+                                   (len(state.emitters.emitters),))
+    state.emitters._accumulated = accumulated
+    if len(meta["streams"]) != len(state.emitters.streams):
         raise checkpoint.damaged("its emitters' random streams do not match the scene's")
-    for stream, saved in zip(sim.emitters.streams, meta["streams"], strict=True):
+    for stream, saved in zip(state.emitters.streams, meta["streams"], strict=True):
         try:
             stream.bit_generator.state = saved
         except (TypeError, ValueError, KeyError) as exc:
             raise checkpoint.damaged(f"an emitter's random stream cannot be restored ({exc})"
                                      ) from None
-    sim.state = None  # the fresh simulation's buffers go before the saved ones come
-    state = ParticleState(sim.runtime.context, sim.runtime.queue, sim.system, capacity)
-    for name, attribute in state.attributes.items():
+    # The fresh simulation's buffers go before the saved ones come.
+    old, state.buffers = state.buffers, None
+    del old
+    runtime = sim.runtime
+    buffers = ParticleState(runtime.context, runtime.queue, sim.system, capacity)
+    for name, attribute in buffers.attributes.items():
         if not attribute.persistent:
             continue
         width = (n, attribute.width) if attribute.width > 1 else (n,)
-        data = checkpoint.array(f"state/{name}", attribute.dtype(state.real), width)
+        data = checkpoint.array(f"state/{name}", attribute.dtype(buffers.real), width)
         if n:
-            state.upload(name, data)
-    sim.runtime.queue.finish()
-    sim.state = state
-    sim.frame = meta["frame"]
-    sim._time = float(meta["time"])
-    sim._step_index = int(meta["step_index"])
-    sim._timestep = float(meta["timestep"])
-    sim.dt = sim.real(meta["dt"])
-    sim.dt_prev = sim.real(meta["dt_prev"])
-    sim._pairs_current = bool(meta["pairs_current"])
-    sim._healthy_frame = meta["healthy_frame"]
-    sim._broken = None
+            buffers.upload(name, data)
+    runtime.queue.finish()
+    state.buffers = buffers
+    state.clock.restore(meta)
+    state.pairs_current = bool(meta["pairs_current"])
+    state.healthy_frame = meta["healthy_frame"]
+    state.broken = None
 
 
 # -- the file ----------------------------------------------------------------------------
@@ -369,7 +367,7 @@ class Checkpointer(OneFile):
         return bool(self.every) and frame % self.every == 0 and frame != self._taken
 
     def _capture(self, sim: Simulation, sinks: Sequence[object]) -> tuple[dict, dict]:
-        if sim.count and sim._healthy_frame != sim.frame:
+        if sim.count and sim.state.healthy_frame != sim.frame:
             sim.check()  # a broken state is never saved (the run stops on it instead)
         outputs = {}
         for sink in sinks:

@@ -38,7 +38,7 @@ def angular_momentum(sim: Simulation) -> np.ndarray:
 
 def fixed_live(sim: Simulation) -> np.ndarray:
     """Which live particles are fixed in place."""
-    if sim.state.particle_fixed is None:
+    if sim.state.buffers.particle_fixed is None:
         return np.zeros(sim.live_count, dtype=bool)
     return sim.download("particle_fixed")[sim.alive_mask].astype(bool)
 

@@ -8,15 +8,10 @@ forces. The table grows with the particle buffers, never per frame.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import pyopencl as cl
 
-from particles.runtime.launch import GrowingBuffer
-
-if TYPE_CHECKING:
-    from particles.simulation import Simulation
+from particles.runtime.launch import GrowingBuffer, Launcher
 
 #: The smallest table of buckets.
 MIN_BUCKETS = 1024
@@ -32,67 +27,48 @@ def buckets_for(capacity: int) -> int:
 
 
 class NeighbourGrid:
-    """The grid's buffers for one simulation, and the five launches of one evaluation."""
+    """The grid's buffers for one run, and the five launches of one evaluation."""
 
-    def __init__(self, sim: Simulation) -> None:
-        self.sim = sim
-        ctx = sim.runtime.context
-        self.particle_bucket = GrowingBuffer(ctx, 4)
-        self.sorted = GrowingBuffer(ctx, 4)
-        self.bucket_count = GrowingBuffer(ctx, 4)
-        self.bucket_offset = GrowingBuffer(ctx, 4)
-        self.bucket_cursor = GrowingBuffer(ctx, 4)
-        real4 = 4 * sim.system.integration.real_bytes
-        self.sorted_pos = GrowingBuffer(ctx, real4)
-        self.sorted_motion = GrowingBuffer(ctx, real4)
+    def __init__(self, context: cl.Context, real_bytes: int, work_group_size: int) -> None:
+        self.work_group_size = work_group_size
+        self.particle_bucket = GrowingBuffer(context, 4)
+        self.sorted = GrowingBuffer(context, 4)
+        self.bucket_count = GrowingBuffer(context, 4)
+        self.bucket_offset = GrowingBuffer(context, 4)
+        self.bucket_cursor = GrowingBuffer(context, 4)
+        self.sorted_pos = GrowingBuffer(context, 4 * real_bytes)
+        self.sorted_motion = GrowingBuffer(context, 4 * real_bytes)
 
-    @property
-    def buckets(self) -> int:
-        return buckets_for(self.sim.state.capacity)
-
-    def _positions(self, at: str):
-        s = self.sim.state
-        if at == "stage_pos":
-            return s.particle_stage_pos, s.particle_stage_vel
-        return s.particle_pos, s.particle_motion
-
-    def run(self, kernel: str, at: str, frame: int | None = None) -> None:
-        """One of grid.cl's launches of an evaluation at the positions ``at``."""
-        sim = self.sim
-        launcher = sim.launcher
-        count, buckets = sim.count, self.buckets
+    def run(self, kernel: str, k: cl.Kernel, launcher: Launcher, *, pos: cl.Buffer,
+            motion: cl.Buffer, death: cl.Buffer | None, pair_accel: cl.Buffer,
+            params: cl.Buffer, count: int, capacity: int, step: bytes) -> None:
+        """One of grid.cl's launches (``kernel``, built as ``k``) of an evaluation at the
+        positions ``pos`` (with their ``motion``) of ``count`` slots in use."""
+        buckets = buckets_for(capacity)
         mask = np.uint32(buckets - 1)
-        step = sim._step(frame)
-        pos, motion = self._positions(at)
-        k = sim.kernel("grid.cl", kernel)
+        n = np.uint32(count)
         if kernel == "grid_count":
             table = self.bucket_count.get(buckets)
             launcher.fill(table, np.uint32(0), buckets * 4)
-            launcher.launch(kernel, k, count, pos, sim.state.particle_death, sim.params_buffer,
-                            np.uint32(count), step, mask, table,
-                            self.particle_bucket.get(sim.state.capacity),
-                            sim.state.particle_pair_accel)
+            launcher.launch(kernel, k, count, pos, death, params, n, step, mask, table,
+                            self.particle_bucket.get(capacity), pair_accel)
         elif kernel == "grid_scan":
-            wg = sim.runtime.work_group_size
+            wg = self.work_group_size
             launcher.launch_shaped(kernel, k, (wg,), (wg,), self.bucket_count.get(buckets),
                                    np.uint32(buckets), self.bucket_offset.get(buckets),
                                    cl.LocalMemory(4 * wg))
         elif kernel == "grid_scatter":
             cursor = self.bucket_cursor.get(buckets)
             launcher.fill(cursor, np.uint32(0), buckets * 4)
-            launcher.launch(kernel, k, count, self.particle_bucket.get(sim.state.capacity),
-                            np.uint32(count), self.bucket_offset.get(buckets), cursor,
-                            self.sorted.get(sim.state.capacity))
+            launcher.launch(kernel, k, count, self.particle_bucket.get(capacity), n,
+                            self.bucket_offset.get(buckets), cursor, self.sorted.get(capacity))
         elif kernel == "grid_sort":
-            cap = sim.state.capacity
             launcher.launch(kernel, k, buckets, self.bucket_offset.get(buckets),
                             self.bucket_count.get(buckets), np.uint32(buckets),
-                            self.sorted.get(cap), pos, motion, self.sorted_pos.get(cap),
-                            self.sorted_motion.get(cap))
+                            self.sorted.get(capacity), pos, motion,
+                            self.sorted_pos.get(capacity), self.sorted_motion.get(capacity))
         else:
-            launcher.launch(kernel, k, count, pos, motion, sim.state.particle_death,
-                            sim.state.particle_pair_accel, sim.params_buffer, np.uint32(count),
-                            step, mask, self.bucket_offset.get(buckets),
-                            self.bucket_count.get(buckets), self.sorted.get(sim.state.capacity),
-                            self.sorted_pos.get(sim.state.capacity),
-                            self.sorted_motion.get(sim.state.capacity))
+            launcher.launch(kernel, k, count, pos, motion, death, pair_accel, params, n, step,
+                            mask, self.bucket_offset.get(buckets),
+                            self.bucket_count.get(buckets), self.sorted.get(capacity),
+                            self.sorted_pos.get(capacity), self.sorted_motion.get(capacity))

@@ -28,6 +28,10 @@ START, FRAME, SUBSTEP, WRITTEN = "start", "frame", "substep", "written frame"
 CHECKPOINT = "checkpoint"
 #: When check.cl is built: written frames check the state on the projection's pass.
 CHECK_ONLY = "on a check without a frame"
+#: What a launch does in the step, which says how the stepper runs it
+#: (particles.engine.stepper): the frame's births, one launch of an evaluation of the
+#: pairwise forces, an integrator stage, the integrator's start; the renderer's own.
+SPAWN, PAIRS, STAGE, STARTUP, RENDER = "spawn", "pairs", "stage", "startup", "render"
 
 
 @dataclass(frozen=True)
@@ -66,7 +70,9 @@ class Launch:
     ``pair_at``: for ``pair_forces``, the positions it reads (``pos`` or ``stage_pos``);
     ``cached``: skipped when the previous step left valid pairwise forces behind;
     ``rk_stage``: the stage argument of ``rk4_stage``; ``condition``: when a launch
-    listed here is skipped (said in words; counted by the tests)."""
+    listed here is skipped (said in words; counted by the tests); ``role``: what it
+    does in the step (:data:`SPAWN`, :data:`PAIRS`, :data:`STAGE`, :data:`STARTUP`,
+    :data:`RENDER`)."""
 
     kernel: str
     source: str
@@ -79,6 +85,9 @@ class Launch:
     condition: str = ""
     #: The last launch of an evaluation of the pairwise forces.
     closes_pairs: bool = False
+    role: str = RENDER
+    #: An integrator stage that changes positions (the pairwise forces go stale).
+    moves_positions: bool = True
 
     @property
     def note(self) -> str:
@@ -275,14 +284,16 @@ def _pair_launches(pair_defines, pairwise: dict, grid: bool):
         out: list[Launch] = []
         if pairwise:
             out.append(Launch("pair_forces", "pairwise.cl", per,
-                              "slots in use, each over all slots", at, cached=cached))
+                              "slots in use, each over all slots", at, cached=cached,
+                              role=PAIRS))
         if grid:
             work = {"grid_count": "slots in use (their cells' buckets)",
                     "grid_scan": "one work-group (the buckets' offsets)",
                     "grid_scatter": "slots in use (into their buckets)",
                     "grid_sort": "every bucket (its slots in order: one sum order)",
                     "grid_boids": "slots in use, each over the 27 cells around it"}
-            out += [Launch(k, "grid.cl", per, work[k], at, cached=cached) for k in GRID_KERNELS]
+            out += [Launch(k, "grid.cl", per, work[k], at, cached=cached, role=PAIRS)
+                    for k in GRID_KERNELS]
         if out:
             out[-1] = replace(out[-1], closes_pairs=True)
         return out
@@ -358,7 +369,7 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
         programs.append(build("spawn.cl", spawn_defines))
         launches.append(Launch("spawn", "spawn.cl", FRAME,
                                "the particles born during the frame, after its steps",
-                               condition="frames without births skip it"))
+                               condition="frames without births skip it", role=SPAWN))
         births = sum(most(e.birth_rate) for e in system.emitters)
         animated_rate = any(not isinstance(e.birth_rate, float) for e in system.emitters)
         # pos+mass, prev pos or velocity, (slot, death), and what the look keeps.
@@ -390,14 +401,16 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
         programs.append(build("grid.cl", grid_defines))
     programs.append(build(integrator.source, step_defines))
     pair_launches = _pair_launches(pair_defines, pairwise, grid)
-    if verlet:
+    if integrator.start is not None:
         launches += pair_launches(START, "pos", False)
-        launches.append(Launch("verlet_start", integrator.source, START,
-                               "slots in use (second-order start from the velocities)"))
+        launches.append(Launch(integrator.start, integrator.source, START,
+                               "slots in use (second-order start from the velocities)",
+                               role=STARTUP))
     for stage in integrator.stages:
         launches += pair_launches(SUBSTEP, stage.pair_at, stage.reuses_pairs)
         launches.append(Launch(stage.kernel, integrator.source, SUBSTEP, "slots in use",
-                               rk_stage=stage.rk_stage))
+                               rk_stage=stage.rk_stage, role=STAGE,
+                               moves_positions=stage.moves_positions))
     # Written frames check the state on the projection's pass (render.pipeline); this
     # program serves Simulation.check() and the end of a run that writes nothing.
     programs.append(build("check.cl", dict(shared), CHECK_ONLY))

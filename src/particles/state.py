@@ -130,6 +130,12 @@ class ParticleState:
         self.grow(capacity, count=0)
 
     @property
+    def stores_velocity(self) -> bool:
+        """Whether the second half of the state is the velocity (else the previous
+        position: position Verlet)."""
+        return self.motion == "particle_vel"
+
+    @property
     def particle_motion(self) -> cl.Buffer:
         return getattr(self, self.motion)
 

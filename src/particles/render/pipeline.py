@@ -294,8 +294,15 @@ class Renderer:
     # -- rendering ----------------------------------------------------------------------
 
     @property
-    def _has_lifetime(self) -> bool:
+    def has_lifetime(self) -> bool:
+        """Whether particles die (the projection then skips the dead)."""
         return "HAS_LIFETIME" in self.defines
+
+    def build_programs(self) -> None:
+        """Build what a written frame runs now, rather than at the first one."""
+        self._project_kernel(self.has_lifetime)
+        if self.tint_channels:
+            self.runtime.kernel("tint.cl", self._tint_defines, "tint")
 
     def render(self, particle_pos: cl.Buffer, count: int,
                particle_death: cl.Buffer | None = None, frame: int = 0) -> RenderResult:
@@ -310,14 +317,14 @@ class Renderer:
             if particle_pos.size < count * 4 * self.real.itemsize:
                 raise ValueError(f"particle_pos holds {particle_pos.size} bytes, fewer than "
                                  f"{count} {self.real.name} real4 slots")
-            if self._has_lifetime:
+            if self.has_lifetime:
                 if particle_death is None:
                     raise ValueError(
                         "HAS_LIFETIME is defined: render() needs the particle_death buffer")
                 if particle_death.size < count * 4:
                     raise ValueError(f"particle_death holds {particle_death.size} bytes, "
                                      f"fewer than {count} int32 slots")
-        return self._render(particle_pos, count, particle_death, frame, self._has_lifetime)
+        return self._render(particle_pos, count, particle_death, frame, self.has_lifetime)
 
     def _render(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
                 lifetime: bool) -> RenderResult:
