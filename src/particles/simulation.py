@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 
 import numpy as np
 import pyopencl as cl
@@ -572,11 +573,34 @@ class Simulation:
     def live_count(self) -> int:
         return int(self.alive_mask.sum())
 
+    #: The buffers copied back while :meth:`downloads_held` holds them (None: not held).
+    _held: dict[str, np.ndarray] | None = None
+
     def download(self, name: str) -> np.ndarray:
-        """Slots in use of one state buffer (``particle_pos``...), counted."""
+        """Slots in use of one state buffer (``particle_pos``...), counted; while
+        :meth:`downloads_held`, the copy made first (read-only)."""
+        if self._held is not None and name in self._held:
+            return self._held[name]
         data = self.state.download(name, self.count)
         self.launcher.bytes_down += data.nbytes
+        self.launcher.downloads[name] += 1
+        if self._held is not None:
+            data.flags.writeable = False  # shared by every read: none may change it
+            self._held[name] = data
         return data
+
+    @contextmanager
+    def downloads_held(self) -> Iterator[None]:
+        """Within it each state buffer is copied back at most once, for reads of one
+        unchanged state: :attr:`positions`, :attr:`velocities` (which for position
+        Verlet reads the positions too) and :attr:`masses` of one written frame share
+        their copies (:mod:`particles.snapshot`)."""
+        held = self._held
+        self._held = {} if held is None else held  # nested: the outer hold's copies
+        try:
+            yield
+        finally:
+            self._held = held
 
     _download = download
 

@@ -33,6 +33,8 @@ class Launcher:
         self.counts: Counter[str] = Counter()
         self.bytes_up = 0
         self.bytes_down = 0
+        #: Copies of each state buffer back to the host (Simulation.download), by name.
+        self.downloads: Counter[str] = Counter()
 
     def launch(self, name: str, kernel: cl.Kernel, items: int, *args) -> None:
         """``items`` work items of ``kernel`` (none at all for 0: OpenCL has no empty
