@@ -70,10 +70,10 @@ class Recorder:
     def summary(self): return "recorded"
 
     def write(self, out: FrameOutput) -> None:
-        sim = out.sim
+        snap = out.snapshot
         self.frames[out.frame] = {
-            "positions": sim.positions, "velocities": sim.velocities, "ids": sim.ids,
-            "ages": sim.ages, "colors": sim.colors, "image": out.image, "depth": out.depth}
+            "positions": snap.positions, "velocities": snap.velocities, "ids": snap.ids,
+            "ages": snap.ages, "colors": snap.colors, "image": out.image, "depth": out.depth}
 
 
 class Boom(Recorder):
@@ -464,8 +464,8 @@ def test_ffmpeg_does_not_see_the_interrupt(runtime, tmp_path):
     """The encoder runs in its own session, so Ctrl-C reaches the run only."""
     sim = Simulation(scene(), runtime=runtime)
     (sink,) = build_sinks(None, video=tmp_path / "m.mp4")
-    sink.check(sim, 1, 1)
-    sink.open(sim, 1, 1)
+    sink.check(sim.system, 1, 1)
+    sink.open(sim.system, 1, 1)
     try:
         assert os.getsid(sink._process.pid) != os.getsid(0)
     finally:

@@ -2,7 +2,9 @@
 
 Each frame is simulated on the device; a frame is rendered only when some output sink
 needs the image (:mod:`particles.sinks`), its depth only when some sink needs that, and
-nothing is copied back that no sink reads. Every sink checks, before anything is
+nothing is copied back that no sink reads: the arrays the sinks declare are read back
+once per written frame into a :class:`~particles.snapshot.Snapshot`, which every sink
+writes from (none reads the simulation itself). Every sink checks, before anything is
 created or simulated, that it can write; then they are opened, fed every frame and
 closed, every one of them, also when the run stops early (``completed`` tells them
 which: a video or a cache is put in place only after a whole run).
@@ -29,9 +31,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particles.errors import Interrupted, OptionalDependencyError, SceneError
-from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name
+from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name, snapshot_arrays
 from particles.sinks.atomic import shown
 from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
+from particles.snapshot import take_snapshot
 from particles.stopping import _STOP, request_stop, reset_stop, stop_point, stop_requested
 
 if TYPE_CHECKING:  # particles.checkpoint needs NumPy: this module stays light to import
@@ -81,12 +84,13 @@ def check_outputs(sim, sinks: Sequence[Sink], first: int, last: int,
                   checkpointer: Checkpointer | None = None) -> None:
     """Every sink's :meth:`~particles.sinks.Sink.check` for frames ``first`` .. ``last``
     (and the checkpoint's), then that no two write the same file. ``sim`` needs only its
-    ``system`` here, so the CLI checks the outputs before it sets up a device."""
+    ``system`` here (the sinks get only that), so the CLI checks the outputs before it
+    sets up a device."""
     _check_clashes([*sinks, *([checkpointer] if checkpointer is not None else [])])
     if checkpointer is not None:  # first: an earlier run's checkpoint says what to do
         checkpointer.check(sim)
     for sink in sinks:
-        sink.check(sim, first, last)
+        sink.check(sim.system, first, last)
 
 
 def _folders(sinks: Sequence[Sink]) -> dict[Path, bool]:
@@ -145,6 +149,7 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         checkpointer.last = last
     depth = any(DEPTH in s.needs for s in sinks)
     renders = depth or any(IMAGE in s.needs for s in sinks)
+    arrays = _arrays(sinks)  # read back once a written frame, for every sink
     if renders:
         # The frames' buffers fit, or the run is refused now: before a folder is made.
         sim.preflight_render(depth=depth, written=True)
@@ -171,20 +176,21 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         if checkpointer is not None:
             checkpointer.open()
         for sink in sinks:
-            sink.open(sim, first, last)
+            sink.open(sim.system, first, last)
             opened.append(sink)
-        if sim.frame == 0:
-            initial = FrameOutput(0, sim)
-            for sink in sinks:
-                if sink.wants_initial:
-                    sink.write(initial)
+        initial = [s for s in sinks if s.wants_initial]
+        if sim.frame == 0 and initial:
+            snapshot = take_snapshot(sim, _arrays(initial))
+            for sink in initial:
+                sink.write(FrameOutput(0, snapshot))
         stop_point()
         for _ in range(frames):
             boundary = False
             sim.step()
-            out = FrameOutput(sim.frame, sim, sim.render() if renders else None)
-            if depth:
-                out.depth = sim.render_depth()  # after render(): the same projection
+            image = sim.render() if renders else None
+            # The depth after render(): the same projection.
+            nearest = sim.render_depth() if depth else None
+            out = FrameOutput(sim.frame, take_snapshot(sim, arrays), image, nearest)
             for sink in sinks:
                 sink.write(out)
             done = sim.frame
@@ -238,6 +244,11 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     if checkpointer is not None and checkpointer.saved is not None:
         summaries.append(f"checkpoint of frame {checkpointer.saved}")
     return RunSummary(frames, sim.live_count, seconds, png, tuple(summaries))
+
+
+def _arrays(sinks: Sequence[Sink]) -> frozenset[str]:
+    """The snapshot arrays some sink of ``sinks`` needs."""
+    return frozenset().union(*(snapshot_arrays(s.needs) for s in sinks))
 
 
 def _close_all(opened: Sequence[Sink], completed: bool) -> BaseException | None:

@@ -12,7 +12,23 @@
 file is written.
 """
 
-from particles.sinks.base import DEPTH, IMAGE, STATE, FrameOutput, Sink
+from particles.sinks.base import (
+    AGES,
+    COLORS,
+    DEPTH,
+    ENERGY,
+    FIXED,
+    IDS,
+    IMAGE,
+    MASSES,
+    POSITIONS,
+    STATE,
+    VELOCITIES,
+    FrameOutput,
+    Sink,
+    Snapshot,
+    snapshot_arrays,
+)
 from particles.sinks.energy_log import EnergyLogSink
 from particles.sinks.frames import FORMATS, FrameSequenceSink, PngSink, frame_name
 from particles.sinks.outputs import CACHE_FORMATS, CONTAINERS, build_sinks, cache_format_for
@@ -20,7 +36,8 @@ from particles.sinks.ply import PlyCacheSink
 from particles.sinks.usd import UsdCacheSink
 from particles.sinks.video import VideoSink
 
-__all__ = ["CACHE_FORMATS", "CONTAINERS", "DEPTH", "FORMATS", "IMAGE", "STATE",
+__all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEPTH", "ENERGY", "FIXED",
+           "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE", "VELOCITIES",
            "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink", "PngSink",
-           "Sink", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",
-           "frame_name"]
+           "Sink", "Snapshot", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",
+           "frame_name", "snapshot_arrays"]

@@ -4,8 +4,12 @@ The frame loop (:func:`particles.frames.run_frames`) asks every sink, before any
 is created or simulated, to :meth:`~Sink.check` that it can write (refusing with a
 :class:`~particles.errors.SceneError` naming the path), then opens them all, hands each
 written frame to every sink, and closes them. A sink says what it reads from the
-device (:attr:`~Sink.needs`); the loop renders or downloads only what some sink needs.
-A new output format is one sink.
+device (:attr:`~Sink.needs`); the loop renders or downloads only what some sink needs,
+once a frame however many sinks need it: a sink writes from the frame it is handed
+(:class:`FrameOutput`: the image, the depth and a :class:`~particles.snapshot.Snapshot`
+of the state) and never reads the simulation itself. :meth:`~Sink.check` and
+:meth:`~Sink.open` get the scene (:class:`~particles.scene.model.System`) for its static
+facts (resolution, tonemap, source). A new output format is one sink.
 
 Sinks that write files also have, and the loop uses where present:
 
@@ -27,22 +31,47 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from particles.simulation import Simulation
+from particles.snapshot import (
+    AGES,
+    ARRAYS,
+    COLORS,
+    ENERGY,
+    FIXED,
+    IDS,
+    MASSES,
+    POSITIONS,
+    VELOCITIES,
+    Snapshot,
+)
 
-#: What a sink can ask the loop for, each frame.
+if TYPE_CHECKING:
+    from particles.scene.model import System
+
+__all__ = ["AGES", "ARRAYS", "COLORS", "DEPTH", "ENERGY", "FIXED", "IDS", "IMAGE", "MASSES",
+           "POSITIONS", "STATE", "VELOCITIES", "FrameOutput", "Sink", "Snapshot",
+           "snapshot_arrays"]
+
+#: What a sink can ask the loop for, each frame: the per-particle arrays of
+#: :mod:`particles.snapshot` (POSITIONS, VELOCITIES, MASSES, FIXED, IDS, AGES, COLORS;
+#: ENERGY for what energies are computed from), and
 IMAGE = "image"  # the rendered frame (Simulation.render)
-STATE = "state"  # the simulation itself, to read what it needs (energies, positions)
 DEPTH = "depth"  # the per-pixel depth of the nearest particle (Simulation.render_depth)
+STATE = "state"  # every array of the snapshot (for a sink that wants the whole state)
+
+
+def snapshot_arrays(needs: frozenset[str]) -> frozenset[str]:
+    """The snapshot's arrays among ``needs`` (STATE: all of them)."""
+    return ARRAYS if STATE in needs else frozenset(needs) & ARRAYS
 
 
 @dataclass
 class FrameOutput:
     """One frame handed to the sinks: its number (frames counted from 0, the initial
-    state), the simulation, and the rendered image when some sink needs it."""
+    state), the snapshot of its state, and the rendered image when some sink needs it."""
 
     frame: int
-    sim: Simulation
+    #: The arrays the run's sinks declared, read back once for all of them.
+    snapshot: Snapshot
     #: Linear light: (h, w) float32 for grey scenes, (h, w, 3) for colour ones.
     image: np.ndarray | None = None
     #: Per pixel, the camera depth of the nearest particle drawn there (inf: none), for
@@ -54,14 +83,14 @@ class FrameOutput:
 class Sink(Protocol):
     """One kind of output of a run."""
 
-    #: What the sink reads each frame (IMAGE, STATE).
+    #: What the sink reads each frame (IMAGE, DEPTH, snapshot arrays such as POSITIONS).
     needs: frozenset[str]
     #: Whether the sink also gets the initial state (frame 0) of a run from frame 0.
     wants_initial: bool
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         """Refuse, before anything is created, what this sink could not write (frames
-        ``first`` .. ``last``)."""
+        ``first`` .. ``last`` of ``system``)."""
 
     def paths(self) -> tuple[Path, ...]:
         """The files this sink writes outside a folder of its own (for clash checks)."""
@@ -69,11 +98,11 @@ class Sink(Protocol):
     def claims(self, path: Path) -> bool:
         """Whether this sink writes ``path``."""
 
-    def open(self, sim: Simulation, first: int, last: int) -> None:
+    def open(self, system: System, first: int, last: int) -> None:
         """Create what the sink writes into (after every sink's check passed)."""
 
     def write(self, out: FrameOutput) -> None:
-        """Write one frame."""
+        """Write one frame (from ``out`` alone)."""
 
     def close(self, completed: bool) -> None:
         """Finish (``completed``: the run reached its last frame); wait for any writer."""

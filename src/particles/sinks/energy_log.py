@@ -1,7 +1,9 @@
 """The energy log: CSV rows of frame, time, energies and angular momentum, every frame.
 
-Energies come from :mod:`particles.diagnostics` (float64, host side), which needs every
-force of the scene to have a potential: a scene without one is refused before anything
+Energies come from :mod:`particles.diagnostics` (float64, host side), computed from the
+frame's :class:`~particles.snapshot.Snapshot` (positions, velocities, masses and which
+particles are fixed: nothing is read back for the log alone), which needs every force
+of the scene to have a potential: a scene without one is refused before anything
 is created. The rows go to a hidden temporary file beside the log (``.energy.x1y2z3w4.
 tmp.csv``), one whole row per ``write`` and flush, and the file is renamed into place
 when the run ends: after a whole run, and also after an interrupted one (its rows then
@@ -30,10 +32,10 @@ from particles.sinks.atomic import (
     shown,
     temporary_beside,
 )
-from particles.sinks.base import STATE, FrameOutput
+from particles.sinks.base import ENERGY, FrameOutput
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 HEADER = "frame,time,kinetic,potential,total,Lx,Ly,Lz\n"
 
@@ -41,7 +43,7 @@ HEADER = "frame,time,kinetic,potential,total,Lx,Ly,Lz\n"
 class EnergyLogSink(OneFile):
     """Energies and angular momentum after every frame (and at frame 0) into ``path``."""
 
-    needs = frozenset({STATE})
+    needs = ENERGY
     wants_initial = True
     what = "the energy log"
     #: A resumed run (particles.checkpoint) continues the log from the rows its
@@ -60,9 +62,11 @@ class EnergyLogSink(OneFile):
         #: The rows before a resumed run's first frame, from its checkpoint.
         self._resumed_rows: list[str] = []
         self._published = False
+        #: The scene whose forces the potential energy is of (set by open).
+        self._system: System | None = None
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
-        check_energy_defined(sim.system)
+    def check(self, system: System, first: int, last: int) -> None:
+        check_energy_defined(system)
         check_new_file(self.path, overwrite=self.overwrite or self.resume, what=self.what,
                        option="--energy-log FILE.csv")
 
@@ -84,8 +88,9 @@ class EnergyLogSink(OneFile):
         rows = [r for r in state.get("rows", []) if int(r.split(",", 1)[0]) <= frame]
         self._resumed_rows = rows
 
-    def open(self, sim: Simulation, first: int, last: int) -> None:
+    def open(self, system: System, first: int, last: int) -> None:
         self._frames, self._rows, self._published = [], [], False
+        self._system = system
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._tmp = temporary_beside(self.path)
@@ -102,9 +107,9 @@ class EnergyLogSink(OneFile):
             raise output_error(self.path, self.what, exc, "No energy log was kept.") from None
 
     def write(self, out: FrameOutput) -> None:
-        sim = out.sim
-        e = sim.energy_terms()
-        values = [sim.time, e["kinetic"], e["potential"], e["total"], *sim.angular_momentum()]
+        snap = out.snapshot
+        e = snap.energy_terms(self._system)
+        values = [snap.time, e["kinetic"], e["potential"], e["total"], *snap.angular_momentum()]
         row = ",".join([str(out.frame), *(repr(float(v)) for v in values)]) + "\n"
         try:
             self._file.write(row)

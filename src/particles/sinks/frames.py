@@ -29,7 +29,7 @@ from particles.sinks.sequence import MAX_PENDING_FRAMES as MAX_PENDING_FRAMES
 from particles.sinks.sequence import NumberedFilesSink, numbered_name
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 
 def _png(bits: int, path: Path, image, depth, tonemap: str, replace: bool = True) -> None:
@@ -105,13 +105,13 @@ class FrameSequenceSink(NumberedFilesSink):
         self._tonemap = "clip"
         super().__init__(folder, overwrite=overwrite)
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         require_format(self.format)
-        super().check(sim, first, last)
+        super().check(system, first, last)
 
-    def open(self, sim: Simulation, first: int, last: int) -> None:
-        self._tonemap = sim.system.render.tonemap
-        super().open(sim, first, last)
+    def open(self, system: System, first: int, last: int) -> None:
+        self._tonemap = system.render.tonemap
+        super().open(system, first, last)
 
     def payload(self, out: FrameOutput):
         assert out.image is not None

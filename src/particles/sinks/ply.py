@@ -25,11 +25,11 @@ import numpy as np
 from particles.errors import SimulationError
 from particles.resources import require
 from particles.sinks.atomic import write_atomic
-from particles.sinks.base import STATE, FrameOutput
+from particles.sinks.base import AGES, IDS, POSITIONS, VELOCITIES, FrameOutput
 from particles.sinks.sequence import NumberedFilesSink
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 FEATURE = "a PLY point cache (--cache DIR --cache-format ply)"
 #: The largest id a PLY file of this cache stores (its ``id`` property is int32).
@@ -66,7 +66,7 @@ def write_ply(path: str | Path, records: np.ndarray, *, replace: bool = True) ->
 class PlyCacheSink(NumberedFilesSink):
     """Every live particle, each frame, into ``folder/points_0001.ply`` ..."""
 
-    needs = frozenset({STATE})
+    needs = frozenset({POSITIONS, VELOCITIES, IDS, AGES})
     prefix = "points"
     extension = "ply"
     what = "PLY point cache"
@@ -77,13 +77,13 @@ class PlyCacheSink(NumberedFilesSink):
         require("plyfile", "ply", FEATURE)
         super().__init__(folder, overwrite=overwrite)
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         require("plyfile", "ply", FEATURE)
-        super().check(sim, first, last)
+        super().check(system, first, last)
 
     def payload(self, out: FrameOutput) -> np.ndarray:
-        sim = out.sim
-        return point_records(sim.positions, sim.velocities, sim.ids, sim.ages)
+        snap = out.snapshot
+        return point_records(snap.positions, snap.velocities, snap.ids, snap.ages)
 
     def encode(self, path: Path, payload: np.ndarray) -> None:
         write_ply(path, payload, replace=self.overwrite)

@@ -41,7 +41,7 @@ from particles.sinks.atomic import (
 from particles.sinks.base import FrameOutput
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 #: Frames that may wait for encoding before the simulation waits for the writers.
 MAX_PENDING_FRAMES = 4
@@ -131,7 +131,7 @@ class NumberedFilesSink:
 
     # -- the protocol ----------------------------------------------------------------
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         self._first, self._last = first, last
         out = self.folder
         if out.exists() and not out.is_dir():
@@ -166,7 +166,7 @@ class NumberedFilesSink:
                 f"files, or choose another {self.option.split()[0]}.",
                 path=str(out), value=name, expected="no existing files")
 
-    def open(self, sim: Simulation, first: int, last: int) -> None:
+    def open(self, system: System, first: int, last: int) -> None:
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

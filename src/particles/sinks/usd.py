@@ -11,7 +11,8 @@ through Pixar's ``usd-core`` (the ``usd`` extra):
   ``widths`` (every particle ``2 * render.epsilon``, the diameter of its disc, vertex
   interpolation) and ``extent``; the primvars ``age`` (float, vertex: frames since the
   particle's birth) and, for a colour scene, ``displayColor`` (vertex: the particle's
-  own linear RGB colour, :attr:`Simulation.colors`);
+  own linear RGB colour, :attr:`Simulation.colors`), all from the frame's
+  :class:`~particles.snapshot.Snapshot`;
 - stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
   ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
   (the renderer's views are y-up: the original's view looks down -z with +y up, and a
@@ -41,11 +42,11 @@ import numpy as np
 from particles.errors import ParticlesError
 from particles.messages import shown
 from particles.resources import require
-from particles.sinks.base import STATE, FrameOutput
+from particles.sinks.base import AGES, COLORS, IDS, POSITIONS, VELOCITIES, FrameOutput
 from particles.sinks.whole import WholeFileSink
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 FEATURE = "a USD point cache (--cache FILE.usdc)"
 #: The extensions of a USD file (``.usd`` is written as binary crate).
@@ -58,16 +59,16 @@ METERS_PER_UNIT = 1.0
 FLUSH_BYTES = 64 * 2**20
 
 
-def velocity_scale(sim: Simulation, fps: float) -> float:
+def velocity_scale(timestep: float, substeps: int, fps: float) -> float:
     """USD velocity (units per second of playback) over simulation velocity (units per
     unit of simulated time): simulated time per frame, times frames per second."""
-    return sim.timestep * sim.system.integration.substeps * fps
+    return timestep * substeps * fps
 
 
 class UsdCacheSink(WholeFileSink):
     """Every live particle, each written frame, as time samples of one ``Points`` prim."""
 
-    needs = frozenset({STATE})
+    needs = frozenset({POSITIONS, VELOCITIES, IDS, AGES, COLORS})
     what = "the USD point cache"
     label = "USD point cache"
     option = "--cache"
@@ -82,14 +83,15 @@ class UsdCacheSink(WholeFileSink):
         self._age = None
         self._color = None
         self._width = 0.0
+        self._substeps = 1
         self._crate = True
         self._unsaved = 0
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         require("pxr", "usd", FEATURE)
-        super().check(sim, first, last)
+        super().check(system, first, last)
 
-    def start(self, sim: Simulation, tmp: Path, first: int, last: int) -> None:
+    def start(self, system: System, tmp: Path, first: int, last: int) -> None:
         from pxr import Sdf, Usd, UsdGeom
 
         stage = Usd.Stage.CreateNew(str(tmp))
@@ -100,7 +102,7 @@ class UsdCacheSink(WholeFileSink):
         stage.SetFramesPerSecond(self.fps)
         stage.SetStartTimeCode(first)
         stage.SetEndTimeCode(last)
-        scene = str(sim.system.source) if sim.system.source is not None else "<scene>"
+        scene = str(system.source) if system.source is not None else "<scene>"
         stage.GetRootLayer().documentation = (
             f"Particles of {scene}, frames {first} to {last}, written by particles-sim.")
         world = UsdGeom.Xform.Define(stage, "/World")
@@ -116,26 +118,28 @@ class UsdCacheSink(WholeFileSink):
             "age", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
         self._color = None
         self._points = points
-        self._width = 2.0 * float(sim.system.render.epsilon)
+        self._width = 2.0 * float(system.render.epsilon)
+        self._substeps = system.integration.substeps
         self._crate = tmp.suffix.lower() != ".usda"
         self._unsaved = 0
 
     def write(self, out: FrameOutput) -> None:
         from pxr import UsdGeom, Vt
 
-        sim, t = out.sim, float(out.frame)
+        snap, t = out.snapshot, float(out.frame)
         points = self._points
-        positions = Vt.Vec3fArray.FromNumpy(_f32(sim.positions))
+        positions = Vt.Vec3fArray.FromNumpy(_f32(snap.positions))
         widths = Vt.FloatArray.FromNumpy(np.full(len(positions), self._width, np.float32))
         points.GetPointsAttr().Set(positions, t)
         points.GetVelocitiesAttr().Set(
-            Vt.Vec3fArray.FromNumpy(_f32(sim.velocities * velocity_scale(sim, self.fps))), t)
+            Vt.Vec3fArray.FromNumpy(_f32(snap.velocities * velocity_scale(
+                snap.timestep, self._substeps, self.fps))), t)
         points.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(
-            np.ascontiguousarray(sim.ids, dtype=np.int64)), t)
+            np.ascontiguousarray(snap.ids, dtype=np.int64)), t)
         points.GetWidthsAttr().Set(widths, t)
         points.GetExtentAttr().Set(UsdGeom.Points.ComputeExtent(positions, widths), t)
-        self._age.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(sim.ages, np.float32)), t)
-        colors = sim.colors
+        self._age.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(snap.ages, np.float32)), t)
+        colors = snap.colors
         if colors is not None:
             if self._color is None:
                 self._color = points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)

@@ -35,7 +35,7 @@ from particles.sinks.base import IMAGE, FrameOutput
 from particles.sinks.whole import WholeFileSink
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 FEATURE = "a video (--video)"
 #: Bytes of the encoder's own messages kept for an error report.
@@ -131,13 +131,13 @@ class VideoSink(WholeFileSink):
         self._process: subprocess.Popen | None = None
         self._log = None
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         ffmpeg_exe()
-        super().check(sim, first, last)
+        super().check(system, first, last)
 
-    def start(self, sim: Simulation, tmp: Path, first: int, last: int) -> None:
-        self.size = even_size(*sim.system.render.resolution)
-        self._tonemap = sim.system.render.tonemap
+    def start(self, system: System, tmp: Path, first: int, last: int) -> None:
+        self.size = even_size(*system.render.resolution)
+        self._tonemap = system.render.tonemap
         command = ffmpeg_command(ffmpeg_exe(), tmp, self.size, self.fps,
                                  CONTAINERS[self.path.suffix.lower()])
         self._log = tempfile.TemporaryFile()

@@ -30,7 +30,7 @@ from particles.sinks.atomic import (
 from particles.sinks.base import FrameOutput
 
 if TYPE_CHECKING:
-    from particles.simulation import Simulation
+    from particles.scene.model import System
 
 
 class WholeFileSink(OneFile):
@@ -75,7 +75,7 @@ class WholeFileSink(OneFile):
 
     # -- the protocol ----------------------------------------------------------------
 
-    def check(self, sim: Simulation, first: int, last: int) -> None:
+    def check(self, system: System, first: int, last: int) -> None:
         path = self.path
         self._check_suffix()
         if last < first:
@@ -83,7 +83,7 @@ class WholeFileSink(OneFile):
                              f"frames >= 1.", path=str(path), expected="frames >= 1")
         check_new_file(path, overwrite=self.overwrite, what=self.what, option=self.option)
 
-    def open(self, sim: Simulation, first: int, last: int) -> None:
+    def open(self, system: System, first: int, last: int) -> None:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = temporary_beside(self.path)
@@ -93,7 +93,7 @@ class WholeFileSink(OneFile):
                              path=str(self.path), expected="a writable folder") from None
         self._published = False
         try:
-            self.start(sim, tmp, first, last)
+            self.start(system, tmp, first, last)
         except BaseException:
             try:
                 self.abort()
@@ -136,7 +136,7 @@ class WholeFileSink(OneFile):
 
     # -- what subclasses define ------------------------------------------------------
 
-    def start(self, sim: Simulation, tmp: Path, first: int, last: int) -> None:
+    def start(self, system: System, tmp: Path, first: int, last: int) -> None:
         raise NotImplementedError
 
     def write(self, out: FrameOutput) -> None:
