@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 
 import numpy as np
 import pyopencl as cl
@@ -249,21 +250,44 @@ class Simulation:
     def live_count(self) -> int:
         return int(self.alive_mask.sum())
 
+    #: The buffers copied back while :meth:`downloads_held` holds them (None: not held).
+    _held: dict[str, np.ndarray] | None = None
+
     def download(self, name: str) -> np.ndarray:
-        """Slots in use of one state buffer (``particle_pos``...), counted."""
-        return readback.download(self.state, self.launcher, name)
+        """Slots in use of one state buffer (``particle_pos``...), counted; while
+        :meth:`downloads_held`, the copy made first (read-only)."""
+        if self._held is not None and name in self._held:
+            return self._held[name]
+        data = readback.download(self.state, self.launcher, name)
+        if self._held is not None:
+            data.flags.writeable = False  # shared by every read: none may change it
+            self._held[name] = data
+        return data
+
+    @contextmanager
+    def downloads_held(self) -> Iterator[None]:
+        """Within it each state buffer is copied back at most once, for reads of one
+        unchanged state: :attr:`positions`, :attr:`velocities` (which for position
+        Verlet reads the positions too) and :attr:`masses` of one written frame share
+        their copies (:mod:`particles.snapshot`)."""
+        held = self._held
+        self._held = {} if held is None else held  # nested: the outer hold's copies
+        try:
+            yield
+        finally:
+            self._held = held
 
     @property
     def positions(self) -> np.ndarray:
         """Positions of the live particles, (n, 3) float64 copy. A non-finite one is a
         :class:`SimulationError` (finite ones beyond the range limit are returned)."""
-        return readback.positions(self.state, self.build, self.launcher)
+        return readback.positions(self.state, self.build, self.download)
 
     @property
     def velocities(self) -> np.ndarray:
         """Velocities of the live particles, (n, 3) float64 copy (position Verlet's
         estimated to second order: :func:`particles.engine.readback.velocities`)."""
-        return readback.velocities(self.state, self.stepper, self.launcher)
+        return readback.velocities(self.state, self.stepper, self.download)
 
     def accelerations(self) -> np.ndarray:
         """a(p) for every slot in use (live or not), (count, 3) float64, evaluated by the

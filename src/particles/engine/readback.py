@@ -7,6 +7,8 @@ SimulationError` (particles.engine.verdict).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from particles.engine import verdict
@@ -20,17 +22,23 @@ def download(state: SimState, launcher: Launcher, name: str) -> np.ndarray:
     """Slots in use of one state buffer (``particle_pos``...), counted."""
     data = state.download(name)
     launcher.bytes_down += data.nbytes
+    launcher.downloads[name] += 1
     return data
 
 
-def positions(state: SimState, build: Build, launcher: Launcher) -> np.ndarray:
+#: How a read-back gets one buffer's slots in use (:func:`download`, or a copy already
+#: made of the same state: Simulation.downloads_held).
+Fetch = Callable[[str], np.ndarray]
+
+
+def positions(state: SimState, build: Build, fetch: Fetch) -> np.ndarray:
     """Positions of the live particles, (n, 3) float64."""
     verdict.raise_if_known_broken(state)
-    pos = download(state, launcher, "particle_pos")[state.alive_mask(), :3]
+    pos = fetch("particle_pos")[state.alive_mask(), :3]
     return verdict.finite_or_raise(state, build, pos.astype(np.float64), "positions")
 
 
-def velocities(state: SimState, stepper: Stepper, launcher: Launcher) -> np.ndarray:
+def velocities(state: SimState, stepper: Stepper, fetch: Fetch) -> np.ndarray:
     """Velocities of the live particles, (n, 3) float64. Position Verlet stores none:
     they are estimated to second order as ``(p - p_prev) / dt_prev + a(p) dt_prev / 2``
     (what velocity Verlet carries), with a(p) from the scene's own kernels."""
@@ -38,15 +46,15 @@ def velocities(state: SimState, stepper: Stepper, launcher: Launcher) -> np.ndar
     verdict.raise_if_known_broken(state)
     alive = state.alive_mask()
     if state.buffers.stores_velocity:
-        vel = download(state, launcher, "particle_vel")[alive, :3].astype(np.float64)
+        vel = fetch("particle_vel")[alive, :3].astype(np.float64)
         return verdict.finite_or_raise(state, build, vel, "velocities")
-    pos = download(state, launcher, "particle_pos")[:, :3].astype(np.float64)
-    prev = download(state, launcher, "particle_prev_pos")[:, :3].astype(np.float64)
+    pos = fetch("particle_pos")[:, :3].astype(np.float64)
+    prev = fetch("particle_prev_pos")[:, :3].astype(np.float64)
     dt_prev = float(state.clock.dt_prev)
     with np.errstate(invalid="ignore", over="ignore"):  # a broken state: raised below
         v = (pos - prev) / dt_prev + stepper.acceleration(state) * (dt_prev / 2)
     if state.buffers.particle_fixed is not None:
-        v[download(state, launcher, "particle_fixed").astype(bool)] = 0.0
+        v[fetch("particle_fixed").astype(bool)] = 0.0
     return verdict.finite_or_raise(state, build, v[alive], "velocities")
 
 
