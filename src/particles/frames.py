@@ -137,8 +137,13 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     outputs were closed) and at the end."""
     from particles.scene.limits import frames_from
 
-    frames = frames_from(sim.frame, frames, "frames")
-    first, last = sim.frame + 1, sim.frame + frames
+    # A resumed run starts at its checkpoint's frame, restored under the locks below.
+    resuming = checkpointer is not None and checkpointer.resume
+    start = sim.frame if not resuming else checkpointer.start
+    if start is None:
+        raise ValueError("run_frames: a resuming checkpointer must look() first")
+    frames = frames_from(start, frames, "frames")
+    first, last = start + 1, start + frames
     check_outputs(sim, sinks, first, last, checkpointer)
     keeper = [checkpointer] if checkpointer is not None else []
     if checkpointer is not None:
@@ -164,6 +169,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     try:
         stop_point()  # one requested while the run was checked and compiled
         locks.acquire(_folders([*sinks, *keeper]))
+        if resuming:  # read under the lock: the checkpoint is the folder's own now
+            checkpointer.restore_into(sim, sinks)
         # Again, now that no other run can write.
         check_outputs(sim, sinks, first, last, checkpointer)
         _remove_stale([*sinks, *keeper], locks, started)
@@ -173,11 +180,15 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
         for sink in sinks:
             sink.open(sim, first, last)
             opened.append(sink)
-        if sim.frame == 0:
+        if sim.frame == 0 and not resuming:  # a resumed run's frame 0 is in its checkpoint
             initial = FrameOutput(0, sim)
             for sink in sinks:
                 if sink.wants_initial:
                     sink.write(initial)
+            if checkpointer is not None and checkpointer.due(0):
+                # Once frame 0's outputs are on disk: a run killed before its first
+                # checkpoint can still be resumed.
+                checkpointer.schedule(sim, sinks)
         stop_point()
         for _ in range(frames):
             boundary = False

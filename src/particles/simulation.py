@@ -819,25 +819,20 @@ class Simulation:
         if self.frame != 0:
             raise ValueError(f"run(resume=True) continues a run from its checkpoint on a "
                              f"new Simulation; this one is at frame {self.frame}")
-        saved = checkpoints.read(keeper.path)
-        saved.verify(self)
-        if saved.frame > frames:
+        # A look first, so that a checkpoint of another run is refused before anything
+        # is locked; the frame loop reads it again, whole, under the folder's lock.
+        start = keeper.look(self, sinks)
+        if start > frames:
             raise SceneError(
-                f"{shown(keeper.path)}: the checkpoint is of frame {saved.frame}, past the "
-                f"{int(frames)} frames asked for; expected --frames {saved.frame} or more.",
-                path=str(keeper.path), value=int(frames),
-                expected=f"frames >= {saved.frame}")
-        for sink in sinks:
-            restore = getattr(sink, "restore_checkpoint_state", None)
-            if restore is not None:
-                restore(saved.meta.get("outputs", {}).get(sink.checkpoint_key), saved.frame)
-        checkpoints.restore(self, saved)  # verified above
-        if saved.frame == frames:  # that run had finished: nothing is left to do
+                f"{shown(keeper.path)}: the checkpoint is of frame {start}, past the "
+                f"{int(frames)} frames asked for; expected --frames {start} or more.",
+                path=str(keeper.path), value=int(frames), expected=f"frames >= {start}")
+        if start == frames:  # that run had finished: nothing is left to do
             return RunSummary(0, self.live_count, 0.0, None,
-                              (f"already at frame {saved.frame} ({shown(keeper.path)})",))
-        summary = run_frames(self, frames - saved.frame, sinks, progress=progress,
+                              (f"already at frame {start} ({shown(keeper.path)})",))
+        summary = run_frames(self, frames - start, sinks, progress=progress,
                              checkpointer=keeper)
-        return dataclasses.replace(summary, outputs=(f"resumed from frame {saved.frame}",
+        return dataclasses.replace(summary, outputs=(f"resumed from frame {start}",
                                                      *summary.outputs))
 
     def save_checkpoint(self, path: str | os.PathLike) -> int:
@@ -858,11 +853,14 @@ class Simulation:
         """Continue from a checkpoint (a path, or one read by
         :func:`particles.checkpoint.read`) of this scene, seed and device: a
         :class:`~particles.errors.CheckpointError` names what differs otherwise."""
-        from particles.checkpoint import Checkpoint, read, restore
+        from particles.checkpoint import Checkpoint, facts_of, read, restore
 
-        saved = checkpoint if isinstance(checkpoint, Checkpoint) else read(checkpoint)
-        saved.verify(self)
-        restore(self, saved)
+        if isinstance(checkpoint, Checkpoint):
+            saved = checkpoint
+            saved.verify(self)
+        else:
+            saved = read(checkpoint, facts_of(self))  # verified and checked as it is read
+        restore(self, saved)  # checks every value (again, for one read elsewhere)
 
     @property
     def device_name(self) -> str:
