@@ -629,6 +629,14 @@ def _read_meta(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> d
                f"; this particles reads version {VERSION}. Resume with the version that "
                f"wrote it, or start the run again without --resume."),
             path=str(path), value=version, expected=f"version {VERSION}")
+    from particles.scene.limits import MAX_FRAMES
+
+    try:  # what a look at it reads (the command line's frames), checked already
+        frame = _int(meta, "frame", 0, MAX_FRAMES)
+        if meta.get("last") is not None:
+            _int(meta, "last", frame, MAX_FRAMES)
+    except _Fault as fault:
+        raise _damaged(path, str(fault)) from None
     return meta
 
 
