@@ -410,8 +410,10 @@ def test_a_full_disk_stops_the_run_leaving_a_sequence_without_a_gap(
     line = one_paragraph(capsys.readouterr().err)
     assert str(out / "frame_0004.png") in line and "No space left on device" in line
     assert "frames 1..3 are in" in line
-    assert sorted(p.name for p in out.iterdir()) == frame_names(1, 2, 3)
-    for path in out.iterdir():
+    # Beside them, frame 0's checkpoint: the run can be resumed.
+    assert sorted(p.name for p in out.iterdir()) == [CHECKPOINT_NAME, *frame_names(1, 2, 3)]
+    assert read_checkpoint(out / CHECKPOINT_NAME, arrays=False).frame == 0
+    for path in out.glob("frame_*"):
         Image.open(path).load()
 
 
@@ -422,8 +424,8 @@ def test_a_full_disk_stops_a_ply_cache_too(scene_file, tmp_path, monkeypatch, ca
                  str(cache)]) == 1
     line = one_paragraph(capsys.readouterr().err)
     assert "points_0003.ply" in line and "No space left on device" in line
-    assert sorted(p.name for p in cache.iterdir()) == frame_names(1, 2, prefix="points",
-                                                                   ext="ply")
+    assert sorted(p.name for p in cache.iterdir()) == [
+        CHECKPOINT_NAME, *frame_names(1, 2, prefix="points", ext="ply")]
 
 
 def test_a_full_disk_under_the_energy_log_leaves_no_log(scene_file, tmp_path, monkeypatch,
@@ -457,7 +459,7 @@ def test_a_full_disk_under_the_energy_log_leaves_no_log(scene_file, tmp_path, mo
     line = one_paragraph(capsys.readouterr().err)
     assert "e.csv: cannot write the energy log: No space left on device" in line
     assert not (tmp_path / "e.csv").exists()
-    assert hidden(tmp_path) == []
+    assert hidden(tmp_path) == [CHECKPOINT_NAME]  # frame 0's (its rows are in it), no temporary
 
 
 def test_any_os_error_while_writing_is_one_paragraph(scene_file, tmp_path, monkeypatch,
@@ -472,7 +474,7 @@ def test_any_os_error_while_writing_is_one_paragraph(scene_file, tmp_path, monke
     assert main(["run", str(scene_file), "-n", "4", "-q", "-o", str(out)]) == 1
     line = one_paragraph(capsys.readouterr().err)
     assert "frame_0001.png: cannot write the frames: Input/output error (EIO)" in line
-    assert list(out.iterdir()) == []
+    assert [p.name for p in out.iterdir()] == [CHECKPOINT_NAME]  # frame 0's, no frame
 
 
 def test_a_frame_that_appears_during_the_run_is_not_replaced(runtime, tmp_path):
@@ -507,7 +509,9 @@ def test_overwrite_leaves_only_this_runs_frames_even_when_it_stops(
     assert main(["run", str(scene_file), "-n", "8", "-q", "-o", str(out),
                  "--overwrite"]) == 1
     capsys.readouterr()
-    assert sorted(p.name for p in out.iterdir()) == frame_names(1, 2, 3)
+    # This run's checkpoint of frame 0, not the earlier run's (of frame 8).
+    assert sorted(p.name for p in out.iterdir()) == [CHECKPOINT_NAME, *frame_names(1, 2, 3)]
+    assert read_checkpoint(out / CHECKPOINT_NAME, arrays=False).frame == 0
 
 
 # -- signals --------------------------------------------------------------------------
