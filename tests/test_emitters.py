@@ -38,6 +38,30 @@ def test_dead_slots_are_reused_lowest_first():
     assert slots.alive_mask(9).tolist() == [False, False, False, True, True, False]
 
 
+@pytest.mark.parametrize("second_death", [9, 20])
+def test_a_killed_particles_first_death_never_frees_its_slot_again(second_death):
+    """A kill collider frees a slot early; the particle's own death, still queued, must
+    not free the slot again later, while a newborn lives there (two particles then
+    shared one slot), whether the newborn dies at another frame or at that same one."""
+    slots = SlotAllocator(initial_count=0, capacity=64)
+    (first,) = slots.allocate(np.array([9], np.int32))
+    slots.kill(np.array([first]), 3)
+    slots.release(3)
+    (second,) = slots.allocate(np.array([second_death], np.int32))
+    assert second == first
+    slots.release(9)
+    if second_death == 9:  # freed once: by its own (identical) entry
+        assert sorted(slots._free) == [first]
+        (third,) = slots.allocate(np.array([-1], np.int32))
+        (fourth,) = slots.allocate(np.array([-1], np.int32))
+        assert third == first and fourth != first
+    else:  # the newborn lives on: its slot stays taken
+        assert slots._free == []
+        assert slots.allocate(np.array([-1], np.int32))[0] != first
+        slots.release(20)
+        assert slots._free == [first]
+
+
 def test_fractional_birth_rates_accumulate():
     manager = EmitterManager((Emitter(birth_rate=0.25),), 1, 0)
     born = [len(manager.births(f)) for f in range(40)]

@@ -116,10 +116,20 @@ class SlotAllocator:
         self._dying: list[tuple[int, int]] = []  # min-heap of (death frame, slot)
 
     def release(self, frame: int) -> None:
-        """Free every slot whose particle was last seen at or before ``frame``."""
+        """Free every slot whose particle was last seen at or before ``frame``.
+
+        A kill (:meth:`kill`) leaves its particle's first death in the heap, where it
+        is stale: it no longer matches the slot's death, or (a new particle in the slot
+        dies at that same frame) duplicates that particle's entry. Both are skipped, so
+        a slot is freed once per particle and never while a particle lives in it."""
+        last = None
         while self._dying and self._dying[0][0] <= frame:
-            _, slot = heapq.heappop(self._dying)
+            entry = heapq.heappop(self._dying)
+            death, slot = entry
+            if entry == last or self.slot_death[slot] != death:
+                continue
             heapq.heappush(self._free, slot)
+            last = entry
 
     def allocate(self, deaths: np.ndarray) -> np.ndarray:
         """Slots for newborns with the given death frames; grows capacity when needed."""
