@@ -278,3 +278,16 @@ def test_a_small_scene_is_not_refused_for_tile_lists_it_cannot_fill(runtime, mon
         if raster is not None and raster._list is not None:
             grown = raster._list_entries * raster._entry_bytes
             assert grown <= counted.device, (grown, counted)
+
+
+def test_every_rasteriser_counts_its_memory_for_the_slots_given():
+    """render_footprint hands every rasteriser the slots' count: each registered one
+    takes it (the preview once did not, and every preview run failed its memory check)."""
+    from particles.render.pipeline import RASTERISERS
+    from particles.runtime.traits import GENERIC_CPU
+
+    settings = loads(json.dumps({**FEW, "render": {"resolution": [64, 48]}})).render
+    for name, rasteriser in RASTERISERS.items():
+        small = rasteriser.footprint(settings, GENERIC_CPU, 4, 0, capacity=16)
+        large = rasteriser.footprint(settings, GENERIC_CPU, 4, 0, capacity=2**20)
+        assert 0 < small.device <= large.device, name

@@ -100,8 +100,9 @@ class PreviewRasteriser:
 
     @classmethod
     def footprint(cls, settings: Render, traits: DeviceTraits, real_bytes: int,
-                  tint_channels: int = 0) -> Footprint:
-        """The dot mask on the device; on the host, the mask and the RGB image of it."""
+                  tint_channels: int = 0, capacity: int | None = None) -> Footprint:
+        """The dot mask on the device; on the host, the mask and the RGB image of it
+        (neither grows with the ``capacity`` slots)."""
         w, h = settings.resolution
         return Footprint.buffers(w * h * 4, 4, host=w * h * (4 + 3 * 4))
 
