@@ -1,9 +1,10 @@
 """Render modes: how one particle lights the pixels within ``epsilon`` of it.
 
 One entry per mode, read by the schema (the list of modes), the rasterisers (the
-``-D`` define that selects the kernel's profile and its fixed-point unit), ``auto``'s
-choice of method and the NumPy reference. Distances ``d`` and ``epsilon`` are in scene
-units at the particle; a mode's ``profile`` is the contribution per unit ``exposure``.
+``-D`` define that selects the kernel's profile and its fixed-point unit) and ``auto``'s
+choice of method; the NumPy reference (:mod:`particles.reference.render`) writes each
+profile out on its own, as the oracle. Distances ``d`` and ``epsilon`` are in scene
+units at the particle.
 ``preview`` is not a disc: every particle is one red dot of a fixed size in pixels (the
 paper's preview), drawn by its own rasteriser (:mod:`particles.render.preview`).
 """
@@ -12,8 +13,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -24,8 +23,6 @@ class RenderMode:
     summary: str
     #: The define that selects this profile in kernels/render.cl and render_splat.cl.
     define: str
-    #: The profile inside the disc, per unit exposure: f(d, epsilon) for d < epsilon.
-    profile: Callable[[np.ndarray, float], np.ndarray]
     #: A particle's largest contribution per unit exposure (at d = 0): f(epsilon).
     peak: Callable[[float], float]
     #: The exact renderer's fixed-point unit of one full-weight hit (see render.cl).
@@ -44,7 +41,6 @@ MODES: dict[str, RenderMode] = {
         name="smooth",
         summary="each particle adds exposure * (epsilon - d): a cone, brightest at its centre",
         define="RENDER_SMOOTH",
-        profile=lambda d, eps: eps - d,
         peak=lambda eps: eps,
         fixed_one=2.0**30,
         splat_ok=True,
@@ -53,7 +49,6 @@ MODES: dict[str, RenderMode] = {
         name="cloudy",
         summary="each particle adds exposure to every pixel centre within epsilon: a flat disc",
         define="RENDER_CLOUDY",
-        profile=lambda d, eps: np.ones_like(d),
         peak=lambda eps: 1.0,
         fixed_one=1.0,
         splat_ok=False,
@@ -65,7 +60,6 @@ MODES: dict[str, RenderMode] = {
         summary="each particle one red dot of a fixed size in pixels, whatever epsilon: "
                 "the paper's quick preview",
         define="RENDER_PREVIEW",
-        profile=lambda d, eps: np.ones_like(d),
         peak=lambda eps: 1.0,
         fixed_one=1.0,
         splat_ok=False,

@@ -358,9 +358,18 @@ class Renderer:
 
     # -- what the tests and the plan read -------------------------------------------------
 
-    def __getattr__(self, name: str):
-        # The rasteriser's layout (tile_size, pixel_vector, chunks_last_frame, k ...).
-        rasteriser = self.__dict__.get("rasteriser")
-        if rasteriser is None:
-            raise AttributeError(name)
-        return getattr(rasteriser, name)
+    @property
+    def tile_size(self) -> int | None:
+        """The exact rasteriser's tile edge in pixels (None for the others)."""
+        return getattr(self.rasteriser, "tile_size", None)
+
+    @property
+    def pixel_vector(self) -> int | None:
+        """The exact rasteriser's pixels per work item (None for the others)."""
+        return getattr(self.rasteriser, "pixel_vector", None)
+
+    @property
+    def chunks_last_frame(self) -> int:
+        """Chunks of the particles the last frame took (the exact rasteriser's tile
+        lists bound them; 1 for the others)."""
+        return getattr(self.rasteriser, "chunks_last_frame", 1)

@@ -1,7 +1,7 @@
 """Output sinks: what a run writes (see :class:`~particles.sinks.base.Sink`).
 
 - :class:`FrameSequenceSink`: one image per frame into a folder (``run -o DIR``), 8- or
-  16-bit PNG or EXR (``--format``); :class:`PngSink` is its PNG form;
+  16-bit PNG or EXR (``--format``);
 - :class:`VideoSink`: one ``.mp4`` or ``.webm`` encoded during the run (``--video``);
 - :class:`UsdCacheSink`: one USD file of animated points (``--cache FILE.usdc``);
 - :class:`PlyCacheSink`: one binary PLY per frame into a folder (``--cache DIR``);
@@ -30,7 +30,7 @@ from particles.sinks.base import (
     snapshot_arrays,
 )
 from particles.sinks.energy_log import EnergyLogSink
-from particles.sinks.frames import FORMATS, FrameSequenceSink, PngSink, frame_name
+from particles.sinks.frames import FORMATS, FrameSequenceSink, frame_name
 from particles.sinks.outputs import CACHE_FORMATS, CONTAINERS, build_sinks, cache_format_for
 from particles.sinks.ply import PlyCacheSink
 from particles.sinks.usd import UsdCacheSink
@@ -38,6 +38,6 @@ from particles.sinks.video import VideoSink
 
 __all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEPTH", "ENERGY", "FIXED",
            "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE", "VELOCITIES",
-           "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink", "PngSink",
+           "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink",
            "Sink", "Snapshot", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",
            "frame_name", "snapshot_arrays"]

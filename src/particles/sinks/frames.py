@@ -84,9 +84,8 @@ def require_format(fmt: FrameFormat) -> None:
         require(module, extra, f"--format {fmt.name}")
 
 
-def frame_name(number: int, last: int | None = None, extension: str = "png") -> str:
-    """``frame_0001.png``: zero-padded to four digits, more only past 9999 (``last`` is
-    accepted for compatibility and does not change the width)."""
+def frame_name(number: int, extension: str = "png") -> str:
+    """``frame_0001.png``: zero-padded to four digits, more only past 9999."""
     return numbered_name("frame", number, extension)
 
 
@@ -123,10 +122,3 @@ class FrameSequenceSink(NumberedFilesSink):
 
     def summary(self) -> str:
         return f"{self.format.label} in {shown(self.folder)}"
-
-
-class PngSink(FrameSequenceSink):
-    """8-bit PNG frames (greyscale, or RGB for a colour scene) into ``folder``."""
-
-    def __init__(self, folder: Path, *, overwrite: bool = False, bits: int = 8) -> None:
-        super().__init__(folder, f"png{bits}", overwrite=overwrite)
