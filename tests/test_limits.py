@@ -162,14 +162,14 @@ def test_frames_at_the_light_bounds_are_finite_and_not_black(runtime, mode, meth
 def test_an_auto_exposure_stays_within_the_light_bounds():
     from dataclasses import replace
 
-    from particles.render.auto import _within_light
+    from particles.render.auto import within_light
     from particles.scene.limits import light_range
 
     render = replace(loads(json.dumps(FEW)).render, epsilon=0.5)
     least, most = light_range()
-    assert _within_light(1e-300, render) * 0.5 == pytest.approx(least)
-    assert _within_light(1e300, render) * 0.5 == pytest.approx(most)
-    assert _within_light(3.0, render) == 3.0
+    assert within_light(1e-300, render) * 0.5 == pytest.approx(least)
+    assert within_light(1e300, render) * 0.5 == pytest.approx(most)
+    assert within_light(3.0, render) == 3.0
 
 
 @pytest.mark.parametrize("frames", [np.int32(2**31 - 1), np.int64(2**40), 2**31, -1])

@@ -1,428 +1,37 @@
-"""The one object users drive: :class:`Simulation`, a facade over the engine.
+"""The one object users drive: :class:`Simulation`.
 
-Construction compiles the scene for the device (:func:`particles.engine.build.
-compile_build`: the frame plan, every program's defines), makes the state
-(:class:`~particles.engine.state.SimState`) and the stepper that runs the build's
-launches on it (:class:`~particles.engine.stepper.Stepper`). Reading back, checking and
-rendering a frame go through :mod:`particles.engine.readback`, :mod:`particles.engine.
-verdict` and the renderer; writing frames, through :mod:`particles.frames`.
+A :class:`~particles.core.SimulationCore` (the scene compiled for one device, its state
+and stepper, read-backs and rendering) with the outputs on top: :meth:`Simulation.run`
+writes frames, videos, caches and logs through the frame loop (:mod:`particles.frames`)
+and checkpoints its state (:mod:`particles.checkpoint`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
 
-import numpy as np
-import pyopencl as cl
-
-from particles import diagnostics, preflight
-from particles.emitters import EmitterManager
-from particles.engine import readback, verdict
-from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build
-from particles.engine.clock import Clock
-from particles.engine.state import SimState
-from particles.engine.stepper import Stepper
-from particles.errors import DeviceError, SceneError
-from particles.initial import initial_state
-from particles.integrators import INTEGRATORS
+from particles import checkpoint as checkpoints
+from particles.core import EXPLOSION_LIMIT, SimulationCore
+from particles.engine import verdict
+from particles.errors import SceneError
+from particles.frames import RunSummary, run_frames
 from particles.messages import shown
-from particles.plan import Footprint, FramePlan, shared_defines
-from particles.render.look import look_of, look_params, tint_defines
-from particles.render.pipeline import Renderer, render_footprint
-from particles.runtime import Runtime
-from particles.runtime.launch import Launcher
-from particles.scene.curves import Curve
-from particles.scene.limits import frames_from
-from particles.scene.model import System
-from particles.state import ParticleState
+from particles.scene.limits import MAX_FRAMES, whole_count
+from particles.sinks.atomic import check_destination
+from particles.sinks.outputs import build_sinks
 
 __all__ = ["EXPLOSION_LIMIT", "Simulation"]
 
 
-class Simulation:
-    """A scene running on one OpenCL device.
+class Simulation(SimulationCore):
+    """A scene running on one OpenCL device (:class:`~particles.core.SimulationCore`),
+    and its outputs.
 
     >>> sim = Simulation(particles.load("systems/gravity.psys"))  # doctest: +SKIP
     >>> sim.step(10); sim.positions.shape                           # doctest: +SKIP
-
-    ``system`` is a :class:`System` (from :func:`particles.load`), a ``.psys`` path or a
-    dict of a scene's keys. ``device`` is a name substring or ``platform:device`` index
-    (default: ``PYOPENCL_CTX``, else the PoCL shipped with the package), or give a
-    ``runtime``; ``seed`` (0 to 2**63 - 1) overrides the scene's. The same scene, seed and
-    device always give the same frames. Misuse is a :class:`TypeError` or
-    :class:`ValueError` saying what was expected. A state found non-finite (by
-    :meth:`check`, a rendered frame or a read-back) is a :class:`SimulationError` from
-    then on: nothing more is read or drawn from it.
+    >>> sim.run(120, out="out/")                                    # doctest: +SKIP
     """
-
-    def __init__(self, system: System | str | os.PathLike | Mapping,
-                 device: str | cl.Device | None = None,
-                 seed: int | None = None, runtime: Runtime | None = None) -> None:
-        system = _scene_of(system)
-        _check_device(device, runtime)
-        self.system = system
-        #: The scene as given (self.system holds the view the pre-roll chose, once it ran).
-        self._given = system
-        self._digest: str | None = None
-        self.seed = system.seed if seed is None else _checked_seed(seed)
-        self.integrator = INTEGRATORS[system.integration.kernel]
-        self.runtime = runtime or Runtime(device)
-        if system.integration.precision == "float64" and not self.runtime.has_fp64:
-            raise SceneError(
-                f"{shown(system.source or '<scene>')}: integration.precision: float64 is not "
-                f"supported by {self.runtime.device_name}; expected float32 on this device.",
-                path=str(system.source), json_path="integration.precision", value="float64",
-                expected="float32 on this device")
-        self.build: Build = compile_build(system, self.runtime)
-        #: Counted launches and transfers (the renderer's too).
-        self.launcher = Launcher(self.runtime)
-        #: What the frames need once the simulation renders (depth, written), counted by
-        #: every memory check from then on (None: it has not rendered).
-        self._rendering: tuple[bool, bool] | None = None
-        self._renderer: Renderer | None = None
-        total = system.initial_particles.total
-        # Checked before anything is allocated, on the device or on the host.
-        capacity = EmitterManager.initial_capacity(system.emitters, total)
-        self._check_memory(capacity, None)
-        # The initial particles' stream; each emitter has its own (particles.emitters).
-        initial_seq = np.random.SeedSequence(self.seed, spawn_key=(0,))
-        emitters = EmitterManager(system.emitters, self.seed, total)
-        init = initial_state(system.initial_particles, np.random.default_rng(initial_seq))
-        buffers = ParticleState(self.runtime.context, self.runtime.queue, system,
-                                emitters.slots.capacity)
-        self.state = SimState(buffers, emitters, Clock(buffers.real,
-                                                       float(system.integration.timestep)))
-        self.stepper = Stepper(self.build, self.runtime, self.launcher, self.seed,
-                               self.preflight_memory)
-        self.stepper.build_programs()
-        preflight.warn_precision(self.plan, init, self.state.clock.timestep)
-        within = np.all(np.abs(init.position) <= self.build.limit)  # False for NaN too
-        self.state.healthy_frame = 0 if within else None
-        self.stepper.start(self.state, init)
-
-    # -- what it runs --------------------------------------------------------------------
-
-    @property
-    def plan(self) -> FramePlan:
-        """What every frame compiles, launches and copies, on this device."""
-        return self.build.plan
-
-    @property
-    def scene_digest(self) -> str:
-        """A digest of the scene as given (what a checkpoint must have been made from)."""
-        if self._digest is None:
-            from particles.checkpoint import scene_digest
-
-            self._digest = scene_digest(self._given)
-        return self._digest
-
-    @property
-    def scene_source(self):
-        """The file the scene was read from (None: built in memory)."""
-        return self._given.source
-
-    @property
-    def device_name(self) -> str:
-        return self.runtime.device_name
-
-    @property
-    def launch_counts(self) -> dict[str, int]:
-        """Launches of each kernel so far (the renderer's included)."""
-        return self.launcher.counts
-
-    @property
-    def bytes_up(self) -> int:
-        return self.launcher.bytes_up
-
-    @property
-    def bytes_down(self) -> int:
-        return self.launcher.bytes_down
-
-    def preflight_memory(self, capacity: int) -> None:
-        """Refuse ``capacity`` slots that would not fit (before allocating them), with
-        the buffers of the frames once the simulation renders (:meth:`preflight_render`)."""
-        self._check_memory(capacity, self._rendering)
-
-    def preflight_render(self, depth: bool = False, written: bool = False) -> None:
-        """Refuse rendering frames (``depth``: and their depth; ``written``: handed to
-        frame writers) that would not fit beside the particles, before any of it is
-        allocated; from then on every memory check (the slots' growth) counts them."""
-        was = self._rendering or (False, False)
-        wanted = (depth or was[0], written or was[1])
-        if wanted != self._rendering:
-            self._check_memory(self.state.capacity, wanted)
-            self._rendering = wanted
-
-    def _check_memory(self, capacity: int, rendering: tuple[bool, bool] | None) -> None:
-        render = None
-        if rendering is not None:
-            depth, written = rendering
-            settings = self.system.render.static  # what the renderer is built for
-            render = render_footprint(settings, self.runtime.traits, self.plan.real_bytes,
-                                      look_of(self.system), capacity, depth)
-            if written:
-                w, h = settings.resolution
-                samples = w * h * (3 if self.system.colored else 1) + (w * h if depth else 0)
-                render += Footprint(host=samples * preflight.HOST_BYTES_PER_WRITTEN_SAMPLE)
-        preflight.check_memory(self.plan, self.runtime.device, self.runtime.device_name,
-                               capacity, render)
-
-    # -- time ------------------------------------------------------------------------------
-
-    @property
-    def frame(self) -> int:
-        """Frames simulated so far."""
-        return self.state.clock.frame
-
-    @property
-    def time(self) -> float:
-        """Simulated time so far (the sum of the steps taken)."""
-        return self.state.clock.time
-
-    @property
-    def dt(self):
-        return self.state.clock.dt
-
-    @property
-    def dt_prev(self):
-        return self.state.clock.dt_prev
-
-    @property
-    def timestep(self) -> float:
-        """The integration step; may be changed between frames (Verlet then uses
-        Dummer's time-corrected form, with ``dt_prev`` the step before)."""
-        return self.state.clock.timestep
-
-    @timestep.setter
-    def timestep(self, value: float) -> None:
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
-                                                             np.floating)):
-            raise TypeError(f"timestep must be a number, not {value!r}")
-        value = float(value)
-        if not (np.isfinite(value) and value > 0):
-            raise SceneError(f"timestep: got {value}; expected a finite number > 0.",
-                             json_path="integration.timestep", value=value,
-                             expected="a finite number > 0")
-        self.state.clock.set_timestep(value)
-
-    def step(self, frames: int = 1) -> None:
-        """Advance ``frames`` frames: ``substeps`` steps of the integrator each, then
-        the frame's births."""
-        self.stepper.step(self.state, frames_from(self.frame, frames, "step() frames"))
-
-    def reverse(self) -> None:
-        """Reverse time: negate every velocity (Verlet: make the next position the
-        previous). Running ``n`` steps, reversing and running ``n`` more returns a
-        time-reversible integrator (verlet, leapfrog) to its start up to round-off.
-        Assumes the timestep did not change in the last step."""
-        readback.reverse(self.state, self.stepper)
-
-    def check(self) -> None:
-        """Raise :class:`SimulationError` if a live particle is non-finite or beyond the
-        range limit (:data:`EXPLOSION_LIMIT`); one pass over the positions on the device
-        and an 8-byte read back."""
-        verdict.raise_if_known_broken(self.state)
-        if not self.count:
-            self.state.healthy_frame = self.frame
-            return
-        verdict.judge(self.state, self.build, *self.stepper.check(self.state))
-
-    # -- reading the state back ------------------------------------------------------------
-
-    @property
-    def count(self) -> int:
-        """Slots in use (live or awaiting reuse): the range every kernel covers."""
-        return self.state.count
-
-    @property
-    def emitters(self) -> EmitterManager:
-        return self.state.emitters
-
-    @property
-    def alive_mask(self) -> np.ndarray:
-        """Which slots in use hold a live particle now."""
-        return self.state.alive_mask()
-
-    @property
-    def live_count(self) -> int:
-        return int(self.alive_mask.sum())
-
-    #: The buffers copied back while :meth:`downloads_held` holds them (None: not held).
-    _held: dict[str, np.ndarray] | None = None
-
-    def download(self, name: str) -> np.ndarray:
-        """Slots in use of one state buffer (``particle_pos``...), counted; while
-        :meth:`downloads_held`, the copy made first (read-only)."""
-        if self._held is not None and name in self._held:
-            return self._held[name]
-        data = readback.download(self.state, self.launcher, name)
-        if self._held is not None:
-            data.flags.writeable = False  # shared by every read: none may change it
-            self._held[name] = data
-        return data
-
-    @contextmanager
-    def downloads_held(self) -> Iterator[None]:
-        """Within it each state buffer is copied back at most once, for reads of one
-        unchanged state: :attr:`positions`, :attr:`velocities` (which for position
-        Verlet reads the positions too) and :attr:`masses` of one written frame share
-        their copies (:mod:`particles.snapshot`)."""
-        held = self._held
-        self._held = {} if held is None else held  # nested: the outer hold's copies
-        try:
-            yield
-        finally:
-            self._held = held
-
-    @property
-    def positions(self) -> np.ndarray:
-        """Positions of the live particles, (n, 3) float64 copy. A non-finite one is a
-        :class:`SimulationError` (finite ones beyond the range limit are returned)."""
-        return readback.positions(self.state, self.build, self.download)
-
-    @property
-    def velocities(self) -> np.ndarray:
-        """Velocities of the live particles, (n, 3) float64 copy (position Verlet's
-        estimated to second order: :func:`particles.engine.readback.velocities`)."""
-        return readback.velocities(self.state, self.stepper, self.download)
-
-    def accelerations(self) -> np.ndarray:
-        """a(p) for every slot in use (live or not), (count, 3) float64, evaluated by the
-        scene's own kernels (the pairwise forces included)."""
-        return self.stepper.acceleration(self.state)
-
-    @property
-    def ids(self) -> np.ndarray:
-        """Each live particle's id (int64; unique, and the same for its whole life), in
-        the order of :attr:`positions`: the initial particles 0, 1, ..., then every
-        newborn the next number. Kept on the host: reading it copies nothing back."""
-        return self.state.slots.slot_id[: self.count][self.alive_mask].copy()
-
-    @property
-    def ages(self) -> np.ndarray:
-        """Each live particle's age in frames since its birth (fractional: births happen
-        through a frame; the initial particles were born at frame 0)."""
-        return float(self.frame) - self.state.slots.slot_birth[: self.count][self.alive_mask]
-
-    @property
-    def emitter_indices(self) -> np.ndarray:
-        """Which emitter each live particle came from (its index in ``emitters``; -1 for
-        an initial particle), int32."""
-        return self.state.slots.slot_emitter[: self.count][self.alive_mask].copy()
-
-    @property
-    def colors(self) -> np.ndarray | None:
-        """Each live particle's own colour, (n, 3) float64 linear RGB, in the order of
-        :attr:`positions`; None for a grey scene, which stores no colour."""
-        if self.state.buffers.particle_color is None:
-            return None
-        return self.download("particle_color")[self.alive_mask, :3].astype(np.float64)
-
-    @property
-    def masses(self) -> np.ndarray:
-        """Masses of the live particles, (n,) float64 copy."""
-        return self.download("particle_mass")[self.alive_mask].astype(np.float64)
-
-    def energy_terms(self) -> dict[str, float]:
-        """Kinetic, potential and total energy in float64 (fixed wells are external)."""
-        return diagnostics.energy_terms(self)
-
-    def energy(self) -> float:
-        """Total energy (kinetic + potential), float64 on the host."""
-        return self.energy_terms()["total"]
-
-    def angular_momentum(self) -> np.ndarray:
-        """Total angular momentum about the origin, ``sum m r x v``, float64 3-vector."""
-        return diagnostics.angular_momentum(self)
-
-    # -- rendering ---------------------------------------------------------------------------
-
-    def choose_view(self) -> None:
-        """The pre-roll: the default view and exposure "auto", chosen from the run's own
-        first frames simulated once on their own (:mod:`particles.render.auto`), then
-        the renderer for them. Runs once, before the first frame is drawn (the frame
-        loop and the first :meth:`render` call it); a scene with its view and exposure
-        given runs no pre-roll."""
-        if self._renderer is not None:
-            return
-        from particles.render.auto import preroll_frames, resolve
-
-        self.preflight_render()  # before the pre-roll (which renders too)
-        if preroll_frames(self.system):
-            resolved = resolve(self.system, self.runtime, self.seed)
-            self.system = dataclasses.replace(
-                self.system, render=dataclasses.replace(resolved, auto_view=False))
-            # The chosen view can change what rendering runs (auto's method).
-            self.build = compile_build(self.system, self.runtime)
-            self.stepper.build = self.build
-            if self._rendering is not None:  # and what it holds
-                self.preflight_memory(self.state.capacity)
-        self._renderer = Renderer(self.runtime, self.system.render.static,
-                                  shared_defines(self.system), launcher=self.launcher,
-                                  look=look_of(self.system),
-                                  look_values=look_params(self.system),
-                                  tint_defines=tint_defines(self.system))
-
-    @property
-    def renderer(self) -> Renderer:
-        """The renderer of the scene's ``render`` settings, once :meth:`choose_view` ran."""
-        self.choose_view()
-        return self._renderer
-
-    def build_output_programs(self) -> None:
-        """Build the render programs now rather than at the first written frame."""
-        self.choose_view()
-        self._renderer.build_programs()
-
-    def render(self) -> np.ndarray:
-        """The current frame in linear light, before any tonemap: (h, w) float32 for a
-        grey scene, (h, w, 3) for a colour one (:attr:`System.colored`). Raises
-        :class:`SimulationError` (and draws nothing) when a live particle is not finite
-        or has exploded: the projection checks the state on its pass over the positions."""
-        verdict.raise_if_known_broken(self.state)
-        self.choose_view()
-        renderer = self._renderer
-        if not self.count:
-            return renderer.rasterise(None, 0).image
-        screen = self._project()
-        s, clock = self.state.buffers, self.state.clock
-        tint = renderer.tint(screen, self.count, pos=s.particle_pos, motion=s.particle_motion,
-                             death=s.particle_death, color=s.particle_color,
-                             birth=s.particle_birth, now=float(self.frame),
-                             inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(clock.dt_prev))
-        image = renderer.rasterise(screen, self.count, tint).image
-        exposure = self.system.render.exposure
-        if not isinstance(exposure, Curve):
-            return image
-        # An animated exposure's frame: the image made at its peak, scaled to this frame.
-        scale = exposure(float(self.frame)) / renderer.settings.exposure
-        return (image * np.float32(scale)).astype(np.float32, copy=False)
-
-    def render_depth(self) -> np.ndarray:
-        """(h, w) float32: per pixel the camera depth (scene units along the view) of the
-        nearest particle whose disc covers the pixel's centre, +inf where none; what an
-        EXR's Z channel stores. An exact pass of its own, whatever ``render.method``."""
-        verdict.raise_if_known_broken(self.state)
-        self.preflight_render(depth=True)
-        self.choose_view()
-        if not self.count:
-            return self._renderer.depth(None, 0)
-        return self._renderer.depth(self._project(), self.count)
-
-    def _project(self) -> cl.Buffer:
-        """The projection step over the slots in use (and the state check on its pass)."""
-        s = self.state.buffers
-        renderer = self._renderer
-        screen = renderer.project(s.particle_pos, self.count, s.particle_death,
-                                  self.state.clock.shown_frame, renderer.has_lifetime,
-                                  self.build.limit)
-        verdict.judge(self.state, self.build, *self._renderer.state_flags())
-        return screen
-
-    # -- writing a run -----------------------------------------------------------------------
 
     def run(self, frames: int, out: str | os.PathLike | None = "out", *,
             format: str = "png8", video: str | os.PathLike | None = None, fps: float = 24,
@@ -458,11 +67,6 @@ class Simulation:
         and missing extras are refused before anything is created or simulated; a video
         or a cache is in place only when the run ends well.
         """
-        from particles import checkpoint as checkpoints
-        from particles.frames import RunSummary, run_frames
-        from particles.scene.limits import MAX_FRAMES, whole_count
-        from particles.sinks.outputs import build_sinks
-
         # A Python int from here on: a NumPy integer would wrap in frame arithmetic.
         frames = whole_count(frames, "run() frames", 0, MAX_FRAMES)
         if not isinstance(resume, bool):
@@ -497,71 +101,21 @@ class Simulation:
         """Save the whole state now (:mod:`particles.checkpoint`) to ``path``, atomically;
         returns its size in bytes. :meth:`restore_checkpoint` on a new Simulation of the
         same scene, seed and device continues from it exactly."""
-        from particles.checkpoint import write
-        from particles.sinks.atomic import check_destination
-
         # Refused before the state is copied back: a folder, a device or a pipe there.
         check_destination(path, "the checkpoint")
         verdict.raise_if_known_broken(self.state)
         if self.count and self.state.healthy_frame != self.frame:
             self.check()
-        return write(path, self)
+        return checkpoints.write(path, self)
 
     def restore_checkpoint(self, checkpoint) -> None:
         """Continue from a checkpoint (a path, or one read by
         :func:`particles.checkpoint.read`) of this scene, seed and device: a
         :class:`~particles.errors.CheckpointError` names what differs otherwise."""
-        from particles.checkpoint import Checkpoint, facts_of, read, restore
-
-        if isinstance(checkpoint, Checkpoint):
+        if isinstance(checkpoint, checkpoints.Checkpoint):
             saved = checkpoint
             saved.verify(self)
         else:
-            saved = read(checkpoint, facts_of(self))  # verified and checked as it is read
-        restore(self, saved)  # checks every value (again, for one read elsewhere)
-
-def _checked_seed(seed: object) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be a whole number, not {seed!r}")
-    if not 0 <= int(seed) < 2**63:
-        raise ValueError(f"seed must be from 0 to 2**63 - 1, not {seed}")
-    return int(seed)
-
-
-def _scene_of(system: object) -> System:
-    """The scene ``Simulation`` was given: a System, a ``.psys`` path or a dict."""
-    if isinstance(system, System):
-        return system
-    if isinstance(system, str) and system.lstrip().startswith("{"):
-        raise TypeError("Simulation takes a scene, a .psys path or a dict, not JSON text; "
-                        "build the scene with particles.loads(text) first")
-    if isinstance(system, (str, os.PathLike)):
-        from particles.scene import load
-
-        return load(system)
-    if isinstance(system, Mapping):
-        from particles.scene import from_dict
-
-        return from_dict(dict(system))
-    raise TypeError(f"Simulation takes a scene: a particles.scene.System (from "
-                    f"particles.load), a .psys path or a dict of the file's keys; got "
-                    f"{type(system).__name__}")
-
-
-def _check_device(device: object, runtime: object) -> None:
-    if runtime is not None:
-        if not isinstance(runtime, Runtime):
-            raise TypeError(f"runtime must be a particles.runtime.Runtime, not "
-                            f"{type(runtime).__name__}")
-        if device is not None:
-            raise ValueError("give Simulation a device or a runtime, not both (a runtime "
-                             "already has its device)")
-        return
-    if device is None or isinstance(device, cl.Device):
-        return
-    if not isinstance(device, str):
-        raise TypeError(f"device must be a name substring or a 'platform:device' index such "
-                        f"as '0:0' (a str), a pyopencl.Device or None; got {device!r}")
-    if not device.strip():  # a DeviceError, as for any name that matches no device
-        raise DeviceError("device: got an empty name; expected a name substring or a "
-                          "'platform:device' index such as '0:0' (None: the default device)")
+            # Verified and checked as it is read.
+            saved = checkpoints.read(checkpoint, checkpoints.facts_of(self))
+        checkpoints.restore(self, saved)  # checks every value (again, for one read elsewhere)

@@ -3,7 +3,7 @@
 A scene that gives no view (no ``render.center``/``width``, no ``camera``) is framed by
 the loader from the places it names (initial particles, emitters, forces). What the run
 shows can be elsewhere: a fountain's spray, an emitter's trail. So before its first
-frame is drawn, a :class:`~particles.simulation.Simulation` runs a *pre-roll*: the same
+frame is drawn, a simulation runs a *pre-roll* (:func:`particles.core.preroll`): the same
 scene, seed and device simulated on its own for :data:`PREROLL_FRAMES` frames (nothing
 rendered for the view, nothing written), and
 
@@ -23,17 +23,10 @@ framing. Deterministic: the pre-roll is the run's own first frames.
 
 from __future__ import annotations
 
-from dataclasses import replace
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from particles.forces.kind import PAIR
-from particles.render.camera import OrthographicCamera
 from particles.scene.model import Render, System
-
-if TYPE_CHECKING:
-    from particles.runtime import Runtime
 
 #: Frames simulated to frame the default view (the CLI's default length).
 PREROLL_FRAMES = 120
@@ -67,59 +60,7 @@ def preroll_frames(system: System) -> int:
     return frames
 
 
-def resolve(system: System, runtime: Runtime, seed: int) -> Render:
-    """``system``'s render settings with the pre-roll's view and exposure chosen (the
-    settings themselves when neither is asked for)."""
-    render = system.render
-    frames = preroll_frames(system)
-    if not frames:
-        return render
-    from particles.simulation import Simulation
-
-    probe_render = replace(render, exposure=1.0, auto_view=False)
-    probe = Simulation(replace(system, render=probe_render), runtime=runtime, seed=seed)
-    xs: list[np.ndarray] = []
-    ys: list[np.ndarray] = []
-    images: list[np.ndarray] = []
-
-    def sample_positions() -> None:
-        pos = probe.positions
-        if len(pos):
-            xs.append(pos[:, 0])
-            ys.append(pos[:, 1])
-
-    sample_positions()
-    view_frames = PREROLL_FRAMES if needs_view(system) else 0
-    for frame in range(1, frames + 1):
-        probe.step()
-        if frame <= view_frames:
-            sample_positions()
-    if view_frames and xs:
-        x = np.concatenate(xs)
-        y = np.concatenate(ys)
-        ok = np.isfinite(x) & np.isfinite(y)
-        if ok.any():
-            lo, hi = VIEW_PERCENTILES
-            x0, x1 = np.percentile(x[ok], [lo, hi])
-            y0, y1 = np.percentile(y[ok], [lo, hi])
-            view = OrthographicCamera.framing([(x0, y0), (x1, y1)], render.resolution,
-                                              render.epsilon)
-            render = replace(render, center=view.center, width=view.width)
-    if render.auto_exposure:
-        probe = Simulation(replace(system, render=replace(render, exposure=1.0,
-                                                          auto_view=False)),
-                           runtime=runtime, seed=seed)
-        for frame in range(1, EXPOSURE_FRAMES + 1):
-            probe.step()
-            if frame % EXPOSURE_EVERY == 0 or frame == 1:
-                image = probe.render()
-                images.append(image.max(axis=2) if image.ndim == 3 else image)
-        render = render.with_exposure(_within_light(auto_exposure(images, render.tonemap),
-                                                    render))
-    return render
-
-
-def _within_light(exposure: float, render: Render) -> float:
+def within_light(exposure: float, render: Render) -> float:
     """``exposure`` held within what float32 frames hold (particles.scene.limits): a
     pre-roll whose lit pixels are barely lit (or blindingly) must not choose an exposure
     the scene could not have been given."""
