@@ -40,7 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 #: The check, in a child whose environment sees only the private PoCL.
 CHILD = r"""
 import json, sys, time, warnings
-from particles.plan import plan_frame
+from particles.engine.build import plan_frame
 from particles.runtime import Runtime
 from particles.scene.loader import from_dict
 

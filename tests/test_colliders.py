@@ -15,7 +15,7 @@ import pytest
 
 import particles
 from particles import colliders
-from particles.plan import plan_frame
+from particles.engine.build import plan_frame
 from particles.scene.model import (
     Collider,
     Emitter,

@@ -297,7 +297,7 @@ def test_an_animated_force_moves_particles_as_the_static_one_at_each_substep(
 
 
 def test_the_plan_uploads_an_animated_forces_numbers_every_substep_and_a_static_scene_never():
-    from particles.plan import plan_frame
+    from particles.engine.build import plan_frame
 
     animated = System(forces=(Force("normal", strength=Curve([(0, 1), (9, 2)])),),
                       integration=Integration(substeps=3))

@@ -20,9 +20,9 @@ import pytest
 
 import particles.forces
 from conftest import REPO
+from particles.engine.build import plan_frame
 from particles.forces import PAIR, POINT, kinds
 from particles.params import POINT_HEADER, layout, pack
-from particles.plan import plan_frame
 from particles.runtime import programs
 from particles.scene import loads, schema
 from particles.scene.model import ExplicitParticle, InitialParticles, Integration, System

@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from particles.grid import MIN_BUCKETS, buckets_for
-from particles.plan import GRID_KERNELS, plan_frame
+from particles.engine.build import plan_frame
+from particles.engine.grid import MIN_BUCKETS, buckets_for
+from particles.plan import GRID_KERNELS
 from particles.reference import physics as ref
 from particles.scene.model import (
     Emitter,

@@ -1,7 +1,7 @@
 """The integrators give the same bits whatever LANES (particles per work item) is.
 
 CPUs run the integrator kernels with a vector of particles per work item, GPUs with
-one (kernels/lanes.h, particles.tuning.lane_width); the NumPy-reference tests
+one (kernels/lanes.h, particles.runtime.tuning.lane_width); the NumPy-reference tests
 of test_kernels.py and test_integrators.py run with the device's own choice. Here each
 width is compared with LANES = 1 on scenes that use every code path of the lanes:
 every point force (both gravity laws, normal with an integer and a general exponent

@@ -87,8 +87,8 @@ def test_layouts_follow_the_vector_limit():
 
     from particles.render.exact import choose_layout
     from particles.runtime.traits import GENERIC_CPU
+    from particles.runtime.tuning import lane_width, pair_layout
     from particles.scene.model import Render
-    from particles.tuning import lane_width, pair_layout
 
     expected = {None: (16, 8, 16, 8, 16), 256: (8, 4, 8, 4, 4), 128: (4, 1, 4, None, 2),
                 64: (1, 1, None, None, 1)}

@@ -147,8 +147,8 @@ def test_counts_beyond_what_the_engine_finishes_or_holds_are_refused(doc, path):
                                                ("cloudy", "exact")])
 @pytest.mark.parametrize("end", [0, 1])
 def test_frames_at_the_light_bounds_are_finite_and_not_black(runtime, mode, method, end):
-    from particles.render.modes import MODES
     from particles.scene.limits import light_range
+    from particles.scene.modes import MODES
 
     epsilon = 0.25
     exposure = light_range()[end] / MODES[mode].peak(epsilon)

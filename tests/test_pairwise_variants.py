@@ -1,6 +1,6 @@
 """Every layout of kernels/pairwise.cl against the NumPy reference, on random inputs.
 
-The layouts (PAIR_VARIANT 0, 1, 2; see the top of pairwise.cl and particles.tuning)
+The layouts (PAIR_VARIANT 0, 1, 2; see the top of pairwise.cl and particles.runtime.tuning)
 must compute the same sums up to rounding, at counts around work-group and vector
 sizes, with dead slots skipped, for every law: the paper's, Plummer, Newtonian, boids
 and n-body plus boids. Tolerances are relative to the largest acceleration: float64
@@ -22,8 +22,8 @@ import pytest
 
 from particles.params import layout, pack, step_params
 from particles.reference import physics as ref
+from particles.runtime.tuning import pair_layout
 from particles.scene.model import Force, Softening, System
-from particles.tuning import pair_layout
 
 COUNTS = (1, 63, 64, 65, 1000, 4097)
 TOL = {"float32": 1e-4, "float64": 1e-12}

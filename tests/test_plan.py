@@ -12,7 +12,7 @@ import pytest
 
 import particles
 from conftest import SYSTEMS
-from particles.plan import plan_frame
+from particles.engine.build import plan_frame
 from particles.runtime import Runtime
 from particles.scene.model import (
     Emitter,

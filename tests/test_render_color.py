@@ -3,7 +3,7 @@
 Every comparison is with a brute-force evaluation (every pixel against every particle,
 float64) on fresh random inputs; the seed is in every failure message. The pinhole
 camera is written out here again from the issue's formulas, independently of
-particles.render.camera, and the device's projection is held to both.
+particles.scene.camera, and the device's projection is held to both.
 """
 
 from __future__ import annotations
@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from conftest import SYSTEMS
+from particles.look import Look, look_of, tint_reference
 from particles.reference.render import render_screen_reference
 from particles.render import Renderer
-from particles.render.camera import camera_at
-from particles.render.look import Look, look_of, tint_reference
 from particles.render.preview import PREVIEW_COLOR, dot_mask, preview_reference
 from particles.render.splat import TINT_ONE
+from particles.scene.camera import camera_at
 from particles.scene.loader import from_dict
 from particles.scene.model import CameraSpec, Render
 from particles.simulation import Simulation

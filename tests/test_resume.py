@@ -28,8 +28,9 @@ import pytest
 from particles import checkpoint as checkpoints
 from particles.checkpoint import CHECKPOINT_NAME, Checkpointer
 from particles.cli import main
+from particles.engine.build import plan_frame
 from particles.errors import CheckpointError, OutputError, SceneError
-from particles.plan import CHECKPOINT, plan_frame
+from particles.plan import CHECKPOINT
 from particles.resources import systems_dir
 from particles.scene import from_dict, load
 from particles.simulation import Simulation

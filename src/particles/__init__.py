@@ -14,8 +14,7 @@ from particles.errors import (
     SceneError,
     SimulationError,
 )
-
-__version__ = "0.1.0"
+from particles.version import __version__
 
 __all__ = [
     "DeviceError",

@@ -58,36 +58,32 @@ from particles.sinks.atomic import (
     shown,
     write_atomic,
 )
+from particles.state import (
+    DEFAULT_CHECKPOINT_EVERY,
+    HOST_BYTES_PER_CHECKPOINT_SLOT,
+    checkpoint_bytes_per_slot,
+)
+from particles.version import __version__
 
 if TYPE_CHECKING:
-    from particles.scene.model import System
     from particles.simulation import Simulation
 
 #: The checkpoint file of a run, in its frame folder (or PLY cache folder).
 CHECKPOINT_NAME = ".particles-sim.checkpoint.npz"
 #: Frames between checkpoints of a run, unless ``--checkpoint-every`` says otherwise.
-DEFAULT_EVERY = 10
+DEFAULT_EVERY = DEFAULT_CHECKPOINT_EVERY
 #: What the metadata's ``format`` says, and the layout's version.
 FORMAT = "particles-sim checkpoint"
 VERSION = 2
-#: Host bytes a checkpoint stores per slot of capacity: the slot allocator's arrays
-#: (particles.emitters.SlotAllocator.ARRAYS: death, id, birth time, emitter).
-HOST_BYTES_PER_SLOT = 24
-
-
-def device_bytes_per_slot(system: System) -> int:
-    """Device bytes a checkpoint copies back per slot in use."""
-    from particles.state import persistent_attributes
-
-    real_bytes = system.integration.real_bytes
-    return sum(a.item_bytes(real_bytes) for a in persistent_attributes(system))
+#: Host bytes a checkpoint stores per slot of capacity (particles.state).
+HOST_BYTES_PER_SLOT = HOST_BYTES_PER_CHECKPOINT_SLOT
+#: Device bytes a checkpoint copies back per slot in use (particles.state).
+device_bytes_per_slot = checkpoint_bytes_per_slot
 
 
 def identity(sim: Simulation, sinks: Sequence[object] | None = None) -> dict[str, Any]:
     """What a checkpoint must agree on with the simulation resuming it; with ``sinks``,
     the outputs of the run too (:func:`outputs_written`)."""
-    from particles import __version__
-
     mine: dict[str, Any] = {"package": __version__, "scene": sim.scene_digest,
                             "seed": int(sim.seed), "device": sim.device_name}
     if sinks is not None:
@@ -849,20 +845,8 @@ def checkpointer_for(sinks: Sequence[object], path: str | os.PathLike[str] | Non
                         overwrite=overwrite)
 
 
-def resumable_or_refuse(sinks: Sequence[object]) -> None:
-    """Refuse, before anything is done, an output a resumed run cannot continue."""
-    for sink in sinks:
-        if not getattr(sink, "resumable", False):
-            what = getattr(sink, "what", type(sink).__name__)
-            raise SceneError(
-                f"--resume cannot continue {what} ({shown(getattr(sink, 'path', ''))}): it is "
-                f"made whole by one run. Resume the frames (or a PLY cache) and make it "
-                f"from them afterwards, or start the run again with --overwrite.",
-                value=what, expected="frames, a PLY cache or an energy log")
-
-
 __all__ = ["CHECKPOINT_NAME", "DEFAULT_EVERY", "Checkpoint", "Checkpointer", "SceneFacts",
            "canonical_scene", "capture", "checkpointer_for", "device_bytes_per_slot",
            "expected_arrays", "facts_of", "identity", "outputs_written", "read", "restore",
-           "resumable_or_refuse", "scene_digest", "validate", "validate_arrays",
+           "scene_digest", "validate", "validate_arrays",
            "validate_meta", "write", "write_arrays"]

@@ -249,7 +249,7 @@ def _run_outputs(args: argparse.Namespace) -> dict:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from particles.plan import plan_frame
+    from particles.engine.build import plan_frame
     from particles.runtime import Runtime
     from particles.scene import load
 
@@ -291,8 +291,8 @@ def _cmd_devices(args: argparse.Namespace) -> int:
 def _device_checks(runtime) -> str:
     """The driver, its compiler and the vector layouts the device's probe allows."""
     from particles.render.exact import choose_layout
+    from particles.runtime.tuning import lane_width, pair_layout
     from particles.scene.model import Render
-    from particles.tuning import lane_width, pair_layout
 
     t = runtime.traits
     compiler = f", compiler {t.compiler}" if t.compiler else ""

@@ -24,21 +24,21 @@ import pyopencl as cl
 from particles import diagnostics, preflight
 from particles.emitters import EmitterManager
 from particles.engine import readback, verdict
-from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build
+from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build, shared_defines
 from particles.engine.clock import Clock
 from particles.engine.state import SimState
 from particles.engine.stepper import Stepper
 from particles.errors import DeviceError, SceneError
 from particles.initial import initial_state
 from particles.integrators import INTEGRATORS
+from particles.look import look_of, look_params, tint_defines
 from particles.messages import shown
-from particles.plan import Footprint, FramePlan, shared_defines
+from particles.plan import Footprint, FramePlan
 from particles.render import auto
-from particles.render.camera import OrthographicCamera
-from particles.render.look import look_of, look_params, tint_defines
 from particles.render.pipeline import Renderer, render_footprint
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
+from particles.scene.camera import OrthographicCamera
 from particles.scene.curves import Curve
 from particles.scene.digest import scene_digest
 from particles.scene.limits import frames_from

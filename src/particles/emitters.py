@@ -13,7 +13,7 @@ the initial state). The particles an emitter gives birth to during the frame fro
 f + 1 are born at times spread evenly through (f, f + 1] (a rate of r a frame: one every
 1/r frames, the phase carried from frame to frame, so a stream has no bands), each at the
 emitter's place at its own birth time (curves and shapes evaluated there) with the
-velocity of that time; :mod:`particles.births` then advances each by the rest of the
+velocity of that time; :mod:`particles.engine.births` then advances each by the rest of the
 frame. A burst of frame f is born at time f exactly (frame 0's with the initial state).
 
 A particle born at time b with lifetime L (frames) is alive at the integer times t with
@@ -72,7 +72,7 @@ class Births:
     """The particles born in one frame, and the slots they go to.
 
     ``position`` and ``velocity`` are at each particle's birth time; ``advance`` is the
-    frames from its birth to the end of the frame (what :mod:`particles.births` moves it
+    frames from its birth to the end of the frame (what :mod:`particles.engine.births` moves it
     by); ``birth_time`` in frames, ``emitter`` its emitter's index."""
 
     slots: np.ndarray  # (n,) int32

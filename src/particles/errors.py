@@ -47,17 +47,6 @@ class SceneError(ParticlesError, ValueError):
         self.path_elements = path_elements
         super().__init__(message)
 
-    def at(self, source: str, prefix: tuple[str | int, ...]) -> SceneError:
-        """This error as found in ``source``, inside the object at ``prefix``.
-
-        Errors without their parts (built by hand) come back unchanged."""
-        if self.problem is None or self.path_elements is None:
-            return self
-        from particles.scene.validation import scene_error
-
-        return scene_error(source, (*prefix, *self.path_elements), self.problem,
-                           value=self.value, expected=self.expected or "", got=self.got)
-
 
 class CheckpointError(SceneError):
     """A run cannot be resumed from a checkpoint: there is none, it is not whole, or it

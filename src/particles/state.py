@@ -14,7 +14,19 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
+from particles.look import look_of
 from particles.scene.model import System
+
+#: Bytes the neighbour grid (particles.engine.grid) takes per particle slot: its bucket
+#: and its place in the sorted order, its position and motion in that order (two real4,
+#: counted at float64), and (at most two buckets a slot) each bucket's count, offset and
+#: cursor.
+GRID_BYTES_PER_SLOT = 8 + 2 * 32 + 2 * 12
+#: Frames between checkpoints of a run, unless ``--checkpoint-every`` says otherwise.
+DEFAULT_CHECKPOINT_EVERY = 10
+#: Host bytes a checkpoint stores per slot of capacity: the slot allocator's arrays
+#: (particles.emitters.SlotAllocator.ARRAYS: death, id, birth time, emitter).
+HOST_BYTES_PER_CHECKPOINT_SLOT = 24
 
 
 def _integrator(system: System):
@@ -84,8 +96,6 @@ ATTRIBUTES: tuple[Attribute, ...] = (
 
 
 def _look(system: System):
-    from particles.render.look import look_of
-
     return look_of(system)
 
 
@@ -103,10 +113,14 @@ def bytes_per_particle(system: System) -> int:
     real_bytes = system.integration.real_bytes
     total = sum(a.item_bytes(real_bytes) for a in needed_attributes(system))
     if any(f.kernel == "boids" and f.radius is not None for f in system.forces):
-        from particles.grid import BYTES_PER_SLOT
-
-        total += BYTES_PER_SLOT
+        total += GRID_BYTES_PER_SLOT
     return total
+
+
+def checkpoint_bytes_per_slot(system: System) -> int:
+    """Device bytes a checkpoint copies back per slot in use (particles.checkpoint)."""
+    real_bytes = system.integration.real_bytes
+    return sum(a.item_bytes(real_bytes) for a in persistent_attributes(system))
 
 
 class ParticleState:

@@ -15,10 +15,10 @@ from collections.abc import Callable
 import numpy as np
 import pyopencl as cl
 
-from particles.births import Spawner, motion_of
+from particles.engine.births import Spawner, motion_of
 from particles.engine.build import Build
+from particles.engine.grid import NeighbourGrid
 from particles.engine.state import SimState
-from particles.grid import NeighbourGrid
 from particles.initial import InitialState
 from particles.params import pack, step_bytes
 from particles.plan import GRID_KERNELS, PAIRS, SPAWN, STAGE, STARTUP, Launch
@@ -71,7 +71,7 @@ class Stepper:
 
     def lane_items(self, state: SimState, source: str | None = None) -> int:
         """Work items of a launch of the integrator's kernels (or ``source``'s): one per
-        LANES slots in use (kernels/lanes.h; the device's choice, see particles.tuning)."""
+        LANES slots in use (kernels/lanes.h; the device's choice, see particles.runtime.tuning)."""
         return -(-state.count // self.build.lanes(source or self.build.integrator.source))
 
     # -- the start ---------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Rendering: a camera, a projection step, then a rasteriser (exact or splat).
 
-- :mod:`particles.render.camera`: cameras and their NumPy projection;
-- :mod:`particles.render.modes`: the render modes (``smooth``, ``cloudy``);
+- :mod:`particles.scene.camera`: cameras and their NumPy projection;
+- :mod:`particles.scene.modes`: the render modes (``smooth``, ``cloudy``);
 - :mod:`particles.render.pipeline`: :class:`Renderer`, which projects the particles on
   the device (``kernels/project.cl``) and hands the screen positions to the rasteriser
   the settings choose (:func:`~particles.render.pipeline.choose_method`);

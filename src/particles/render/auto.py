@@ -9,7 +9,7 @@ rendered for the view, nothing written), and
 
 - the view (original orthographic, down -z) frames the 0.5 % - 99.5 % range of the live
   particles' x and y over those frames (so that a few strays do not shrink the
-  picture), with the loader's margin (:data:`particles.render.camera.FRAME_MARGIN`);
+  picture), with the loader's margin (:data:`particles.scene.camera.FRAME_MARGIN`);
 - ``exposure: "auto"`` renders every :data:`EXPOSURE_EVERY` th of the first
   :data:`EXPOSURE_FRAMES` frames at exposure 1 and chooses the one exposure that puts
   the 99.5th percentile of the lit pixels (brightest channel) at
@@ -64,8 +64,8 @@ def within_light(exposure: float, render: Render) -> float:
     """``exposure`` held within what float32 frames hold (particles.scene.limits): a
     pre-roll whose lit pixels are barely lit (or blindingly) must not choose an exposure
     the scene could not have been given."""
-    from particles.render.modes import MODES
     from particles.scene.limits import light_range
+    from particles.scene.modes import MODES
 
     peak = MODES[render.mode].peak(float(render.epsilon))
     least, most = light_range()

@@ -32,13 +32,13 @@ import pyopencl as cl
 
 from particles.errors import DeviceError
 from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
-from particles.render.modes import MODES
 from particles.runtime.defines import Define
 from particles.runtime.launch import Launcher
 from particles.runtime.programs import Runtime
 from particles.runtime.traits import DeviceTraits
+from particles.runtime.tuning import tuned_defines
 from particles.scene.model import Render
-from particles.tuning import tuned_defines
+from particles.scene.modes import MODES
 
 #: Default bound on the per-tile lists: 64 MiB (8M float32 (u, v) entries).
 DEFAULT_LIST_BUDGET_BYTES = 64 * 2**20
@@ -64,7 +64,7 @@ def choose_layout(settings: Render, traits: DeviceTraits, tile: int | None = Non
 
     CPU devices get 16 pixels per work item (explicit SIMD vectors), others 1; the
     environment variable ``PARTICLES_PIXEL_VEC`` overrides it, as ``PARTICLES_LANES``
-    does the per-particle kernels' width (particles.tuning): the image is the same bits
+    does the per-particle kernels' width (particles.runtime.tuning): the image is the same bits
     either way (tests/test_render.py). Tiles are 32 pixels for discs over LARGE_DISC_PX
     in radius, else 16; smaller where the device's work-groups are smaller than a
     tile."""
@@ -140,7 +140,7 @@ class ExactRasteriser:
     slower); ``tile_size`` forces a tile edge and ``pixel_vector`` the pixels per
     gather work item (else :func:`choose_layout`'s); neither changes the image.
     ``tint_channels`` (0, 1 or 3): the particles' weights per channel come from the
-    tint pass (:mod:`particles.render.look`). ``depth_pass``: this rasteriser makes the
+    tint pass (:mod:`particles.look`). ``depth_pass``: this rasteriser makes the
     depth image (:meth:`rasterise_depth`) instead."""
 
     method = "exact"

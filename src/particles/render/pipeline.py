@@ -3,7 +3,7 @@
 :class:`Renderer` projects the particles on the device (``kernels/project.cl``: per slot
 its screen position, depth and disc radius in pixels, or a mark for a slot with
 nothing to draw) into a screen buffer; a scene with colours or fades then runs the tint
-pass (``kernels/tint.cl``, :mod:`particles.render.look`: each drawn particle's weights
+pass (``kernels/tint.cl``, :mod:`particles.look`: each drawn particle's weights
 per channel); and hands those buffers to the rasteriser :func:`choose_method` picks for
 the settings: :class:`~particles.render.exact.ExactRasteriser`,
 :class:`~particles.render.splat.SplatRasteriser` or, for ``mode: preview``,
@@ -22,20 +22,20 @@ import numpy as np
 import pyopencl as cl
 
 from particles.errors import SceneError
+from particles.look import Look
 from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
-from particles.render.camera import camera_at
 from particles.render.exact import ExactRasteriser
-from particles.render.look import Look
-from particles.render.modes import MODES
 from particles.render.preview import PreviewRasteriser
 from particles.render.splat import SplatRasteriser, choose_splat
 from particles.runtime.defines import Define
 from particles.runtime.launch import GrowingBuffer, Launcher
 from particles.runtime.programs import Runtime, round_up
 from particles.runtime.traits import DeviceTraits
+from particles.runtime.tuning import tuned_defines
+from particles.scene.camera import camera_at
 from particles.scene.curves import animated
 from particles.scene.model import Render
-from particles.tuning import tuned_defines
+from particles.scene.modes import MODES
 
 #: Slots of the screen buffer come in multiples of this (every LANES divides it).
 SCREEN_GRANULE = 64
@@ -252,7 +252,7 @@ class Renderer:
              death: cl.Buffer | None, color: cl.Buffer | None, birth: cl.Buffer | None,
              now: float, inv_dt_prev: float = 0.0) -> cl.Buffer | None:
         """The tint pass over ``count`` slots (None when the scene has none): each drawn
-        slot's weights per channel (:mod:`particles.render.look`)."""
+        slot's weights per channel (:mod:`particles.look`)."""
         if not self.tint_channels:
             return None
         kernel = self.runtime.kernel("tint.cl", self._tint_defines, "tint")

@@ -21,8 +21,8 @@ from particles.runtime.defines import Define
 from particles.runtime.launch import Launcher
 from particles.runtime.programs import Runtime
 from particles.runtime.traits import DeviceTraits
+from particles.runtime.tuning import tuned_defines
 from particles.scene.model import Render
-from particles.tuning import tuned_defines
 
 #: A dot's edge in pixels.
 DOT_PIXELS = 2

@@ -43,13 +43,13 @@ import pyopencl as cl
 
 from particles.errors import DeviceError
 from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
-from particles.render.modes import MODES
 from particles.runtime.defines import Define
 from particles.runtime.launch import Launcher
 from particles.runtime.programs import Runtime, round_up
 from particles.runtime.traits import DeviceTraits
+from particles.runtime.tuning import tuned_defines
 from particles.scene.model import Render
-from particles.tuning import tuned_defines
+from particles.scene.modes import MODES
 
 #: ``auto`` renders smooth discs of at least this radius in pixels by splat: with a grid
 #: step of one pixel the measured worst error is 0.25 pixel * exposure, 1/256 of a lone

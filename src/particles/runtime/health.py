@@ -6,7 +6,7 @@ project's cache folder (particles.runtime.cachedir):
 - **The vector probe** (kernels/probe.cl): the built-ins the kernels call on their lane
   vectors, on 512-, 256- and 128-bit vectors, against NumPy. The widest width that
   gives right answers is the device's :attr:`~particles.runtime.traits.DeviceTraits.vector_bits`,
-  from which every layout choice follows (particles.tuning, the exact rasteriser's
+  from which every layout choice follows (particles.runtime.tuning, the exact rasteriser's
   pixel vectors). PyPI's PoCL 3.0 on a CPU newer than its LLVM 14 (AMD Zen 4, Zen 5)
   links a kernel library of another vector ABI: its 512-bit built-ins give wrong
   results or crash the compiler, and the probe limits that device to 256 bits.

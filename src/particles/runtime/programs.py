@@ -29,7 +29,7 @@ from particles.runtime.defines import Define, define_flags, format_define
 from particles.runtime.device import select_device
 from particles.runtime.health import SCALAR_BITS, DeviceHealth, LayoutWarning, VariantCrash
 from particles.runtime.traits import DeviceTraits
-from particles.tuning import tuned_defines
+from particles.runtime.tuning import tuned_defines
 
 __all__ = ["PREFERRED_WORK_GROUP", "Define", "Runtime", "format_define", "kernel_dir",
            "round_up"]
@@ -111,13 +111,13 @@ class Runtime:
 
     def tuned(self, source: str, defines: Mapping[str, Define] | None = None) -> dict[str, Define]:
         """``defines`` plus this device's layout choices for ``source``: what
-        :meth:`program` builds it with (particles.tuning)."""
+        :meth:`program` builds it with (particles.runtime.tuning)."""
         return tuned_defines(self.traits, source, defines or {})
 
     def program(self, source: str, defines: Mapping[str, Define] | None = None) -> cl.Program:
         """The built program for ``kernels/<source>`` with ``defines``; built at most once.
 
-        The device's layout choices (:mod:`particles.tuning`) are added to ``defines``."""
+        The device's layout choices (:mod:`particles.runtime.tuning`) are added to ``defines``."""
         return self._program(source, self.options(self.tuned(source, defines)))
 
     def _program(self, source: str, options: tuple[str, ...]) -> cl.Program:

@@ -1,7 +1,7 @@
 """What the engine's choices depend on about a device, read once.
 
 The frame plan (what is compiled, launched and copied) and the per-device layout
-choices (:mod:`particles.tuning`, the render tile, the splat's grid copies) are
+choices (:mod:`particles.runtime.tuning`, the render tile, the splat's grid copies) are
 functions of these traits, so that ``particles-sim plan --device D`` says exactly what a
 run on D does. :data:`GENERIC_CPU` stands in where no OpenCL device can be opened.
 """

@@ -59,7 +59,7 @@ def __getattr__(name: str):
 
         return tuple(INTEGRATORS)
     if name == "RENDER_MODES":
-        from particles.render.modes import MODES
+        from particles.scene.modes import MODES
 
         return tuple(MODES)
     raise AttributeError(f"module 'particles.scene' has no attribute {name!r}")

@@ -430,7 +430,8 @@ def number_from_json(value: Any, at: tuple[str | int, ...] = ()) -> Any:
         try:
             return Curve.from_json(value, source=getattr(value, "source", None))
         except SceneError as exc:
-            raise exc.at(None, at) from None
+            from particles.scene.validation import relocate  # a cycle within the scene
+            raise relocate(exc, None, at) from None
     return float(value)
 
 

@@ -200,7 +200,7 @@ def check_render(render, precision: str = "float32") -> None:
     """The render settings' limits (the module docstring): a SceneError at the first
     value beyond one. Part of :func:`check_system`; the renderer checks settings it is
     given directly too."""
-    from particles.render.modes import MODES
+    from particles.scene.modes import MODES
 
     for key in ("epsilon", "width"):
         check_number(float(getattr(render, key)), ("render", key), precision)

@@ -50,6 +50,7 @@ from particles.scene.validation import (
     json_type,
     normalise,
     plainly_valid_particle,
+    relocate,
     scene_error,
 )
 
@@ -360,7 +361,7 @@ def _built(source: str, path: JsonPath, make: Callable[[], Any], document: Any =
     try:
         return make()
     except SceneError as exc:
-        error = exc.at(source, path)
+        error = relocate(exc, source, path)
         if document is not None and error.path_elements is not None and exc.got is None:
             written = _value_at(document, error.path_elements)
             if written is not _MISSING and written == error.value:
@@ -439,7 +440,7 @@ def _frame_points(initial: InitialParticles, forces: Iterable[Force],
 
 def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]],
                   source: str) -> Render:
-    from particles.render.camera import OrthographicCamera
+    from particles.scene.camera import OrthographicCamera
 
     kwargs: dict[str, Any] = {k: float(block[k]) for k in ("epsilon",) if k in block}
     if "exposure" in block:

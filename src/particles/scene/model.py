@@ -50,7 +50,7 @@ RENDER_METHODS = ("auto", "exact", "splat")
 EMITTER_SHAPES = ("point", "sphere", "box", "disc", "line")
 #: What render.color can map through its ramp (computed per particle on the device).
 COLOR_ATTRIBUTES = ("age", "speed", "depth", "emitter")
-#: The 3-D cameras of render.camera (particles.render.camera).
+#: The 3-D cameras of render.camera (particles.scene.camera).
 CAMERA_PROJECTIONS = ("perspective", "orthographic")
 
 Color = tuple[float, float, float]
@@ -297,7 +297,8 @@ class Force:
                 try:
                     values[key.attr] = key.from_json(block[key.json])
                 except SceneError as exc:
-                    raise exc.at(None, (key.json,)) if exc.path_elements else exc from None
+                    from particles.scene.validation import relocate  # a cycle within the scene
+                    raise relocate(exc, None, (key.json,)) if exc.path_elements else exc from None
         return cls(kind.name, **values)
 
     def to_json(self) -> dict[str, Any]:
@@ -712,7 +713,7 @@ class Integration:
 class CameraSpec:
     """``render.camera``: a ``perspective`` pinhole (vertical field of view ``fov`` in
     degrees) or an ``orthographic`` view (``width`` scene units across), at ``position``
-    looking at ``look_at`` with ``up`` (see :mod:`particles.render.camera`). Every
+    looking at ``look_at`` with ``up`` (see :mod:`particles.scene.camera`). Every
     number may be a curve, every vector per component."""
 
     projection: str = "perspective"
@@ -903,7 +904,7 @@ class Render:
         """Scene units per pixel at the view's focus (the look-at point for a camera)."""
         if self.camera is None:
             return self.width / self.resolution[0]
-        from particles.render.camera import camera_at
+        from particles.scene.camera import camera_at
 
         return camera_at(self, 0.0).pixel_size(self.resolution)
 

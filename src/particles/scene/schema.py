@@ -38,7 +38,7 @@ def _integrators() -> tuple[str, ...]:
 
 
 def _render_modes() -> tuple[str, ...]:
-    from particles.render.modes import MODES
+    from particles.scene.modes import MODES
 
     return tuple(MODES)
 

@@ -109,6 +109,16 @@ def scene_error(
                       path_elements=None if isinstance(path, str) else tuple(path))
 
 
+def relocate(error: SceneError, source: str | None, prefix: tuple[str | int, ...]
+             ) -> SceneError:
+    """``error`` as found in ``source``, inside the object at ``prefix``. Errors without
+    their parts (built by hand) come back unchanged."""
+    if error.problem is None or error.path_elements is None:
+        return error
+    return scene_error(source, (*prefix, *error.path_elements), error.problem,
+                       value=error.value, expected=error.expected or "", got=error.got)
+
+
 # --------------------------------------------------------------------------- plain JSON
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,8 +154,6 @@ def build_sinks(out: PathLike | None = None, *, format: str = "png8",
     if energy_log is not None:
         sinks.append(EnergyLogSink(Path(energy_log), overwrite=overwrite))
     if resume:
-        from particles.checkpoint import resumable_or_refuse
-
         resumable_or_refuse(sinks)
         for sink in sinks:
             sink.resume = True
@@ -173,3 +171,15 @@ def checkpoint_folder(sinks: list[Sink]) -> Path | None:
 
 __all__ = ["CACHE_FORMATS", "CONTAINERS", "FORMATS", "CacheFormat", "build_sinks",
            "cache_format_for", "checked_fps", "checkpoint_folder", "optional_dependencies"]
+
+
+def resumable_or_refuse(sinks: Sequence[object]) -> None:
+    """Refuse, before anything is done, an output a resumed run cannot continue."""
+    for sink in sinks:
+        if not getattr(sink, "resumable", False):
+            what = getattr(sink, "what", type(sink).__name__)
+            raise SceneError(
+                f"--resume cannot continue {what} ({shown(getattr(sink, 'path', ''))}): it is "
+                f"made whole by one run. Resume the frames (or a PLY cache) and make it "
+                f"from them afterwards, or start the run again with --overwrite.",
+                value=what, expected="frames, a PLY cache or an energy log")

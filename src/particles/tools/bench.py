@@ -22,7 +22,7 @@ One table goes to stdout; ``--csv``, ``--out-md`` and ``--chart`` keep the numbe
 a Markdown report (machine, devices, table) and a bar chart in the style of the
 paper's figure 7. ``--from-csv`` redraws those from earlier runs (several CSV files:
 a CPU run and a GPU run side by side) without measuring. ``--sweep`` times every
-layout of the pair-force kernel (see particles.tuning) instead; ``--layouts`` and
+layout of the pair-force kernel (see particles.runtime.tuning) instead; ``--layouts`` and
 ``--first-run`` (particles.tools.layouts_bench) what the vector limits of the kernels
 and their checks in a child process cost.
 
@@ -898,8 +898,8 @@ def sweep(args: argparse.Namespace) -> int:
     from particles.params import layout as param_layout
     from particles.params import pack, step_params
     from particles.runtime import Runtime
+    from particles.runtime.tuning import pair_layout
     from particles.scene.model import Force, System
-    from particles.tuning import pair_layout
 
     counts = parse_counts(args.nbody_count) if args.nbody_count else None
     for device in bench_devices(args.devices):

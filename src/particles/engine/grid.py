@@ -12,13 +12,12 @@ import numpy as np
 import pyopencl as cl
 
 from particles.runtime.launch import GrowingBuffer, Launcher
+from particles.state import GRID_BYTES_PER_SLOT
 
 #: The smallest table of buckets.
 MIN_BUCKETS = 1024
-#: Bytes the grid takes per particle slot: its bucket and its place in the sorted
-#: order, its position and motion in that order (two real4, counted at float64), and
-#: (at most two buckets a slot) each bucket's count, offset and cursor.
-BYTES_PER_SLOT = 8 + 2 * 32 + 2 * 12
+#: Bytes the grid takes per particle slot (counted by particles.state).
+BYTES_PER_SLOT = GRID_BYTES_PER_SLOT
 
 
 def buckets_for(capacity: int) -> int:
