@@ -47,7 +47,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from particles.errors import CheckpointError, ParticlesError, SceneError
+from particles.preflight import MAX_PARTICLES
 from particles.scene.digest import canonical_scene, scene_digest
+from particles.scene.limits import MAX_FRAMES, REAL, whole_count
 from particles.sinks.atomic import (
     OneFile,
     _unlink_quietly,
@@ -58,10 +60,13 @@ from particles.sinks.atomic import (
     shown,
     write_atomic,
 )
+from particles.sinks.outputs import checkpoint_folder
 from particles.state import (
     DEFAULT_CHECKPOINT_EVERY,
     HOST_BYTES_PER_CHECKPOINT_SLOT,
+    ParticleState,
     checkpoint_bytes_per_slot,
+    persistent_attributes,
 )
 from particles.version import __version__
 
@@ -143,9 +148,6 @@ class SceneFacts:
 
 def facts_of(sim: Simulation, sinks: Sequence[object] | None = None) -> SceneFacts:
     """The :class:`SceneFacts` of ``sim``'s scene (``sinks``: the run's outputs too)."""
-    from particles.preflight import MAX_PARTICLES
-    from particles.scene.limits import MAX_FRAMES, REAL
-    from particles.state import persistent_attributes
 
     real = REAL[sim.system.integration.precision]
     attributes = {a.name: (a.dtype(real), a.width) for a in persistent_attributes(sim.system)}
@@ -359,7 +361,6 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
 
 
 def _apply(sim: Simulation, checkpoint: Checkpoint) -> None:
-    from particles.state import ParticleState
 
     meta = checkpoint.meta
     state = sim.state
@@ -575,7 +576,6 @@ def _read_meta(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> d
                f"; this particles reads version {VERSION}. Resume with the version that "
                f"wrote it, or start the run again without --resume."),
             path=str(path), value=version, expected=f"version {VERSION}")
-    from particles.scene.limits import MAX_FRAMES
 
     try:  # what a look at it reads (the command line's frames), checked already
         frame = _int(meta, "frame", 0, MAX_FRAMES)
@@ -641,7 +641,6 @@ class Checkpointer(OneFile):
 
     def __init__(self, path: str | os.PathLike[str], every: int = DEFAULT_EVERY, *,
                  resume: bool = False, overwrite: bool = False) -> None:
-        from particles.scene.limits import MAX_FRAMES, whole_count
 
         self.path = Path(path)
         # 0: none; a Python int, so that frame % every cannot wrap.
@@ -828,7 +827,6 @@ def checkpointer_for(sinks: Sequence[object], path: str | os.PathLike[str] | Non
     :data:`CHECKPOINT_NAME` in its first folder of numbered files (the frames, else a
     PLY cache); None for a run that writes neither and names no path (``resume``: a
     SceneError then, as there is no checkpoint to find)."""
-    from particles.sinks.outputs import checkpoint_folder
 
     if path is None:
         folder = checkpoint_folder(list(sinks))

@@ -38,6 +38,7 @@ from particles.render import auto
 from particles.render.pipeline import Renderer, render_footprint
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
+from particles.scene import from_dict, load
 from particles.scene.camera import OrthographicCamera
 from particles.scene.curves import Curve
 from particles.scene.digest import scene_digest
@@ -492,12 +493,8 @@ def _scene_of(system: object) -> System:
         raise TypeError("Simulation takes a scene, a .psys path or a dict, not JSON text; "
                         "build the scene with particles.loads(text) first")
     if isinstance(system, (str, os.PathLike)):
-        from particles.scene import load
-
         return load(system)
     if isinstance(system, Mapping):
-        from particles.scene import from_dict
-
         return from_dict(dict(system))
     raise TypeError(f"Simulation takes a scene: a particles.scene.System (from "
                     f"particles.load), a .psys path or a dict of the file's keys; got "

@@ -38,6 +38,7 @@ from typing import ClassVar
 import numpy as np
 
 from particles.scene.curves import Curve
+from particles.scene.limits import direction
 from particles.scene.model import Emitter, most
 
 #: Slots are allocated in multiples of this, a friendly size for work-groups.
@@ -201,7 +202,6 @@ def _vector_slope(vector, times: np.ndarray) -> np.ndarray:
 def _unit(v: np.ndarray, fallback: tuple[float, float, float]) -> np.ndarray:
     """Rows of v normalised (:func:`~particles.scene.limits.direction`: no square under-
     or overflows); a zero row becomes ``fallback``."""
-    from particles.scene.limits import direction
 
     unit = direction(v)
     return np.where(np.any(unit != 0, axis=1)[:, None], unit,

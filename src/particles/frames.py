@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particles.errors import Interrupted, OptionalDependencyError, SceneError
+from particles.scene.limits import frames_from
 from particles.sinks import DEPTH, IMAGE, FrameOutput, Sink, frame_name, snapshot_arrays
 from particles.sinks.atomic import shown
 from particles.sinks.lock import LOCK_NAME, FolderLocks, remove_stale
@@ -139,7 +140,6 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
     ``checkpointer`` (:mod:`particles.checkpoint`) saves the state every few frames,
     once the outputs hold every frame up to it, at a stop at a frame boundary (after the
     outputs were closed) and at the end."""
-    from particles.scene.limits import frames_from
 
     # A resumed run starts at its checkpoint's frame, restored under the locks below.
     resuming = checkpointer is not None and checkpointer.resume

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from particles.integrators import INTEGRATORS
 from particles.runtime.defines import Define
 from particles.scene.model import System
 
@@ -149,7 +150,6 @@ def tint_reference(system: System, *, colors: np.ndarray | None, ages: np.ndarra
 def tint_defines(system: System) -> dict[str, Define]:
     """tint.cl's whole structure for ``system``: the look's, the precision, and who is
     alive (a fade out needs deaths; a scene whose particles never die has none)."""
-    from particles.integrators import INTEGRATORS
 
     verlet = INTEGRATORS[system.integration.kernel].motion == "previous"
     defines = look_of(system).defines(verlet)

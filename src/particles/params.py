@@ -29,8 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from particles import colliders
+from particles.colliders import RECORD
+from particles.colliders import pack as pack_collider
+from particles.forces import kind as force_kind
 from particles.runtime.defines import Define
 from particles.scene.curves import animated, evaluated
+from particles.scene.limits import direction
 from particles.scene.model import System, most
 
 #: The fields every point force's record starts with, in order (kernels/forces.h).
@@ -44,7 +49,6 @@ def point_header(force) -> list[float]:
     """The header of a point force's record (see POINT_HEADER), for a force whose curves
     are evaluated. An animated axis passing through zero is packed as zero: no swirl, a
     tube falloff measures |r| and a plane one 0 at that instant."""
-    from particles.scene.limits import direction
 
     axis = direction(force.axis)  # zero stays zero; no square under- or overflows
     fall = force.falloff
@@ -73,7 +77,6 @@ class ParamLayout:
 
     def point_defines(self, system: System) -> dict[str, Define]:
         """Defines of kernels/forces.h: which point kinds, how many, where."""
-        from particles.forces import kind as force_kind
 
         out: dict[str, Define] = {}
         if not self.point_groups:
@@ -107,13 +110,11 @@ class ParamLayout:
         """Defines of kernels/colliders.h (through the integrators): none without colliders."""
         if not system.colliders:
             return {}
-        from particles import colliders
 
         return colliders.defines(system.colliders) | {"COLLIDER_PARAMS": self.collider_offset}
 
     def pair_defines(self, system: System) -> dict[str, Define]:
         """Defines of kernels/pairwise.cl: ``HAS_<KIND>`` and ``<KIND>_PARAMS``."""
-        from particles.forces import kind as force_kind
 
         out: dict[str, Define] = {}
         for group in self.pair_groups:
@@ -126,7 +127,6 @@ class ParamLayout:
 
 def layout(system: System) -> ParamLayout:
     """The buffer layout of ``system``'s forces (see the module docstring)."""
-    from particles.forces import kind as force_kind
 
     order: list[str] = []
     members: dict[str, list[int]] = {}
@@ -149,7 +149,6 @@ def layout(system: System) -> ParamLayout:
         if not kind.is_point:
             pair.append(ForceGroup(name, tuple(members[name]), offset, len(kind.param_names)))
             offset += len(kind.param_names)
-    from particles.colliders import RECORD
 
     collider_offset = offset
     offset += RECORD * len(system.colliders)
@@ -161,7 +160,6 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
     """Every number of ``system``'s forces at ``time`` (frames), float64, in buffer order:
     each curve evaluated at ``time`` (the substep s of the frame from f to f + 1 is at
     f + s / substeps). The caller casts to the device's precision."""
-    from particles.forces import kind as force_kind
 
     lay = param_layout or layout(system)
     out = np.zeros(lay.size, dtype=np.float64)
@@ -184,9 +182,6 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
                              f"param_names name {group.stride}")
         out[group.offset:group.offset + group.stride] = values
     if system.colliders:
-        from particles.colliders import RECORD
-        from particles.colliders import pack as pack_collider
-
         for i, collider in enumerate(system.colliders):
             at = lay.collider_offset + i * RECORD
             out[at:at + RECORD] = pack_collider(collider)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
+from particles.integrators import INTEGRATORS
 from particles.look import look_of
 from particles.scene.model import System
 
@@ -30,7 +31,6 @@ HOST_BYTES_PER_CHECKPOINT_SLOT = 24
 
 
 def _integrator(system: System):
-    from particles.integrators import INTEGRATORS
 
     return INTEGRATORS[system.integration.kernel]
 

@@ -172,8 +172,6 @@ def shared_defines(system: System) -> dict[str, Define]:
 
 def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     """The plan for ``system`` on a device with ``traits`` (default: a generic CPU)."""
-    from particles.integrators import INTEGRATORS
-    from particles.params import layout, varies_in_time
 
     traits = traits or GENERIC_CPU
     real_bytes = system.integration.real_bytes

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from particles.errors import SceneError
+from particles.forces import kinds
 from particles.messages import shown
 from particles.scene.model import Force, Softening, System
 
@@ -110,7 +111,6 @@ def no_potential(system: System, index: int) -> SceneError:
 
 
 def _kinds():
-    from particles.forces import kinds
 
     return kinds()
 

@@ -26,7 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from particles.forces.kind import PAIR
+from particles.scene.limits import light_range
 from particles.scene.model import Render, System
+from particles.scene.modes import MODES
 
 #: Frames simulated to frame the default view (the CLI's default length).
 PREROLL_FRAMES = 120
@@ -64,8 +66,6 @@ def within_light(exposure: float, render: Render) -> float:
     """``exposure`` held within what float32 frames hold (particles.scene.limits): a
     pre-roll whose lit pixels are barely lit (or blindingly) must not choose an exposure
     the scene could not have been given."""
-    from particles.scene.limits import light_range
-    from particles.scene.modes import MODES
 
     peak = MODES[render.mode].peak(float(render.epsilon))
     least, most = light_range()

@@ -34,6 +34,7 @@ from particles.runtime.traits import DeviceTraits
 from particles.runtime.tuning import tuned_defines
 from particles.scene.camera import camera_at
 from particles.scene.curves import animated
+from particles.scene.limits import check_render
 from particles.scene.model import Render
 from particles.scene.modes import MODES
 
@@ -171,7 +172,6 @@ class Renderer:
         self.real = np.dtype(np.float64 if "PRECISION_DOUBLE" in self.defines else np.float32)
         # Settings given to the renderer directly meet the scene's limits too (no frame
         # of inf or NaN), and every quantity must survive the cast to the kernels' real.
-        from particles.scene.limits import check_render
 
         check_render(settings, self.real.name)
         _check_representable(settings, self.real)

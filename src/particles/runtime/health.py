@@ -53,6 +53,7 @@ from typing import ClassVar
 
 from particles.errors import KernelBuildError
 from particles.runtime import cachedir
+from particles.stopping import stop_point
 
 #: The probe's widths, widest first; below the last, kernels use scalars only.
 PROBE_BITS = (512, 256, 128)
@@ -139,7 +140,6 @@ class _Child:
     def ask(self, request: dict, timeout: float) -> dict | None:
         """The child's answer, or None when it died or ran out of time (it is then
         killed). A stop requested by a signal is raised at once."""
-        from particles.stopping import stop_point
 
         try:
             self.process.stdin.write(json.dumps(request) + "\n")

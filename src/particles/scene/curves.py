@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from particles.errors import SceneError
+
 #: How a curve goes from key to key.
 INTERPOLATIONS = ("step", "linear", "smooth", "bezier")
 #: Bisection steps solving a Bezier segment's frame coordinate (2^-60 of the segment).
@@ -425,8 +427,6 @@ def number_from_json(value: Any, at: tuple[str | int, ...] = ()) -> Any:
     """A number's file form as a scene value: a float, or a :class:`Curve` for an object
     (whose own errors are placed at ``at``, the value's path in its object)."""
     if isinstance(value, Mapping):
-        from particles.errors import SceneError
-
         try:
             return Curve.from_json(value, source=getattr(value, "source", None))
         except SceneError as exc:

@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from particles.errors import SceneError
+
 #: The most frames a lifetime or a run may span: death frames are int32 on the device,
 #: with room for the frame counter itself.
 MAX_FRAMES = 2**31 - 2**20
@@ -143,7 +145,6 @@ def whole_count(value: Any, what: str, least: int = 0, most: int = MAX_FRAMES) -
     NumPy integers, not bools or floats), a :class:`~particles.errors.SceneError` (a
     ValueError) out of range. Checked as a Python int, so that a NumPy int32 cannot
     wrap around in the arithmetic that follows."""
-    from particles.errors import SceneError
 
     if isinstance(value, bool):
         raise TypeError(f"{what} takes a whole number, not {value!r}")
@@ -161,7 +162,6 @@ def whole_count(value: Any, what: str, least: int = 0, most: int = MAX_FRAMES) -
 def frames_from(start: int, value: Any, what: str) -> int:
     """``value`` frames more after frame ``start`` (:func:`whole_count`), refused where
     they would pass :data:`MAX_FRAMES`."""
-    from particles.errors import SceneError
 
     frames = whole_count(value, what, 0, MAX_FRAMES)
     if start + frames > MAX_FRAMES:

@@ -24,6 +24,8 @@ from typing import Any
 
 import jsonschema
 
+from particles.integrators import INTEGRATORS
+
 
 def _force_kernels() -> tuple[str, ...]:
     from particles.forces import kinds
@@ -32,7 +34,6 @@ def _force_kernels() -> tuple[str, ...]:
 
 
 def _integrators() -> tuple[str, ...]:
-    from particles.integrators import INTEGRATORS
 
     return tuple(INTEGRATORS)
 

@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from particles.errors import OutputError, SceneError
+from particles.errors import OutputError, ParticlesError, SceneError
 from particles.messages import shown
 
 
@@ -326,7 +326,6 @@ def put_in_place(tmp: Path, target: Path, *, overwrite: bool, what: str, lost: s
     where nothing is there (:func:`publish_new`). An OS error is an
     :class:`~particles.errors.OutputError` naming ``target`` and ending in ``lost`` ("No
     video was kept."); with ``overwrite`` the temporary file is removed on failure."""
-    from particles.errors import ParticlesError
 
     try:
         if overwrite:

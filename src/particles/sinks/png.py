@@ -15,6 +15,7 @@ import zlib
 import numpy as np
 from PIL import Image
 
+from particles.render.tonemap import quantise, to_display
 from particles.sinks.atomic import write_atomic
 
 #: PNG's file signature.
@@ -30,7 +31,6 @@ def to_gray8(image: np.ndarray, tonemap: str = "clip") -> np.ndarray:
 
 def to_pixels(image: np.ndarray, bits: int, tonemap: str = "clip") -> np.ndarray:
     """Linear light (any shape) through ``tonemap`` to integers of ``bits`` (8 or 16)."""
-    from particles.render.tonemap import quantise, to_display
 
     return quantise(to_display(image, tonemap), bits)
 

@@ -47,17 +47,25 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from particles.errors import SceneError
 from particles.integrators import INTEGRATORS
+from particles.reference.orbits import kepler_position, periapsis_state
+from particles.reference.plummer import plummer_sphere
+from particles.resources import require, systems_dir
+from particles.runtime import Runtime
+from particles.scene import load
 from particles.scene.model import (
     GRAVITATIONAL_CONSTANT,
     PRECISIONS,
     ExplicitParticle,
+    Falloff,
     Force,
     InitialParticles,
     Integration,
     Softening,
     System,
 )
+from particles.simulation import Simulation
 
 if TYPE_CHECKING:
     from particles.runtime import Runtime
@@ -217,8 +225,6 @@ class KeplerProblem(Problem):
         self._initial: tuple[ExplicitParticle, ...] = ()
 
     def prepare(self, runtime: Runtime, log: Log) -> None:
-        from particles.reference.orbits import kepler_position, periapsis_state
-
         if self.particles == 1:
             e = float(self.eccentricity or 0.0)
             pos, vel = periapsis_state(e)
@@ -286,8 +292,6 @@ class SpringProblem(Problem):
                 np.einsum("nij,nj->ni", self._rotation, turning))
 
     def prepare(self, runtime: Runtime, log: Log) -> None:
-        from particles.scene.model import Falloff
-
         rng = np.random.default_rng(self.seed)
         n = self.particles
         self._radius = rng.uniform(0.5, 2.0, n)
@@ -313,8 +317,6 @@ class ReferenceProblem(Problem):
     needs_reference = True
 
     def prepare(self, runtime: Runtime, log: Log) -> None:
-        from particles.simulation import Simulation
-
         self._build()
         dt = min(self.timesteps) / REFERENCE_REFINEMENT[self.name]
         steps = self.steps(dt)
@@ -353,8 +355,6 @@ class PlummerProblem(ReferenceProblem):
                       f"{min(timesteps) / REFERENCE_REFINEMENT['plummer']:g}")
 
     def _build(self) -> None:
-        from particles.reference.plummer import plummer_sphere
-
         pos, vel = plummer_sphere(self.particles, np.random.default_rng(self.seed))
         mass = 1.0 / (GRAVITATIONAL_CONSTANT * self.particles)  # G * sum(m) = 1
         self._initial = explicit_particles(pos, vel, mass)
@@ -387,9 +387,6 @@ class TwoForcesProblem(ReferenceProblem):
                       f"run with step {min(timesteps) / REFERENCE_REFINEMENT['two-forces']:g}")
 
     def _build(self) -> None:
-        from particles.resources import systems_dir
-        from particles.scene import load
-
         base = load(systems_dir() / TWO_FORCES_NAME)
         self._base = dataclasses.replace(
             base, initial_particles=dataclasses.replace(base.initial_particles,
@@ -411,8 +408,6 @@ def make_problems(quick: bool = False, names: Iterable[str] | None = None) -> li
     names = list(PROBLEM_NAMES if names is None else names)
     unknown = [n for n in names if n not in PROBLEM_NAMES]
     if unknown:
-        from particles.errors import SceneError
-
         raise SceneError(f"accuracy: unknown problem {unknown[0]!r}; expected one of "
                          f"{', '.join(PROBLEM_NAMES)}.", value=unknown[0],
                          expected=", ".join(PROBLEM_NAMES))
@@ -458,7 +453,6 @@ def make_problems(quick: bool = False, names: Iterable[str] | None = None) -> li
 def _warm_up(system: System, runtime: Runtime) -> None:
     """Build the programs (the runtime caches them) and launch every kernel once, since
     PoCL finishes compiling a kernel for its work-group size at its first launch."""
-    from particles.simulation import Simulation
 
     warm = Simulation(dataclasses.replace(
         system, integration=dataclasses.replace(system.integration, substeps=2)),
@@ -471,7 +465,6 @@ def _timed_runs(problem: Problem, system: System, runtime: Runtime,
                 repeats: int) -> tuple[float, Simulation, Any]:
     """Best wall seconds of the steps over up to ``repeats`` fresh runs (stopping once
     TIMING_MIN_SECONDS are spent), with the last run's simulation and start data."""
-    from particles.simulation import Simulation
 
     queue = runtime.queue
     best, spent = math.inf, 0.0
@@ -495,7 +488,6 @@ def _stderr_log(message: str) -> None:
 
 
 def _open_runtime(device: str | Runtime | None) -> Runtime:
-    from particles.runtime import Runtime
 
     return device if isinstance(device, Runtime) else Runtime(device)
 
@@ -513,8 +505,6 @@ def run_accuracy(problems: Iterable[str] | None = None, integrators: Iterable[st
     chosen = list(INTEGRATORS if integrators is None else integrators)
     for name in chosen:
         if name not in INTEGRATORS:
-            from particles.errors import SceneError
-
             raise SceneError(f"accuracy: unknown integrator {name!r}; expected one of "
                              f"{', '.join(INTEGRATORS)}.", value=name,
                              expected=", ".join(INTEGRATORS))
@@ -705,7 +695,6 @@ def read_csv(path: str | os.PathLike[str]) -> list[Result]:
 
 
 def _require_matplotlib() -> None:
-    from particles.resources import require
 
     require("matplotlib", "plot", "accuracy --plot")
 

@@ -46,6 +46,18 @@ import time
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+from particles.errors import DeviceError, SceneError
+from particles.params import layout as param_layout
+from particles.params import pack, step_params
+from particles.reference import physics as ref
+from particles.resources import require, systems_dir
+from particles.runtime import Runtime
+from particles.runtime.device import all_devices, describe_devices, select_device
+from particles.runtime.traits import DeviceTraits
+from particles.runtime.tuning import pair_layout
+from particles.scene.model import GRAVITATIONAL_CONSTANT, Force, System
+from particles.simulation import Simulation
+
 #: The paper's figure 7, frames per second: (Radeon 4890 GPU, Core 2 Duo CPU).
 PAPER_FPS = {"n-body": (70.0, 7.0), "simple-gravity": (145.0, 475.0), "two-forces": (30.0, 7.0)}
 PAPER_DEVICES = ("Radeon 4890 (paper)", "Core 2 Duo (paper)")
@@ -136,11 +148,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from particles.errors import SceneError
 
     if args.chart:
         # Before any measuring: a chart asked for without its extra is a one-line error.
-        from particles.resources import require
 
         require("matplotlib", "plot", "bench --chart")
     if args.from_csv:
@@ -215,7 +225,6 @@ def sizes(args: argparse.Namespace) -> Sizes:
 
 def parse_counts(text: str) -> tuple[int, ...]:
     """``--nbody-count 16384,262144`` as integers >= 1."""
-    from particles.errors import SceneError
 
     try:
         counts = tuple(int(c) for c in text.split(",") if c.strip())
@@ -250,7 +259,6 @@ def machine_info() -> dict[str, str]:
     import numpy as np
     import pyopencl as cl
 
-    from particles.runtime.device import describe_devices
     from particles.tools.machine import cpu_model
 
     cpu = cpu_model()
@@ -268,23 +276,18 @@ def machine_info() -> dict[str, str]:
 
 
 def bench_devices(spec: str | None):
-    from particles.runtime.device import all_devices, select_device
 
     if spec:
         return [select_device(s) for s in spec.split(",") if s.strip()]
     found = [d for _, _, p, d in all_devices()
              if "oclgrind" not in (p.name + " " + d.name).lower()]
     if not found:
-        from particles.errors import DeviceError
-
         raise DeviceError("no OpenCL device to benchmark (the Oclgrind simulator is used only "
                           "when named with --devices)")
     return found
 
 
 def find_systems(folder: str | None) -> Path:
-    from particles.errors import SceneError
-    from particles.resources import systems_dir
 
     candidates = [Path(folder)] if folder else [systems_dir()]
     for c in candidates:
@@ -318,7 +321,6 @@ def fp32_peak(device) -> float | None:
 
 def measure(args: argparse.Namespace, machine: dict[str, str]) -> list[Row]:
     import particles
-    from particles.runtime import Runtime
 
     size = sizes(args)
     systems = find_systems(args.systems)
@@ -415,7 +417,6 @@ def png_fps(sim, frames: int, size: Sizes, no_png: bool) -> float | None:
 
 def bench_nbody(runtime, system, n: int, size: Sizes, no_png: bool, with_c: bool,
                 with_numpy: bool, quick: bool) -> list[Row]:
-    from particles.simulation import Simulation
 
     sim = Simulation(_sized(system, n), runtime=runtime)
     c_runs: list[Row] = []
@@ -452,7 +453,6 @@ def bench_nbody(runtime, system, n: int, size: Sizes, no_png: bool, with_c: bool
 
 
 def bench_simple_gravity(runtime, system, size: Sizes, no_png: bool) -> list[Row]:
-    from particles.simulation import Simulation
 
     frames = size.frames["simple-gravity"]
     # The paper's scale: a fresh scene, emitting from frame 0 (median of fresh runs).
@@ -497,7 +497,6 @@ def device_spec(device) -> str:
     the indices follow the loader's list of platforms, which changes when an ICD file
     comes or goes between two processes (an Oclgrind platform installed for a test
     run takes index 0, and the child's 0:0 is then the simulator)."""
-    from particles.runtime.device import all_devices
 
     entries = all_devices()
     name = device.name.strip()
@@ -518,7 +517,6 @@ def bench_first_run(device, scene: Path, frames: int) -> Row:
     number of kernel variants whatever its particle count (particles.runtime.launch):
     the PoCL cache's count of work-group functions is reported (the kernel checks'
     builds in a child process among them: ``bench --first-run`` times them apart)."""
-    from particles.runtime.traits import DeviceTraits
     from particles.tools.layouts_bench import first_run_env, machine_code_files, run_seconds
 
     name = f"{device.name.strip()} ({device.platform.name.strip()})"
@@ -545,7 +543,6 @@ def bench_first_run(device, scene: Path, frames: int) -> Row:
 
 def bench_two_forces(runtime, system, size: Sizes, no_png: bool,
                      with_numpy: bool) -> list[Row]:
-    from particles.simulation import Simulation
 
     n = size.two_forces or system.initial_particles.total
     system = _sized(system, n)
@@ -659,7 +656,6 @@ class NumpyNbody:
     def __init__(self, system, n: int, quick: bool) -> None:
         import numpy as np
 
-        from particles.scene.model import GRAVITATIONAL_CONSTANT
 
         rng = np.random.default_rng(0)
         self.n = n
@@ -675,8 +671,6 @@ class NumpyNbody:
         self.times: list[float] = []
 
     def time_frame(self) -> None:
-        from particles.reference import physics as ref
-
         t0 = time.perf_counter()
         a = numpy_nbody_accel(self.pos, self.mass, self.scale, 0, self.rows)
         if self.rows == self.n:
@@ -715,7 +709,6 @@ class NumpyTwoForces:
     def _frame(self) -> None:
         import numpy as np
 
-        from particles.reference import physics as ref
 
         a = sum(ref.normal_accel(self.pos, f) for f in self.forces)
         self.pos, self.prev = ref.verlet_step(self.pos, self.prev, a.astype(np.float32),
@@ -757,7 +750,6 @@ class NumpyEmitters:
 
     def frame(self) -> None:
         np = self.np
-        from particles.reference import physics as ref
 
         born = []
         for k, e in enumerate(self.emitters):
@@ -895,11 +887,6 @@ def sweep(args: argparse.Namespace) -> int:
     import numpy as np
     import pyopencl as cl
 
-    from particles.params import layout as param_layout
-    from particles.params import pack, step_params
-    from particles.runtime import Runtime
-    from particles.runtime.tuning import pair_layout
-    from particles.scene.model import Force, System
 
     counts = parse_counts(args.nbody_count) if args.nbody_count else None
     for device in bench_devices(args.devices):
@@ -1150,7 +1137,6 @@ def replace_section(path: Path, section: str, text: str) -> None:
 
 def write_chart(path: Path, rows: list[Row]) -> str | None:
     """Figure 7's bar chart: log-scale frames/s per scene, one bar per device/reference."""
-    from particles.resources import require
 
     require("matplotlib", "plot", "bench --chart")
     import matplotlib

@@ -27,6 +27,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from particles.runtime import Runtime
+from particles.scene.loader import from_dict
+from particles.simulation import Simulation
 from particles.tools.report import cell, write_csv
 
 #: Particles of the save/restore cases, and of the run comparison.
@@ -56,7 +59,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _scene(case: str, n: int, resolution: int = 256):
-    from particles.scene.loader import from_dict
 
     render = {"resolution": [resolution, resolution], "center": [0.5, 0.5], "width": 2.0,
               "epsilon": 0.004, "exposure": 0.002}
@@ -78,7 +80,6 @@ def _median_ms(values: list[float]) -> float:
 
 
 def bench_save_restore(runtime, folder: Path, rounds: int, counts) -> list[CheckpointRow]:
-    from particles.simulation import Simulation
 
     rows = []
     for case in ("verlet, gravity", "rk4, coloured emitter"):
@@ -114,7 +115,6 @@ def bench_save_restore(runtime, folder: Path, rounds: int, counts) -> list[Check
 
 def bench_run(runtime, folder: Path, rounds: int, n: int = RUN_COUNT,
               frames: int = RUN_FRAMES) -> list[CheckpointRow]:
-    from particles.simulation import Simulation
 
     system = _scene("verlet, gravity", n)
     times: dict[int, list[float]] = {INTERVAL: [], 0: []}
@@ -156,7 +156,6 @@ def format_table(rows: list[CheckpointRow]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from particles.runtime import Runtime
     from particles.tools.bench import bench_devices
 
     rounds = 3 if args.quick else 5

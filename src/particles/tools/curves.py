@@ -16,6 +16,14 @@ import math
 from pathlib import Path
 from typing import Any
 
+from particles.errors import SceneError
+from particles.messages import shown
+from particles.resources import require
+from particles.scene import load
+from particles.scene.curves import CurveJson, bezier_controls, smooth_slopes
+from particles.scene.validation import format_path
+from particles.sinks.atomic import atomic_path, check_new_file
+
 #: Points each curve is sampled at for its line.
 SAMPLES = 600
 
@@ -32,8 +40,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def scene_curves(system) -> list[tuple[str, Any]]:
     """(JSON path, curve) for every curve of ``system``, in file order."""
-    from particles.scene.curves import CurveJson
-    from particles.scene.validation import format_path
 
     found: list[tuple[str, Any]] = []
 
@@ -74,8 +80,6 @@ def draw(curves: list[tuple[str, Any]], path: Path, frames: float | None = None)
         kv = [k.value for k in curve.keys]
         ax.plot(kf, kv, "o", color="#d0402b", ms=5, zorder=3)
         if curve.interpolation == "bezier" and len(curve.keys) > 1:
-            from particles.scene.curves import bezier_controls, smooth_slopes
-
             controls = bezier_controls(curve.keys, smooth_slopes(np.array(kf), np.array(kv)))
             for seg in controls:
                 for key, handle in ((seg[0], seg[1]), (seg[3], seg[2])):
@@ -88,7 +92,6 @@ def draw(curves: list[tuple[str, Any]], path: Path, frames: float | None = None)
     for ax in list(axes.flat)[len(curves):]:
         ax.axis("off")
     fig.tight_layout()
-    from particles.sinks.atomic import atomic_path
 
     # Written beside the target and renamed (never a half-written picture), as every
     # output is, so that a device or a folder there is refused, not replaced.
@@ -100,16 +103,11 @@ def draw(curves: list[tuple[str, Any]], path: Path, frames: float | None = None)
 
 
 def main(args: argparse.Namespace) -> int:
-    from particles.errors import SceneError
-    from particles.resources import require
-    from particles.scene import load
 
     require("matplotlib", "plot", "curves")  # before any work
     if args.frames is not None and args.frames < 1:
         raise SceneError(f"--frames: got {args.frames}; expected >= 1.", value=args.frames,
                          expected=">= 1")
-    from particles.messages import shown
-    from particles.sinks.atomic import check_new_file
 
     out = Path(args.out)
     if not out.parent.is_dir():

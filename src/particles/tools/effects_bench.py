@@ -30,6 +30,10 @@ import sys
 import time
 from dataclasses import dataclass
 
+from particles.errors import SceneError
+from particles.runtime import Runtime
+from particles.scene.model import Collider, Force, InitialParticles, Integration, System
+from particles.simulation import Simulation
 from particles.tools.report import cell, write_csv
 
 #: The forces' and colliders' particle count (the paper's two-forces scene).
@@ -70,7 +74,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def force_variants() -> dict[str, tuple[tuple, tuple]]:
     """Variant name -> (forces, colliders); the first is the reference."""
-    from particles.scene.model import Collider, Force
 
     return {
         "bare step": ((), ()),
@@ -92,7 +95,6 @@ def force_variants() -> dict[str, tuple[tuple, tuple]]:
 
 
 def _system(n: int, half: float, forces=(), colliders=()):
-    from particles.scene.model import InitialParticles, Integration, System
 
     box = InitialParticles(count=n, box_min=(-half,) * 3, box_max=(half,) * 3,
                            mass_range=(1.0, 1.0))
@@ -118,7 +120,6 @@ def _steps_for(sim, budget_s: float, most: int) -> int:
 
 def bench_forces(runtime, n: int, rounds: int, budget_s: float) -> list[EffectRow]:
     """The forces' and colliders' tables: every variant against the bare step, in turns."""
-    from particles.simulation import Simulation
 
     variants = force_variants()
     sims = {name: Simulation(_system(n, 1.0, f, c), runtime=runtime)
@@ -153,7 +154,6 @@ def _boids_system(n: int, radius: float | None):
     """n particles at the density that puts ~BOIDS_NEIGHBOURS within BOIDS_RADIUS."""
     import math
 
-    from particles.scene.model import Force
 
     density = BOIDS_NEIGHBOURS / (4.0 / 3.0 * math.pi * BOIDS_RADIUS**3)
     half = 0.5 * (n / density) ** (1.0 / 3.0)
@@ -165,7 +165,6 @@ def _boids_system(n: int, radius: float | None):
 def bench_boids(runtime, counts, rounds: int, budget_s: float, full: bool
                 ) -> list[EffectRow]:
     """Grid boids and all-pairs boids at constant density, growing counts."""
-    from particles.simulation import Simulation
 
     device = runtime.device_name
     rows: list[EffectRow] = []
@@ -198,7 +197,6 @@ def bench_boids(runtime, counts, rounds: int, budget_s: float, full: bool
 
 
 def measure(args: argparse.Namespace) -> list[EffectRow]:
-    from particles.runtime import Runtime
     from particles.tools.bench import bench_devices
 
     quick = args.quick
@@ -245,7 +243,6 @@ def format_tables(rows: list[EffectRow]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from particles.errors import SceneError
 
     for name in ("effects_count", "repeats"):
         value = getattr(args, name, None)

@@ -49,6 +49,11 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from particles.errors import DeviceError, SceneError
+from particles.render.exact import choose_layout
+from particles.runtime import Runtime
+from particles.scene.model import Render
+from particles.simulation import Simulation
 from particles.tools.report import cell, write_csv
 
 #: The vector limits compared, the first the reference (None: no limit).
@@ -130,7 +135,6 @@ def vector_limit(bits: int | None):
 
 def limited_runtime(device, bits: int | None):
     """A fresh Runtime on ``device`` whose kernels' vectors are limited to ``bits``."""
-    from particles.runtime import Runtime
 
     with vector_limit(bits):
         return Runtime(device)
@@ -139,8 +143,6 @@ def limited_runtime(device, bits: int | None):
 def layout_of(runtime, sim_render=None) -> tuple[int, str, int]:
     """(LANES, PAIR_VW, PIXEL_VEC) a float32 scene gets on ``runtime``: what its
     programs are built with (the exact rasteriser's as built, when given)."""
-    from particles.render.exact import choose_layout
-    from particles.scene.model import Render
 
     lanes = int(runtime.tuned("integrators/verlet.cl")["LANES"])
     pair = runtime.tuned("pairwise.cl")
@@ -191,8 +193,6 @@ class _Case:
 
 class _Steps(_Case):
     def __init__(self, runtime, system, budget_s: float) -> None:
-        from particles.simulation import Simulation
-
         self.sim = Simulation(system, runtime=runtime)
         self.particles = system.initial_particles.total
         self.budget_s = budget_s
@@ -211,8 +211,6 @@ class _Steps(_Case):
 
 class _Render(_Case):
     def __init__(self, runtime, system, resolution: int, budget_s: float) -> None:
-        from particles.simulation import Simulation
-
         width = system.render.width
         render = replace(system.render, method="exact", resolution=(resolution, resolution),
                          epsilon=RENDER_RADIUS_PX * width / resolution)
@@ -245,8 +243,6 @@ class _Frames(_Case):
         self.runtime, self.system, self.frames = runtime, system, frames
 
     def _sim(self):
-        from particles.simulation import Simulation
-
         sim = Simulation(self.system, runtime=self.runtime)
         sim.run(1, out=None)
         return sim
@@ -325,8 +321,6 @@ def cpu_devices(spec: str | None):
     if spec:
         return found
     if not cpus:
-        from particles.errors import DeviceError
-
         raise DeviceError("no OpenCL CPU device to benchmark the vector limits on")
     return cpus
 
@@ -502,7 +496,6 @@ def _load() -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from particles.errors import SceneError
     from particles.tools.bench import machine_info, write_section
 
     for name in ("frames", "repeats", "two_forces_count"):

@@ -31,6 +31,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from particles.errors import OptionalDependencyError
+from particles.runtime import Runtime
+from particles.scene.loader import from_dict
+from particles.simulation import Simulation
 from particles.tools.report import cell, write_csv
 
 COLOUR_CASES = {
@@ -64,7 +68,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _system(n: int, resolution: int, radius_px: float, method: str, *, mode: str = "smooth",
             color: dict | None = None):
-    from particles.scene.loader import from_dict
 
     width = 1.6
     render = {"mode": mode, "resolution": [resolution, resolution], "center": [0.5, 0.5],
@@ -102,7 +105,6 @@ def _in_turns(sims: dict, rounds: int) -> dict[str, list[float]]:
 
 
 def bench_colour(runtime, rounds: int, quick: bool) -> list[ShotRow]:
-    from particles.simulation import Simulation
 
     rows = []
     for _case, (n, res, radius, method) in COLOUR_CASES.items():
@@ -126,7 +128,6 @@ def bench_colour(runtime, rounds: int, quick: bool) -> list[ShotRow]:
 
 
 def bench_preview(runtime, rounds: int, quick: bool) -> list[ShotRow]:
-    from particles.simulation import Simulation
 
     rows = []
     for n in PREVIEW_COUNTS:
@@ -147,8 +148,6 @@ def bench_preview(runtime, rounds: int, quick: bool) -> list[ShotRow]:
 
 
 def bench_outputs(runtime, rounds: int, quick: bool, frames: int = 48) -> list[ShotRow]:
-    from particles.errors import OptionalDependencyError
-    from particles.simulation import Simulation
 
     n = OUTPUT_COUNT // (16 if quick else 1)
     frames = 12 if quick else frames
@@ -191,7 +190,6 @@ def bench_outputs(runtime, rounds: int, quick: bool, frames: int = 48) -> list[S
 
 
 def measure(args: argparse.Namespace) -> list[ShotRow]:
-    from particles.runtime import Runtime
     from particles.tools.bench import bench_devices
 
     quick = args.quick
