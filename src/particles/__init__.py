@@ -4,6 +4,21 @@
 >>> system = particles.load("systems/simple-gravity.psys")   # doctest: +SKIP
 >>> sim = particles.Simulation(system)                         # doctest: +SKIP
 >>> sim.step(10); image = sim.render()                         # doctest: +SKIP
+
+The package is layered, and each layer imports only those below it (import-linter
+checks the contract in ``pyproject.toml``, imports inside functions included):
+
+1. ``cli`` and ``tools``: the command line and the benchmarks;
+2. ``simulation``: :class:`Simulation`, the core with its outputs (``run``, checkpoints);
+3. ``frames`` and ``checkpoint``, then ``sinks``, then ``snapshot``: writing a run;
+4. ``core``: :class:`~particles.core.SimulationCore`, one scene running on one device;
+5. ``engine`` (the build, the state, the stepper) and ``diagnostics``; then ``render``;
+6. ``preflight``, ``plan`` (what a run compiles, launches and copies), ``state`` (what
+   each slot holds), ``params``, ``emitters``, ``initial``, ``reference``, ``look``;
+7. the declarations: ``scene`` with the registries it is written in (``forces``,
+   ``colliders``), and ``integrators``;
+8. ``runtime`` (devices, programs, launches, the compiler's health), then the leaves:
+   ``resources``, ``stopping``, ``messages``, ``errors``.
 """
 
 from particles.errors import (
