@@ -38,7 +38,7 @@ from typing import ClassVar
 import numpy as np
 
 from particles.scene.curves import Curve
-from particles.scene.limits import direction
+from particles.scene.emitter_shapes import SHAPES, basis, unit_rows, value_at, vector_at
 from particles.scene.model import Emitter, most
 
 #: Slots are allocated in multiples of this, a friendly size for work-groups.
@@ -182,41 +182,10 @@ class SlotAllocator:
         return (death < 0) | (frame < death)
 
 
-def _at(value, times: np.ndarray) -> np.ndarray:
-    """A scene number at each birth time: a curve evaluated, a number broadcast."""
-    if isinstance(value, Curve):
-        return np.asarray(value(times), dtype=np.float64)
-    return np.full(times.shape, float(value))
-
-
-def _vector_at(vector, times: np.ndarray) -> np.ndarray:
-    return np.stack([_at(c, times) for c in vector], axis=1)
-
-
 def _vector_slope(vector, times: np.ndarray) -> np.ndarray:
     """d vector / d frame at each time (0 for a component that is a number)."""
     return np.stack([np.asarray(c.slope(times), dtype=np.float64) if isinstance(c, Curve)
                      else np.zeros(times.shape) for c in vector], axis=1)
-
-
-def _unit(v: np.ndarray, fallback: tuple[float, float, float]) -> np.ndarray:
-    """Rows of v normalised (:func:`~particles.scene.limits.direction`: no square under-
-    or overflows); a zero row becomes ``fallback``."""
-
-    unit = direction(v)
-    return np.where(np.any(unit != 0, axis=1)[:, None], unit,
-                    np.asarray(fallback, dtype=np.float64))
-
-
-def basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors per row, perpendicular to the (unit) rows of ``normal`` and to
-    each other: a frame for discs and cones (the x axis crossed in, or y where the
-    normal is close to x)."""
-    helper = np.where((np.abs(normal[:, 0]) < 0.9)[:, None], [[1.0, 0.0, 0.0]],
-                      [[0.0, 1.0, 0.0]])
-    e1 = np.cross(normal, helper)
-    e1 /= np.linalg.norm(e1, axis=1)[:, None]
-    return e1, np.cross(normal, e1)
 
 
 class EmitterManager:
@@ -268,8 +237,8 @@ class EmitterManager:
         times = [np.full(sum(c for f, c in e.bursts if f == frame + 1), float(frame + 1))]
         if frame < 0:
             return times[0]
-        rate = float(_at(e.birth_rate, np.array([frame + 0.5]))[0])
-        noise = float(_at(e.birth_rate_noise, np.array([frame + 0.5]))[0])
+        rate = float(value_at(e.birth_rate, np.array([frame + 0.5]))[0])
+        noise = float(value_at(e.birth_rate_noise, np.array([frame + 0.5]))[0])
         if noise:
             rate = max(0.0, rate * (1.0 + noise * rng.uniform(-1.0, 1.0)))
         # Fractional rates accumulate, so 0.5 a frame gives one particle every other frame.
@@ -287,21 +256,21 @@ class EmitterManager:
         n = len(t)
         if not n:
             return None
-        place = _vector_at(e.position, t)
+        place = vector_at(e.position, t)
         position = place + self._shape_offsets(e, t, place, rng)
-        speed = _at(e.initial_velocity, t) + _at(e.initial_velocity_noise, t) * rng.uniform(
-            -1.0, 1.0, n)
+        noise = value_at(e.initial_velocity_noise, t)
+        speed = value_at(e.initial_velocity, t) + noise * rng.uniform(-1.0, 1.0, n)
         velocity = speed[:, None] * self._directions(e, t, rng)
         if isinstance(e.inherit_velocity, Curve) or e.inherit_velocity != 0.0:
             # The emitter's own velocity: its path's slope per frame, over a frame's time.
             emitter_velocity = _vector_slope(e.position, t) / frame_dt
-            velocity = velocity + _at(e.inherit_velocity, t)[:, None] * emitter_velocity
+            velocity = velocity + value_at(e.inherit_velocity, t)[:, None] * emitter_velocity
         if e.mass_range is not None:
             mass = rng.uniform(e.mass_range[0], e.mass_range[1], n)
         else:
-            mass = _at(e.mass, t)
+            mass = value_at(e.mass, t)
         if e.mortal:
-            lifetime, noise = _at(e.lifetime, t), _at(e.lifetime_noise, t)
+            lifetime, noise = value_at(e.lifetime, t), value_at(e.lifetime_noise, t)
             life = lifetime + noise * rng.uniform(-1.0, 1.0, n)
             # Last seen at ceil(b + L) - 1. A lifetime below 0 without noise (a curve at
             # -1) is forever; noise taking a lifetime below 0 ends it at once.
@@ -314,29 +283,9 @@ class EmitterManager:
 
     @staticmethod
     def _shape_offsets(e: Emitter, t: np.ndarray, place: np.ndarray, rng) -> np.ndarray:
-        """Where on the emitter's shape each newborn is, from the emitter's point: uniform
-        in a sphere's volume (or on its surface), a box, a disc's area, along a line."""
-        n = len(t)
-        if e.shape == "point":
-            return np.zeros((n, 3))
-        if e.shape == "sphere":
-            radius = _at(e.shape_value("radius"), t)
-            direction = _unit(rng.normal(size=(n, 3)), (0.0, 0.0, 1.0))
-            r = radius if e.shape_value("surface") else radius * np.cbrt(rng.random(n))
-            return direction * r[:, None]
-        if e.shape == "box":
-            size = _vector_at(e.shape_value("size"), t)
-            return (rng.random((n, 3)) - 0.5) * size
-        if e.shape == "disc":
-            radius = _at(e.shape_value("radius"), t)
-            normal = _unit(_vector_at(e.shape_value("normal"), t), (0.0, 0.0, 1.0))
-            e1, e2 = basis(normal)
-            r = radius * np.sqrt(rng.random(n))
-            phi = rng.uniform(0.0, 2.0 * math.pi, n)
-            return (e1 * (r * np.cos(phi))[:, None] + e2 * (r * np.sin(phi))[:, None])
-        # line: from the emitter's point to `end`
-        end = _vector_at(e.end, t)
-        return (end - place) * rng.random(n)[:, None]
+        """Where on the emitter's shape each newborn is, from the emitter's point
+        (:data:`~particles.scene.emitter_shapes.SHAPES`)."""
+        return SHAPES[e.shape].sample(e.shape_value, t, place, rng)
 
     @staticmethod
     def _directions(e: Emitter, t: np.ndarray, rng) -> np.ndarray:
@@ -345,15 +294,15 @@ class EmitterManager:
         ``direction``, uniform over its solid angle."""
         n = len(t)
         if e.direction is None:
-            start, end = _at(e.emission_angle_start, t), _at(e.emission_angle_end, t)
+            start, end = value_at(e.emission_angle_start, t), value_at(e.emission_angle_end, t)
             end = np.where(end < start, end + 2.0 * math.pi, end)
             angle = start + (end - start) * rng.random(n)
-            noise = _at(e.emission_angle_noise, t)
+            noise = value_at(e.emission_angle_noise, t)
             if np.any(noise):
                 angle = angle + noise * rng.uniform(-1.0, 1.0, n)
             return np.stack([np.cos(angle), np.sin(angle), np.zeros(n)], axis=1)
-        axis = _unit(_vector_at(e.direction, t), (0.0, 0.0, 1.0))
-        spread = _at(e.spread, t)
+        axis = unit_rows(vector_at(e.direction, t), (0.0, 0.0, 1.0))
+        spread = value_at(e.spread, t)
         cos_theta = 1.0 - rng.random(n) * (1.0 - np.cos(spread))
         sin_theta = np.sqrt(np.maximum(0.0, 1.0 - cos_theta**2))
         phi = rng.uniform(0.0, 2.0 * math.pi, n)

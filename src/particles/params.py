@@ -113,6 +113,12 @@ class ParamLayout:
 
         return colliders.defines(system.colliders) | {"COLLIDER_PARAMS": self.collider_offset}
 
+    def grid_kinds(self, system: System) -> tuple[str, ...]:
+        """The macros of the pair kinds whose neighbours come from the grid."""
+        return tuple(force_kind(g.kind).macro for g in self.pair_groups
+                     if force_kind(g.kind).needs_neighbour_grid(
+                         [system.forces[j] for j in g.forces]))
+
     def pair_defines(self, system: System) -> dict[str, Define]:
         """Defines of kernels/pairwise.cl: ``HAS_<KIND>`` and ``<KIND>_PARAMS``."""
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
+from particles.forces import uses_neighbour_grid
 from particles.integrators import INTEGRATORS
 from particles.look import look_of
 from particles.scene.model import System
@@ -112,7 +113,7 @@ def bytes_per_particle(system: System) -> int:
     """Device bytes per slot: the attributes the scene needs, and the neighbour grid's."""
     real_bytes = system.integration.real_bytes
     total = sum(a.item_bytes(real_bytes) for a in needed_attributes(system))
-    if any(f.kernel == "boids" and f.radius is not None for f in system.forces):
+    if uses_neighbour_grid(system.forces):
         total += GRID_BYTES_PER_SLOT
     return total
 

@@ -237,18 +237,21 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
         transfers.append(Transfer(
             "collider kills (4 B, and 4 B per particle a kill collider took: their slots)",
             "device->host", 4, FRAME, "plus 4 B per killed particle"))
-    # Boids with a perception radius find their neighbours through the grid (grid.cl);
-    # pairwise.cl then sums only the n-body forces, if any, and the grid adds to them.
-    grid = bool(pair_defines.pop("BOIDS_GRID", False))
+    # Kinds that find their neighbours through the grid (grid.cl: boids with a
+    # perception radius) leave pairwise.cl, which then sums only the others, if any,
+    # and the grid adds to them.
+    grid_kinds = params.grid_kinds(system)
+    grid = bool(grid_kinds)
+    on_grid = {f"{m}{suffix}" for m in grid_kinds for suffix in ("", "_PARAMS")}
     velocity = {"VELOCITY_FROM_PREV": True} if verlet else {}
-    pairwise = {k: v for k, v in pair_defines.items()
-                if not (grid and k in ("HAS_BOIDS", "BOIDS_PARAMS"))}
+    pairwise = {k: v for k, v in pair_defines.items() if k.removeprefix("HAS_") not in on_grid}
     if any(k.startswith("HAS_") for k in pairwise):
         programs.append(build("pairwise.cl", dict(shared) | pairwise | velocity))
     else:
         pairwise = {}
     if grid:
-        grid_defines = dict(shared) | velocity | {"BOIDS_PARAMS": pair_defines["BOIDS_PARAMS"]}
+        grid_defines = dict(shared) | velocity | {f"{m}_PARAMS": pair_defines[f"{m}_PARAMS"]
+                                                  for m in grid_kinds}
         if pairwise:
             grid_defines["GRID_ADDS"] = True
         programs.append(build("grid.cl", grid_defines))

@@ -65,3 +65,11 @@ def kind(name: str) -> ForceKind:
 def kinds_with_key(json_name: str) -> list[str]:
     """The kinds that take the file key ``json_name``."""
     return [k.name for k in kinds().values() if k.key(json_name) is not None]
+
+
+def uses_neighbour_grid(forces) -> bool:
+    """Whether any kind among ``forces`` finds its neighbours through the grid."""
+    by_kind: dict[str, list] = {}
+    for force in forces:
+        by_kind.setdefault(force.kernel, []).append(force)
+    return any(kind(name).needs_neighbour_grid(group) for name, group in by_kind.items())

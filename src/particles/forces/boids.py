@@ -58,9 +58,9 @@ def params(forces) -> list[float]:
             forces[0].radius or 0.0]
 
 
-def defines(forces) -> dict:
+def needs_neighbour_grid(forces) -> bool:
     """With a perception radius the neighbours come from the grid (kernels/grid.cl)."""
-    return {"BOIDS_GRID": True} if forces[0].radius is not None else {}
+    return forces[0].radius is not None
 
 
 def check(forces) -> tuple[int, str, str, str] | None:
@@ -108,7 +108,7 @@ KIND = ForceKind(
     params=params,
     param_names=("COHESION", "SEPARATION", "ALIGNMENT", "RADIUS", "PERCEPTION"),
     needs_velocity=True,
-    defines=defines,
+    needs_neighbour_grid=needs_neighbour_grid,
     check=check,
     samples=samples,
 )

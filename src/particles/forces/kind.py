@@ -104,6 +104,11 @@ class ForceKind:
         default=lambda forces: {})
     check: Callable[[Sequence[Force]], tuple[int, str, str, str] | None] = field(
         default=lambda forces: None)
+    #: Whether the kind's neighbours come from the neighbour grid (kernels/grid.cl,
+    #: particles.engine.grid) rather than all pairs, for the scene's forces of the kind:
+    #: f(forces) -> bool. The grid's program, launches and memory follow from it.
+    needs_neighbour_grid: Callable[[Sequence[Force]], bool] = field(
+        default=lambda forces: False)
     #: Whether the force's point is a place in the scene (framing looks at it).
     has_place: bool = False
     #: Representative forces of this kind with random numbers, by variant name, for the

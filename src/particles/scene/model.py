@@ -31,6 +31,8 @@ from particles.scene.curves import (
     number_to_json,
     with_bounds,
 )
+from particles.scene.emitter_shapes import SHAPES as EMITTER_SHAPE_TABLE
+from particles.scene.emitter_shapes import shape_defaults, shape_keys
 
 #: Newton's constant as the original program used it.
 GRAVITATIONAL_CONSTANT = 6.673e-11
@@ -47,7 +49,7 @@ FALLOFF_SHAPES = ("sphere", "tube", "plane")
 #: negligible for 8-bit output, else exact; see :mod:`particles.render.splat`).
 RENDER_METHODS = ("auto", "exact", "splat")
 #: Where on an emitter particles are born (particles.emitters samples each).
-EMITTER_SHAPES = ("point", "sphere", "box", "disc", "line")
+EMITTER_SHAPES = tuple(EMITTER_SHAPE_TABLE)
 #: What render.color can map through its ramp (computed per particle on the device).
 COLOR_ATTRIBUTES = ("age", "speed", "depth", "emitter")
 #: The 3-D cameras of render.camera (particles.scene.camera).
@@ -346,12 +348,10 @@ EMITTER_KEYS = {
 }
 #: File key -> attribute of the emitter's vector keys (each component a number or curve).
 EMITTER_VECTORS = {"size": "size", "normal": "normal", "end": "end", "direction": "direction"}
-#: The keys only some shapes take, and which.
-EMITTER_SHAPE_KEYS = {"radius": ("sphere", "disc"), "surface": ("sphere",), "size": ("box",),
-                      "normal": ("disc",), "end": ("line",)}
+#: The keys only some shapes take, and which (particles.scene.emitter_shapes).
+EMITTER_SHAPE_KEYS = shape_keys()
 #: The shape keys' values when absent.
-EMITTER_SHAPE_DEFAULTS = {"radius": 1.0, "surface": False, "size": (1.0, 1.0, 1.0),
-                          "normal": (0.0, 0.0, 1.0)}
+EMITTER_SHAPE_DEFAULTS = shape_defaults()
 
 
 @dataclass(frozen=True)
