@@ -234,7 +234,7 @@ def test_a_checkpoint_of_another_seed_scene_device_or_version_is_refused(saved, 
     with pytest.raises(CheckpointError, match=r"device .*Another GPU"):
         Simulation(from_dict(doc)).run(10, out=out, resume=True)
     monkeypatch.undo()
-    monkeypatch.setattr("particles.__version__", "9.9")
+    monkeypatch.setattr("particles.version.__version__", "9.9")
     with pytest.raises(CheckpointError, match="particles version"):
         Simulation(from_dict(doc)).run(10, out=out, resume=True)
     # Nothing was touched by the refusals.

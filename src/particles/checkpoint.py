@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from particles import version
 from particles.errors import CheckpointError, ParticlesError, SceneError
 from particles.preflight import MAX_PARTICLES
 from particles.scene.digest import canonical_scene, scene_digest
@@ -68,7 +69,6 @@ from particles.state import (
     checkpoint_bytes_per_slot,
     persistent_attributes,
 )
-from particles.version import __version__
 
 if TYPE_CHECKING:
     from particles.simulation import Simulation
@@ -89,7 +89,7 @@ device_bytes_per_slot = checkpoint_bytes_per_slot
 def identity(sim: Simulation, sinks: Sequence[object] | None = None) -> dict[str, Any]:
     """What a checkpoint must agree on with the simulation resuming it; with ``sinks``,
     the outputs of the run too (:func:`outputs_written`)."""
-    mine: dict[str, Any] = {"package": __version__, "scene": sim.scene_digest,
+    mine: dict[str, Any] = {"package": version.__version__, "scene": sim.scene_digest,
                             "seed": int(sim.seed), "device": sim.device_name}
     if sinks is not None:
         mine["writes"] = outputs_written(sinks)

@@ -209,7 +209,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sim = Simulation(system, device=args.device, seed=args.seed)
     stop_point()
     progress = not args.quiet and sys.stderr.isatty()
-    summary = sim.run(frames, **outputs, progress=progress)
+    summary = sim.write(frames, sinks, keeper, resume=args.resume, progress=progress)
     from particles.messages import printable
 
     print(printable(f"{summary.line()} on {sim.device_name}"))  # it names the outputs' paths

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 
 from particles import checkpoint as checkpoints
 from particles.core import EXPLOSION_LIMIT, SimulationCore
@@ -19,6 +20,7 @@ from particles.frames import RunSummary, run_frames
 from particles.messages import shown
 from particles.scene.limits import MAX_FRAMES, whole_count
 from particles.sinks.atomic import check_destination
+from particles.sinks.base import Sink
 from particles.sinks.outputs import build_sinks
 
 __all__ = ["EXPLOSION_LIMIT", "Simulation"]
@@ -76,11 +78,24 @@ class Simulation(SimulationCore):
                             energy_log=energy_log, resume=resume)
         keeper = checkpoints.checkpointer_for(sinks, checkpoint, checkpoint_every,
                                               resume=resume, overwrite=overwrite)
+        return self.write(frames, sinks, keeper, resume=resume, progress=progress)
+
+    def write(self, frames: int, sinks: Sequence[Sink],
+              checkpointer: checkpoints.Checkpointer | None = None, *, resume: bool = False,
+              progress: bool = False) -> RunSummary:
+        """:meth:`run` with its outputs already made (:func:`particles.sinks.outputs.
+        build_sinks`, :func:`particles.checkpoint.checkpointer_for`): simulate up to
+        frame ``frames`` (with ``resume``: from the checkpoint's frame) and hand every
+        frame to ``sinks``."""
         if not resume:
-            return run_frames(self, frames, sinks, progress=progress, checkpointer=keeper)
+            return run_frames(self, frames, sinks, progress=progress,
+                              checkpointer=checkpointer)
         if self.frame != 0:
             raise ValueError(f"run(resume=True) continues a run from its checkpoint on a "
                              f"new Simulation; this one is at frame {self.frame}")
+        keeper = checkpointer
+        if keeper is None:
+            raise ValueError("resuming needs the run's checkpointer (checkpointer_for)")
         # A look first, so that a checkpoint of another run is refused before anything
         # is locked; the frame loop reads it again, whole, under the folder's lock.
         start = keeper.look(self, sinks)
