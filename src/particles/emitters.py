@@ -123,14 +123,18 @@ class SlotAllocator:
         is stale: it no longer matches the slot's death, or (a new particle in the slot
         dies at that same frame) duplicates that particle's entry. Both are skipped, so
         a slot is freed once per particle and never while a particle lives in it."""
-        last = None
+        due = []
         while self._dying and self._dying[0][0] <= frame:
-            entry = heapq.heappop(self._dying)
-            death, slot = entry
-            if entry == last or self.slot_death[slot] != death:
-                continue
+            due.append(heapq.heappop(self._dying))
+        if not due:
+            return
+        entries = np.asarray(due, dtype=np.int64)
+        # Popped in order, so a duplicate follows its twin.
+        first = np.ones(len(due), dtype=bool)
+        first[1:] = np.any(entries[1:] != entries[:-1], axis=1)
+        current = self.slot_death[entries[:, 1]] == entries[:, 0]
+        for slot in entries[first & current, 1].tolist():
             heapq.heappush(self._free, slot)
-            last = entry
 
     def allocate(self, deaths: np.ndarray) -> np.ndarray:
         """Slots for newborns with the given death frames; grows capacity when needed."""
