@@ -376,6 +376,7 @@ def _apply(sim: Simulation, checkpoint: Checkpoint) -> None:
         setattr(slots, name, checkpoint.array(f"slots/{name}", dtype, (cap,)))
     slots._free = [int(v) for v in checkpoint.array("slots/free", np.int64)]
     slots._dying = [(int(d), int(s)) for d, s in checkpoint.array("slots/dying", np.int64)]
+    slots.recount_stale()
     accumulated = checkpoint.array("emitters/accumulated", np.float64,
                                    (len(state.emitters.emitters),))
     state.emitters._accumulated = accumulated

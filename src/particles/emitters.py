@@ -115,6 +115,8 @@ class SlotAllocator:
         self.next_id = initial_count
         self._free: list[int] = []  # min-heap: reuse low slots first, keeping count small
         self._dying: list[tuple[int, int]] = []  # min-heap of (death frame, slot)
+        #: Entries of ``_dying`` left behind by kills (see :meth:`release`).
+        self._stale = 0
 
     def release(self, frame: int) -> None:
         """Free every slot whose particle was last seen at or before ``frame``.
@@ -122,19 +124,32 @@ class SlotAllocator:
         A kill (:meth:`kill`) leaves its particle's first death in the heap, where it
         is stale: it no longer matches the slot's death, or (a new particle in the slot
         dies at that same frame) duplicates that particle's entry. Both are skipped, so
-        a slot is freed once per particle and never while a particle lives in it."""
-        due = []
-        while self._dying and self._dying[0][0] <= frame:
-            due.append(heapq.heappop(self._dying))
-        if not due:
+        a slot is freed once per particle and never while a particle lives in it. The
+        stale entries are counted, so a scene without kills pays nothing for them."""
+        dying, free = self._dying, self._free
+        if not self._stale:
+            while dying and dying[0][0] <= frame:
+                heapq.heappush(free, heapq.heappop(dying)[1])
             return
-        entries = np.asarray(due, dtype=np.int64)
-        # Popped in order, so a duplicate follows its twin.
-        first = np.ones(len(due), dtype=bool)
+        last = None
+        while dying and dying[0][0] <= frame:
+            entry = heapq.heappop(dying)
+            if entry == last or self.slot_death[entry[1]] != entry[0]:
+                self._stale -= 1
+                continue
+            heapq.heappush(free, entry[1])
+            last = entry
+
+    def recount_stale(self) -> None:
+        """Count the stale entries of the dying heap anew (after it was restored)."""
+        if not self._dying:
+            self._stale = 0
+            return
+        entries = np.asarray(sorted(self._dying), dtype=np.int64)
+        first = np.ones(len(entries), dtype=bool)
         first[1:] = np.any(entries[1:] != entries[:-1], axis=1)
         current = self.slot_death[entries[:, 1]] == entries[:, 0]
-        for slot in entries[first & current, 1].tolist():
-            heapq.heappush(self._free, slot)
+        self._stale = int((~(first & current)).sum())
 
     def allocate(self, deaths: np.ndarray) -> np.ndarray:
         """Slots for newborns with the given death frames; grows capacity when needed."""
@@ -163,6 +178,8 @@ class SlotAllocator:
         collider): last seen at ``frame``'s start, free for that frame's births."""
         for slot in np.unique(np.asarray(slots, dtype=np.int64)).tolist():
             if self.slot_death[slot] < 0 or self.slot_death[slot] > frame:
+                if self.slot_death[slot] >= 0:
+                    self._stale += 1  # its own death's entry stays behind (release)
                 self.slot_death[slot] = frame
                 heapq.heappush(self._dying, (frame, slot))
 
