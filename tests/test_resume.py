@@ -34,7 +34,7 @@ from particles.plan import CHECKPOINT
 from particles.resources import systems_dir
 from particles.scene import from_dict, load
 from particles.simulation import Simulation
-from particles.state import ATTRIBUTES, persistent_attributes
+from particles.state import ATTRIBUTES, HOST_BYTES_PER_CHECKPOINT_SLOT, persistent_attributes
 
 posix = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 
@@ -164,7 +164,7 @@ def test_restore_puts_back_every_piece_of_state(tmp_path):
     for field in a.ARRAYS:
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     # The file's host bytes per slot are the allocator's arrays (the plan counts them).
-    assert checkpoints.HOST_BYTES_PER_SLOT == sum(getattr(a, f).itemsize for f in a.ARRAYS)
+    assert HOST_BYTES_PER_CHECKPOINT_SLOT == sum(getattr(a, f).itemsize for f in a.ARRAYS)
     assert (a._free, a._dying, a.next_id) == (b._free, b._dying, b.next_id)
     assert [s.bit_generator.state for s in sim.emitters.streams] == [
         s.bit_generator.state for s in other.emitters.streams]

@@ -64,9 +64,7 @@ from particles.sinks.atomic import (
 from particles.sinks.outputs import checkpoint_folder
 from particles.state import (
     DEFAULT_CHECKPOINT_EVERY,
-    HOST_BYTES_PER_CHECKPOINT_SLOT,
     ParticleState,
-    checkpoint_bytes_per_slot,
     persistent_attributes,
 )
 
@@ -80,10 +78,6 @@ DEFAULT_EVERY = DEFAULT_CHECKPOINT_EVERY
 #: What the metadata's ``format`` says, and the layout's version.
 FORMAT = "particles-sim checkpoint"
 VERSION = 2
-#: Host bytes a checkpoint stores per slot of capacity (particles.state).
-HOST_BYTES_PER_SLOT = HOST_BYTES_PER_CHECKPOINT_SLOT
-#: Device bytes a checkpoint copies back per slot in use (particles.state).
-device_bytes_per_slot = checkpoint_bytes_per_slot
 
 
 def identity(sim: Simulation, sinks: Sequence[object] | None = None) -> dict[str, Any]:
@@ -845,7 +839,7 @@ def checkpointer_for(sinks: Sequence[object], path: str | os.PathLike[str] | Non
 
 
 __all__ = ["CHECKPOINT_NAME", "DEFAULT_EVERY", "Checkpoint", "Checkpointer", "SceneFacts",
-           "canonical_scene", "capture", "checkpointer_for", "device_bytes_per_slot",
+           "canonical_scene", "capture", "checkpointer_for",
            "expected_arrays", "facts_of", "identity", "outputs_written", "read", "restore",
            "scene_digest", "validate", "validate_arrays",
            "validate_meta", "write", "write_arrays"]

@@ -90,14 +90,10 @@ ATTRIBUTES: tuple[Attribute, ...] = (
               lambda s: any(c.action == "kill" for c in s.colliders), False),
     Attribute("particle_color", "real", 4,
               "the emitter's colour (r, g, b) and index (w; -1: an initial particle)",
-              lambda s: _look(s).needs_color_buffer),
+              lambda s: look_of(s).needs_color_buffer),
     Attribute("particle_birth", "real", 1, "the birth time in frames (age, fades)",
-              lambda s: _look(s).births),
+              lambda s: look_of(s).births),
 )
-
-
-def _look(system: System):
-    return look_of(system)
 
 
 def needed_attributes(system: System) -> tuple[Attribute, ...]:

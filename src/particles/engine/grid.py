@@ -12,12 +12,9 @@ import numpy as np
 import pyopencl as cl
 
 from particles.runtime.launch import GrowingBuffer, Launcher
-from particles.state import GRID_BYTES_PER_SLOT
 
 #: The smallest table of buckets.
 MIN_BUCKETS = 1024
-#: Bytes the grid takes per particle slot (counted by particles.state).
-BYTES_PER_SLOT = GRID_BYTES_PER_SLOT
 
 
 def buckets_for(capacity: int) -> int:
