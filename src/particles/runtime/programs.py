@@ -76,6 +76,7 @@ class Runtime:
         except cl.Error as exc:
             raise DeviceError(f"cannot open OpenCL device {self.device.name!r}: {exc}") from None
         traits = DeviceTraits.of(self.device)
+        self._exact_fp32 = traits.ieee_fp32_divide  # options() needs it before self.traits
         #: The compiler checks of this device, made in a child process (runtime.health).
         self.health = DeviceHealth.of(traits, _index_among_namesakes(self.device))
         #: What the engine's choices depend on about the device (read once), its widest
@@ -107,7 +108,10 @@ class Runtime:
         # Compiler warnings (PoCL prints "36 warnings generated." on a user's first run,
         # about vector ABIs it handles) are for developers: PARTICLES_KERNEL_WARNINGS=1.
         quiet = () if os.environ.get("PARTICLES_KERNEL_WARNINGS") else ("-w",)
-        return (*includes, *quiet, *define_flags(defines))
+        # Correctly rounded float division and sqrt where a GPU offers them: the same
+        # bits whatever the lane width, and the NumPy references' rounding.
+        exact = ("-cl-fp32-correctly-rounded-divide-sqrt",) if self._exact_fp32 else ()
+        return (*includes, *quiet, *exact, *define_flags(defines))
 
     def tuned(self, source: str, defines: Mapping[str, Define] | None = None) -> dict[str, Define]:
         """``defines`` plus this device's layout choices for ``source``: what

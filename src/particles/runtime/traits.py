@@ -32,6 +32,11 @@ class DeviceTraits:
     #: The widest vector, in bits, that kernels may use on this device; None: no limit.
     #: Set from the device's vector probe (particles.runtime.health), never guessed.
     vector_bits: int | None = None
+    #: A GPU that can divide and take square roots of floats correctly rounded when
+    #: asked (CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT): kernels are built so, since the
+    #: default there is an approximation that a vector of lanes and a single lane may
+    #: round differently (CPU compilers already round correctly).
+    ieee_fp32_divide: bool = False
 
     @classmethod
     def of(cls, device) -> DeviceTraits:
@@ -55,6 +60,8 @@ class DeviceTraits:
             driver=str(device.driver_version).strip(),
             platform_version=str(device.platform.version).strip(),
             device_version=str(device.version).strip(),
+            ieee_fp32_divide=not device.type & cl.device_type.CPU and bool(
+                device.single_fp_config & cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT),
         )
 
     def limited_to(self, bits: int | None) -> DeviceTraits:
