@@ -7,6 +7,7 @@ import pytest
 
 from particles.errors import DeviceError
 from particles.runtime import device as devmod
+from particles.runtime import launch
 
 
 class FakePlatform:
@@ -83,3 +84,24 @@ def test_unknown_spec_lists_devices(fake):
     with pytest.raises(DeviceError) as info:
         devmod.select_device("radeon")
     assert "radeon" in str(info.value) and "1:0 NVIDIA H100" in str(info.value)
+
+
+def _driver_error(code: int) -> cl.Error:
+    record = cl._cl._ErrorRecord(msg="", code=code, routine="clEnqueueWriteBuffer")
+    return cl.RuntimeError(record)
+
+
+@pytest.mark.parametrize("code", sorted(launch.MEMORY_CODES))
+def test_a_driver_out_of_memory_is_one_clear_device_error(runtime, code):
+    """Drivers that allocate at first use (NVIDIA's) answer OUT_OF_RESOURCES at that use:
+    the run stops with what did not fit, never a pyopencl traceback."""
+    with pytest.raises(DeviceError, match=r"could not give memory to 1,000 particle slots "
+                                          r"\(0\.50 GiB; clEnqueueWriteBuffer answered"):
+        with launch.device_memory(runtime.device, 2**29, "1,000 particle slots"):
+            raise _driver_error(code)
+
+
+def test_other_driver_errors_pass_through(runtime):
+    with pytest.raises(cl.RuntimeError):
+        with launch.device_memory(runtime.device, 1, "one slot"):
+            raise _driver_error(cl.status_code.INVALID_VALUE)

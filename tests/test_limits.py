@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from particles.errors import SceneError
+from particles.preflight import HOST_BYTES_PER_BIRTH, host_memory
 from particles.scene.limits import MAX_FRAMES
 from particles.scene.loader import loads
 from particles.simulation import Simulation
@@ -91,8 +92,15 @@ def test_emission_arcs_outside_one_turn_or_reversed_run(runtime, arc):
     assert sim.live_count == 15
 
 
+def _births_beyond_this_host() -> dict:
+    """Births a frame whose making alone exceeds this host's memory (a fixed rate fits
+    the 128 GiB of a large machine, whose GPU then holds the slots too)."""
+    births = min(2 * host_memory() // HOST_BYTES_PER_BIRTH, 2**30)  # within 32-bit counts
+    return {"emitters": [{"birthRate": float(births), "lifetime": 1}]}
+
+
 @pytest.mark.parametrize(("doc", "path"), [
-    ({"emitters": [{"birthRate": 1e8}]}, "emitters[0].birthRate"),
+    (_births_beyond_this_host(), "emitters[0].birthRate"),
     ({"emitters": [{"birthRate": 1, "bursts": [{"frame": 1, "count": 10**9}]}]}, "emitters"),
     ({"initialParticles": {"count": 2**31 - 1}}, "initialParticles.count"),
 ])

@@ -17,6 +17,7 @@ import pyopencl as cl
 from particles.forces import uses_neighbour_grid
 from particles.integrators import INTEGRATORS
 from particles.look import look_of
+from particles.runtime.launch import device_memory
 from particles.scene.model import System
 
 #: Bytes the neighbour grid (particles.engine.grid) takes per particle slot: its bucket
@@ -159,12 +160,18 @@ class ParticleState:
 
     def grow(self, capacity: int, count: int) -> None:
         """Reallocate every buffer to ``capacity`` slots, keeping slots ``[0, count)``."""
-        for name in self.item_bytes:
-            new = self._alloc(name, capacity)
-            old = getattr(self, name)
-            if old is not None and count:
-                cl.enqueue_copy(self.queue, new, old, byte_count=count * self.item_bytes[name])
-            setattr(self, name, new)
+        with device_memory(self.queue.device, capacity * sum(self.item_bytes.values()),
+                           f"{capacity:,} particle slots"):
+            for name in self.item_bytes:
+                new = self._alloc(name, capacity)
+                old = getattr(self, name)
+                if old is not None and count:
+                    cl.enqueue_copy(self.queue, new, old,
+                                    byte_count=count * self.item_bytes[name])
+                setattr(self, name, new)
+            # Drivers that allocate at first use answer here rather than at a later
+            # launch (growth is geometric: a few waits a run).
+            self.queue.finish()
         self.capacity = capacity
 
     def upload(self, name: str, data: np.ndarray, offset_slots: int = 0) -> int:

@@ -15,11 +15,37 @@ tests check that a run does exactly what its plan says.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import pyopencl as cl
 
+from particles.errors import DeviceError
 from particles.runtime.programs import Runtime, round_up
+
+#: What OpenCL answers when a buffer cannot be given memory. Drivers that allocate at a
+#: buffer's first use (NVIDIA's) answer at that use, often OUT_OF_RESOURCES.
+MEMORY_CODES = frozenset({cl.status_code.OUT_OF_RESOURCES,
+                          cl.status_code.MEM_OBJECT_ALLOCATION_FAILURE,
+                          cl.status_code.OUT_OF_HOST_MEMORY})
+
+
+@contextmanager
+def device_memory(device: cl.Device, nbytes: int, what: str) -> Iterator[None]:
+    """Turn the driver's out-of-memory answers inside into a :class:`DeviceError` that
+    says what did not fit (the memory check before allocating counts what the scene
+    needs; what other programs hold on the device, it cannot see)."""
+    try:
+        yield
+    except cl.Error as exc:
+        if getattr(exc, "code", None) not in MEMORY_CODES:
+            raise
+        raise DeviceError(
+            f"{device.name.strip()} could not give memory to {what} ({nbytes / 2**30:.2f} "
+            f"GiB; {exc.routine} answered {cl.status_code.to_string(exc.code)}); expected a "
+            f"scene with fewer particles, or a device with more free memory (programs "
+            f"already using the device count too).") from None
 
 
 class Launcher:
