@@ -183,24 +183,31 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
     do {                                                                                \
         const T s2_ = (d2) + nbody_eps2;                                             \
-        const T w_ = (s2_ > R(0)) ? (m) / (s2_ * SQRT(s2_)) : (T)(R(0));                \
+        const T ws_ = (m) / (s2_ * SQRT(s2_));                                          \
+        const T w_ = (s2_ > R(0)) ? ws_ : (T)(R(0));                                    \
         ax += (rx) * w_; ay += (ry) * w_; az += (rz) * w_;                              \
     } while (0)
 #elif defined(PAIR_NATIVE) && !defined(PRECISION_DOUBLE)
+/* rinv and w multiplied once: 14 float operations, a select and 2 special-function
+ * ones a pair. In every form the special function (or division) is evaluated before
+ * the d = 0 select, never under it: a ternary around the call became a branch per pair
+ * on NVIDIA's compiler, which then could not interleave the unrolled pairs. */
 #define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
     do {                                                                                \
-        const T d2c_ = ((d2) <= R(1e36)) ? (d2) : (T)(R(1e36));                        \
-        const T rinv_ = (d2c_ > R(0)) ? PAIR_RSQRT(d2c_) : (T)(R(0));                   \
+        const T d2c_ = fmin((d2), (T)(R(1e36)));                                        \
+        const T rs_ = PAIR_RSQRT(d2c_);                                                 \
+        const T rinv_ = (d2c_ > R(0)) ? rs_ : (T)(R(0));                                \
         const T d1_ = d2c_ * rinv_ + R(1);                                              \
-        const T w_ = (m) * PAIR_RECIP(d1_ * d1_);                                       \
-        ax += ((rx) * rinv_) * w_; ay += ((ry) * rinv_) * w_; az += ((rz) * rinv_) * w_; \
+        const T s_ = rinv_ * ((m) * PAIR_RECIP(d1_ * d1_));                             \
+        ax += (rx) * s_; ay += (ry) * s_; az += (rz) * s_;                              \
     } while (0)
 #else
 #define NBODY_PAIR(T, SQRT, rx, ry, rz, d2, m, ax, ay, az)                              \
     do {                                                                                \
         const T d_ = SQRT(d2);                                                          \
         const T d1_ = d_ + R(1);                                                        \
-        const T q_ = ((d2) > R(0)) ? R(1) / (d_ * d1_) : (T)(R(0));                     \
+        const T qs_ = R(1) / (d_ * d1_);                                                \
+        const T q_ = ((d2) > R(0)) ? qs_ : (T)(R(0));                                   \
         const T w_ = (q_ > R(0)) ? (q_ * d_) * (m) : (T)(R(0));                         \
         ax += ((rx) * q_) * w_; ay += ((ry) * q_) * w_; az += ((rz) * q_) * w_;         \
     } while (0)
