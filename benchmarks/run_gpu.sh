@@ -52,7 +52,9 @@ if [ "$MODE" = effects ]; then
 fi
 if [ "$MODE" = full ] || [ "$MODE" = tests ]; then
   echo "== tests on the GPU"; date
-  PARTICLES_TEST_DEVICES=$MATCH timeout ${TEST_TIMEOUT:-150} "$PY" -m pytest -q -p no:cacheprovider -rfE ${TESTS:-tests/test_pairwise_variants.py tests/test_kernels.py} 2>&1 | tee "$OUT/tests.txt" | tail -60
+  # SIGINT at the limit: pytest still prints its summary of what failed so far.
+  PARTICLES_TEST_DEVICES=$MATCH timeout -s INT -k 20 ${TEST_TIMEOUT:-150} "$PY" -m pytest -q -p no:cacheprovider -rfE --tb=short ${PYTEST_ARGS:-} ${TESTS:-tests/test_pairwise_variants.py tests/test_kernels.py} > "$OUT/tests.txt" 2>&1
+  grep -E "^(FAILED|ERROR)|passed|failed" "$OUT/tests.txt" | tail -40
 fi
 if [ "$MODE" = full ] || [ "$MODE" = sweep ]; then
   echo "== sweep"; date
@@ -77,5 +79,10 @@ if [ "$MODE" = full ] || [ "$MODE" = bench ]; then
   echo "== bench (PARTICLES_PAIR_LAYOUT=${PARTICLES_PAIR_LAYOUT:-tuned})"; date
   timeout ${BENCH_TIMEOUT:-240} "$PY" -m particles bench $QUICK ${BENCH_ARGS:-} --devices $MATCH --csv "$OUT/gpu.csv" --out-md "$OUT/gpu.md" --md-section gpu
 fi
+if [ "$MODE" = targets ] || [ -n "${TARGETS:-}" ]; then
+  echo "== the figures bench does not print"; date
+  timeout ${TARGETS_TIMEOUT:-240} "$PY" benchmarks/gpu_targets.py --device $MATCH ${TARGETS_ARGS:-} | tee "$OUT/targets.md"
+fi
+[ -n "${EXTRA:-}" ] && { echo "== extra"; eval "$EXTRA"; }
 nvidia-smi --query-gpu=clocks.sm,clocks.max.sm,temperature.gpu,power.draw --format=csv
 date
