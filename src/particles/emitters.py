@@ -202,6 +202,55 @@ class SlotAllocator:
         death = self.slot_death[: self.count]
         return (death < 0) | (frame < death)
 
+    #: The counters :meth:`to_arrays` gives with the arrays.
+    COUNTERS: ClassVar[tuple[str, ...]] = ("capacity", "count", "grow_events", "next_id")
+
+    def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+        """A copy of the whole table, for a checkpoint: the per-slot arrays (:data:`ARRAYS`)
+        and the heaps in their order, ``free`` (slots) and ``dying`` ((death frame, slot)
+        rows), both as int64; and the counters (:data:`COUNTERS`). The heaps keep their
+        order, not just their entries: the order decides which slot the next birth
+        takes, so :meth:`from_arrays` of it hands out the same slots this table would."""
+        arrays = {name: getattr(self, name)[: self.capacity].copy() for name in self.ARRAYS}
+        arrays["free"] = np.asarray(self._free, dtype=np.int64)
+        arrays["dying"] = np.asarray(self._dying, dtype=np.int64).reshape(-1, 2)
+        counters = {name: int(getattr(self, name)) for name in self.COUNTERS}
+        return arrays, counters
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray],
+                    counters: Mapping[str, int]) -> SlotAllocator:
+        """The table :meth:`to_arrays` copied, whole (the arrays copied again, the stale
+        entries of the dying heap counted anew). Only the arrays' lengths and types are
+        checked here (a ValueError); whether their values make a table a run could have
+        left is for the caller to know (particles.checkpoint checks a file's first)."""
+        capacity, count = int(counters["capacity"]), int(counters["count"])
+        if not 0 <= count <= capacity:
+            raise ValueError(f"{count} slots in use of {capacity}")
+        slots = cls(0, 0)
+        table = {}
+        for name in cls.ARRAYS:
+            dtype = getattr(slots, name).dtype
+            data = np.asarray(arrays[name])
+            if data.dtype != dtype or data.shape != (capacity,):
+                raise ValueError(f"{name} is {data.dtype}{list(data.shape)}, expected "
+                                 f"{dtype}[{capacity}]")
+            table[name] = data.copy()
+        free = np.asarray(arrays["free"], dtype=np.int64)
+        dying = np.asarray(arrays["dying"], dtype=np.int64)
+        if free.ndim != 1 or dying.ndim != 2 or dying.shape[1] != 2:
+            raise ValueError(f"free is {list(free.shape)} and dying {list(dying.shape)}, "
+                             f"expected [n] and [n, 2]")
+        for name, data in table.items():
+            setattr(slots, name, data)
+        slots.capacity, slots.count = capacity, count
+        slots.grow_events = int(counters["grow_events"])
+        slots.next_id = int(counters["next_id"])
+        slots._free = free.tolist()  # Python ints: what allocate() pushes
+        slots._dying = [(death, slot) for death, slot in dying.tolist()]
+        slots.recount_stale()
+        return slots
+
 
 def _vector_slope(vector, times: np.ndarray) -> np.ndarray:
     """d vector / d frame at each time (0 for a component that is a number)."""
@@ -218,6 +267,29 @@ class EmitterManager:
         #: Each emitter's phase: the fraction of a particle carried into the next frame.
         self._accumulated = np.zeros(len(emitters))
         self.slots = SlotAllocator(initial_count, self.initial_capacity(emitters, initial_count))
+
+    def to_arrays(self) -> tuple[np.ndarray, list[dict]]:
+        """A copy of what the emitters carry from frame to frame, for a checkpoint: each
+        emitter's birth phase, and each random stream's state (its bit generator's, as
+        NumPy gives it: plain data). The slot table is :attr:`slots`' own
+        (:meth:`SlotAllocator.to_arrays`)."""
+        return self._accumulated.copy(), [s.bit_generator.state for s in self.streams]
+
+    def restore_arrays(self, slots: SlotAllocator, accumulated: np.ndarray,
+                       streams: list[dict]) -> None:
+        """Put back what :meth:`to_arrays` copied, with the slot table ``slots``
+        (:meth:`SlotAllocator.from_arrays`). The phases' and streams' counts are
+        checked (a ValueError, before anything is set); each stream's state is NumPy's
+        to check as it is set, so a caller that must not be left half restored tries
+        them first (particles.checkpoint does, on scratch generators)."""
+        phases = np.array(accumulated, dtype=np.float64)
+        if phases.shape != self._accumulated.shape or len(streams) != len(self.streams):
+            raise ValueError(f"{list(phases.shape)} phases and {len(streams)} streams, "
+                             f"expected {len(self.streams)} of each")
+        self.slots = slots
+        self._accumulated = phases
+        for stream, state in zip(self.streams, streams, strict=True):
+            stream.bit_generator.state = state
 
     @staticmethod
     def initial_capacity(emitters: tuple[Emitter, ...], initial_count: int) -> int:
