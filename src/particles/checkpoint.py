@@ -307,29 +307,11 @@ def capture(sim: Simulation, outputs: dict[str, Any] | None = None, last: int | 
     """The metadata and arrays of ``sim``'s state now (at a frame boundary); ``last``: the
     last frame of the run that saves it (what ``--resume`` continues to); ``writes``:
     its outputs (:func:`outputs_written`; None: saved outside a run)."""
-    state = sim.state
-    slots = state.slots
-    n = slots.count
-    arrays: dict[str, np.ndarray] = {}
-    for name, attribute in state.buffers.attributes.items():
-        if attribute.persistent:
-            arrays[f"state/{name}"] = state.buffers.download(name, n)
-    cap = slots.capacity
-    for name in slots.ARRAYS:
-        arrays[f"slots/{name}"] = getattr(slots, name)[:cap].copy()
-    arrays["slots/free"] = np.asarray(slots._free, dtype=np.int64)
-    arrays["slots/dying"] = np.asarray(slots._dying, dtype=np.int64).reshape(-1, 2)
-    arrays["emitters/accumulated"] = state.emitters._accumulated.copy()
+    state_meta, arrays = sim.state.to_arrays()
     meta = {
         "format": FORMAT, "version": VERSION, **identity(sim),
         "scene_name": str(sim.scene_source or "<scene>"),
-        **state.clock.to_meta(),
-        "pairs_current": bool(state.pairs_current),
-        "healthy_frame": state.healthy_frame,
-        "capacity": int(state.capacity), "count": int(n),
-        "slot_capacity": int(cap), "grow_events": int(slots.grow_events),
-        "next_id": int(slots.next_id),
-        "streams": [stream.bit_generator.state for stream in state.emitters.streams],
+        **state_meta,
         "outputs": outputs or {},
         "last": last,
         "writes": writes,
@@ -341,12 +323,13 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
     """Put ``checkpoint``'s state into ``sim`` (built for the same scene, seed and
     device; :meth:`Checkpoint.verify` first), every value checked (:func:`validate`)
     before any is set: whatever is wrong, or fails, is a CheckpointError."""
+    facts = facts_of(sim)
     try:
-        validate(checkpoint.meta, checkpoint.arrays, facts_of(sim))
+        validate(checkpoint.meta, checkpoint.arrays, facts)
     except _Fault as fault:
         raise checkpoint.damaged(str(fault)) from None
     try:
-        _apply(sim, checkpoint)
+        _apply(sim, checkpoint, facts)
     except ParticlesError:  # a capacity the device cannot hold says so itself
         raise
     except Exception as exc:
@@ -354,46 +337,28 @@ def restore(sim: Simulation, checkpoint: Checkpoint) -> None:
                                  ) from None
 
 
-def _apply(sim: Simulation, checkpoint: Checkpoint) -> None:
-
+def _apply(sim: Simulation, checkpoint: Checkpoint, facts: SceneFacts) -> None:
+    """Restore ``checkpoint`` (validated against ``facts``): the device's memory and
+    every array's type and shape checked before the state takes any of it."""
     meta = checkpoint.meta
-    state = sim.state
-    slots = state.slots
-    n, cap, capacity = meta["count"], meta["slot_capacity"], meta["capacity"]
-    sim.preflight_memory(capacity)
-    slots.capacity = cap
-    slots.count = n
-    slots.grow_events = meta["grow_events"]
-    slots.next_id = meta["next_id"]
-    for name in slots.ARRAYS:
-        dtype = getattr(slots, name).dtype
-        setattr(slots, name, checkpoint.array(f"slots/{name}", dtype, (cap,)))
-    slots._free = [int(v) for v in checkpoint.array("slots/free", np.int64)]
-    slots._dying = [(int(d), int(s)) for d, s in checkpoint.array("slots/dying", np.int64)]
-    slots.recount_stale()
-    accumulated = checkpoint.array("emitters/accumulated", np.float64,
-                                   (len(state.emitters.emitters),))
-    state.emitters._accumulated = accumulated
-    for stream, saved in zip(state.emitters.streams, meta["streams"], strict=True):
-        stream.bit_generator.state = saved  # tried on a scratch generator by validate()
-    # The fresh simulation's buffers go before the saved ones come.
-    old, state.buffers = state.buffers, None
-    del old
+    n, cap = meta["count"], meta["slot_capacity"]
+    sim.preflight_memory(meta["capacity"])
+    arrays: dict[str, np.ndarray] = {}
+    for name, (dtype, width) in facts.attributes.items():
+        shape = (n, width) if width > 1 else (n,)
+        arrays[f"state/{name}"] = checkpoint.array(f"state/{name}", dtype, shape, copy=False)
+    for name, dtype in SLOT_DTYPES.items():
+        arrays[f"slots/{name}"] = checkpoint.array(f"slots/{name}", dtype, (cap,), copy=False)
+    for name in ("slots/free", "slots/dying"):
+        arrays[name] = checkpoint.array(name, np.int64, copy=False)
+    arrays["emitters/accumulated"] = checkpoint.array(
+        "emitters/accumulated", np.float64, (facts.emitters,), copy=False)
     runtime = sim.runtime
-    buffers = ParticleState(runtime.context, runtime.queue, sim.system, capacity)
-    for name, attribute in buffers.attributes.items():
-        if not attribute.persistent:
-            continue
-        width = (n, attribute.width) if attribute.width > 1 else (n,)
-        data = checkpoint.array(f"state/{name}", attribute.dtype(buffers.real), width)
-        if n:
-            buffers.upload(name, data)
-    runtime.queue.finish()
-    state.buffers = buffers
-    state.clock.restore(meta)
-    state.pairs_current = bool(meta["pairs_current"])
-    state.healthy_frame = meta["healthy_frame"]
-    state.broken = None
+
+    def new_buffers(capacity: int) -> ParticleState:
+        return ParticleState(runtime.context, runtime.queue, sim.system, capacity)
+
+    sim.state.restore_arrays(meta, arrays, new_buffers)
 
 
 # -- the file ----------------------------------------------------------------------------
@@ -418,15 +383,18 @@ class Checkpoint:
     def damaged(self, why: str) -> CheckpointError:
         return _damaged(self.path, why)
 
-    def array(self, name: str, dtype, shape: tuple[int, ...] | None = None) -> np.ndarray:
-        """The array ``name``, checked for its type and (where given) shape."""
+    def array(self, name: str, dtype, shape: tuple[int, ...] | None = None, *,
+              copy: bool = True) -> np.ndarray:
+        """The array ``name``, checked for its type and (where given) shape; a copy
+        unless ``copy`` is false (a caller that copies what it keeps, so that the
+        checkpoint's largest arrays are not held twice)."""
         data = self.arrays.get(name)
         if data is None:
             raise self.damaged(f"it has no {name!r}")
         if data.dtype != np.dtype(dtype) or (shape is not None and data.shape != shape):
             raise self.damaged(f"its {name!r} is {data.dtype}{list(data.shape)}, expected "
                                f"{np.dtype(dtype)}{list(shape or data.shape)}")
-        return np.array(data)
+        return np.array(data) if copy else data
 
     def verify(self, sim: Simulation, sinks: Sequence[object] | None = None) -> None:
         """Refuse a checkpoint ``sim`` cannot continue (another scene, seed, device or
