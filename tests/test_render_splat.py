@@ -310,10 +310,8 @@ def test_atomic_deposit_gives_the_same_bits(runtime, seed):
     pos[::997, 0] = np.nan
     images = []
     for atomic in (False, True):
-        r = Renderer(runtime, st)
-        r.rasteriser.atomic = atomic  # before the first render builds the program
-        if atomic:
-            r.rasteriser.max_copies = 1
+        r = Renderer(runtime, st, deposit_atomic=atomic)
+        assert (r.rasteriser.atomic, "DEPOSIT_ATOMIC" in r.rasteriser.defines) == (atomic,) * 2
         images.append(r.render_positions_result(pos))
     assert images[0].nonfinite == images[1].nonfinite == len(pos[::997])
     assert images[0].image.tobytes() == images[1].image.tobytes(), f"seed={seed}"

@@ -102,9 +102,13 @@ def image_channels(tint_channels: int) -> int:
     return 3 if tint_channels == 3 else 1
 
 
-def program_defines(settings: Render, shared: Mapping[str, Define], tile: int, vec: int,
+def program_defines(settings: Render, precision: Mapping[str, Define], tile: int, vec: int,
                     tint_channels: int = 0, depth_pass: bool = False) -> dict[str, Define]:
-    defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+    """render.cl's defines (before the device's choices): the plan's
+    (:meth:`ExactRasteriser.plan_part`), and those of the layouts and the depth pass
+    the plan does not hold (:meth:`ExactRasteriser._checked_layout`). ``precision``: the
+    scene's precision define (:func:`particles.render.pipeline.rasteriser_precision`)."""
+    defines: dict[str, Define] = dict(precision)
     # The depth pass tests coverage only: any disc profile will do (the preview has none).
     defines["RENDER_CLOUDY" if depth_pass else MODES[settings.mode].define] = True
     defines["TILE_SIZE"] = tile
@@ -136,17 +140,22 @@ def tile_grid(settings: Render, tile: int) -> tuple[int, int]:
 class ExactRasteriser:
     """The exact rasteriser over a screen buffer (see the module docstring).
 
-    ``list_budget_bytes`` bounds the tile lists (a chunked render is exact, only
-    slower); ``tile_size`` forces a tile edge and ``pixel_vector`` the pixels per
-    gather work item (else :func:`choose_layout`'s); neither changes the image.
+    ``defines``: render.cl's program as the frame plan holds it (:meth:`plan_part`),
+    which the rasteriser builds, in the layout it names; None (the depth pass, which no
+    plan holds): :func:`choose_layout`'s. ``precision`` is the scene's precision define,
+    for the programs the plan does not hold. ``list_budget_bytes`` bounds the tile lists
+    (a chunked render is exact, only slower); ``tile_size`` forces a tile edge and
+    ``pixel_vector`` the pixels per gather work item; neither changes the image.
     ``tint_channels`` (0, 1 or 3): the particles' weights per channel come from the
     tint pass (:mod:`particles.look`). ``depth_pass``: this rasteriser makes the
     depth image (:meth:`rasterise_depth`) instead."""
 
     method = "exact"
+    source = "render.cl"
 
     def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
-                 shared: Mapping[str, Define], *,
+                 precision: Mapping[str, Define], *,
+                 defines: Mapping[str, Define] | None = None,
                  list_budget_bytes: int = DEFAULT_LIST_BUDGET_BYTES,
                  tile_size: int | None = None, pixel_vector: int | None = None,
                  tint_channels: int = 0, depth_pass: bool = False) -> None:
@@ -156,11 +165,14 @@ class ExactRasteriser:
         self.real = real
         self.width, self.height = settings.resolution
         self.pixels = self.width * self.height
-        self.shared = dict(shared)
+        self.precision = dict(precision)
         self.tint_channels = 0 if depth_pass else tint_channels
         self.depth_pass = depth_pass
         self.channels = image_channels(self.tint_channels)
-        self.tile_size, self.pixel_vector = self._checked_layout(tile_size, pixel_vector)
+        #: render.cl's defines as built (the device's choices included).
+        self.defines = self._checked_layout(defines, tile_size, pixel_vector)
+        self.tile_size = int(self.defines["TILE_SIZE"])
+        self.pixel_vector = int(self.defines["PIXEL_VEC"])
         self.tiles_x, self.tiles_y = tile_grid(settings, self.tile_size)
         self.tiles = self.tiles_x * self.tiles_y
         # A list entry is a particle's screen (u, v), and its radius, depth and weights
@@ -192,41 +204,45 @@ class ExactRasteriser:
         # With depth_pass, gather makes the depth image instead (render.cl, DEPTH_PASS).
         names = ("bin_particles", "gather") if depth_pass else ("bin_particles", "gather",
                                                                 "finish")
-        self._kernels = {name: runtime.kernel("render.cl", self.defines, name)
+        self._kernels = {name: runtime.kernel(self.source, self.defines, name)
                          for name in names}
 
-    @property
-    def defines(self) -> dict[str, Define]:
-        return program_defines(self.settings, self.shared, self.tile_size, self.pixel_vector,
-                               self.tint_channels, self.depth_pass)
-
-    def _checked_layout(self, tile: int | None, vec: int | None) -> tuple[int, int]:
-        """:func:`choose_layout`, then the built gather kernel's own limit (registers can
-        make it lower than the device's), trying smaller tiles if needed."""
-        t, v = choose_layout(self.settings, self.runtime.traits, tile, vec)
+    def _checked_layout(self, planned: Mapping[str, Define] | None, tile: int | None,
+                        vec: int | None) -> Mapping[str, Define]:
+        """The defines of the layout to build: the planned program's layout (else
+        :func:`choose_layout`'s, or the one forced), then the built gather kernel's own
+        limit (registers can make it lower than the device's), trying smaller tiles if
+        needed. The planned program is built as it is; a layout it does not name (forced,
+        smaller, or the depth pass's) gets :func:`program_defines`, as the plan's did."""
+        if planned is not None and tile is None and vec is None:
+            t, v = int(planned["TILE_SIZE"]), int(planned["PIXEL_VEC"])
+        else:
+            t, v = choose_layout(self.settings, self.runtime.traits, tile, vec)
         device = self.runtime.device
         for t2 in (t, *(x for x in TILE_SIZES if x < t)) if tile is None else (t,):
             v2 = min(v, t2)
-            kernel = self.runtime.kernel(
-                "render.cl", program_defines(self.settings, self.shared, t2, v2,
-                                             self.tint_channels, self.depth_pass),
-                "gather")
+            if planned is not None and (planned["TILE_SIZE"], planned["PIXEL_VEC"]) == (t2, v2):
+                defines = planned
+            else:
+                defines = self.runtime.tuned(self.source, program_defines(
+                    self.settings, self.precision, t2, v2, self.tint_channels, self.depth_pass))
+            kernel = self.runtime.kernel(self.source, defines, "gather")
             limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
                                                device)
             if (t2 // v2) * t2 <= limit:
-                return t2, v2
+                return defines
         raise DeviceError(f"{self.runtime.device_name} cannot run a render tile of {t} pixels")
 
     @classmethod
-    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
-                  tint_channels: int = 0) -> PlanPart:
+    def plan_part(cls, settings: Render, traits: DeviceTraits,
+                  precision: Mapping[str, Define], tint_channels: int = 0) -> PlanPart:
         tile, vec = choose_layout(settings, traits)
         tiles_x, tiles_y = tile_grid(settings, tile)
         tiles = tiles_x * tiles_y
         w, h = settings.resolution
         channels = image_channels(tint_channels)
-        source = "render.cl"
-        defines = tuned_defines(traits, source, program_defines(settings, shared, tile, vec,
+        source = cls.source
+        defines = tuned_defines(traits, source, program_defines(settings, precision, tile, vec,
                                                                 tint_channels))
         chunk = "per chunk of the particles (one unless the tile lists exceed 64 MiB)"
         launches = (

@@ -10,12 +10,18 @@ the settings: :class:`~particles.render.exact.ExactRasteriser`,
 :class:`~particles.render.preview.PreviewRasteriser`. The rasterisers read only those
 buffers, so a new camera changes none; each supplies its own entries of the frame plan
 (:func:`render_plan`), and the renderer runs exactly those.
+
+Every render program's ``-D`` defines are decided by :func:`render_plan`, once, from the
+scene's shared defines: the frame plan lists them and the renderer builds them as they
+are (a simulation's from its build, a renderer of its own from :func:`render_plan` on
+its device). What the plan does not hold (the depth pass, a tile layout a device's
+compiler refuses, a layout the caller forces) comes from the same functions.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +92,12 @@ def projection_defines(settings: Render, shared: Mapping[str, Define]) -> dict[s
     return dict(shared) | camera_at(settings, 0.0).defines()
 
 
+def rasteriser_precision(shared: Mapping[str, Define]) -> dict[str, Define]:
+    """What a rasteriser's program takes of the scene's shared defines: the precision
+    alone (it reads the projection's screen records, where the dead are marked already)."""
+    return {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+
+
 def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
                 look: Look | None = None, tint_defines: Mapping[str, Define] | None = None
                 ) -> RenderPlan:
@@ -106,7 +118,8 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
                                                               dict(tint_defines or {})), when))
         launches.append(Launch("tint", "tint.cl", WRITTEN,
                                f"slots in use ({channels} weight(s) each: colour, ramp, fade)"))
-    part = RASTERISERS[method].plan_part(settings, traits, shared, channels)
+    part = RASTERISERS[method].plan_part(settings, traits, rasteriser_precision(shared),
+                                         channels)
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
     return RenderPlan(PlanPart((*programs, *part.programs), (*launches, *part.launches),
                                (flags, *part.transfers)), method, reason)
@@ -152,16 +165,23 @@ def _check_representable(settings: Render, real: np.dtype) -> None:
 class Renderer:
     """Renders device-resident particle positions with one scene's :class:`Render`.
 
-    ``defines`` are the simulation's shared program defines (``PRECISION_DOUBLE``,
-    ``HAS_LIFETIME``); ``launcher`` counts launches and bytes (the simulation's, so that
+    ``defines`` are the scene's shared program defines (``PRECISION_DOUBLE``,
+    ``HAS_LIFETIME``: :func:`particles.engine.build.shared_defines`). ``programs`` are
+    the frame plan's (a simulation's build: :attr:`FramePlan.programs`, planned from
+    the same ``defines``): the renderer builds project.cl, tint.cl and its rasteriser's
+    program with exactly their defines. Without them the renderer plans its own
+    (:func:`render_plan` on the runtime's device, from ``defines``, ``look`` and
+    ``tint_defines``). ``launcher`` counts launches and bytes (the simulation's, so that
     its counts include the frames it renders). ``list_budget_bytes``, ``tile_size`` and
-    ``pixel_vector`` tune the exact rasteriser (:class:`ExactRasteriser`); none changes
-    the image, bit for bit. ``method`` is ``exact`` or ``splat`` (the settings' method,
-    or what ``auto`` chose) and ``method_reason`` says why.
+    ``pixel_vector`` tune the exact rasteriser (:class:`ExactRasteriser`),
+    ``deposit_atomic`` the splat (:class:`SplatRasteriser`); none changes the image,
+    bit for bit. ``method`` is ``exact`` or ``splat`` (the settings' method, or what
+    ``auto`` chose) and ``method_reason`` says why.
     """
 
     def __init__(self, runtime: Runtime, settings: Render,
                  defines: Mapping[str, Define] | None = None, *,
+                 programs: Iterable[ProgramBuild] | None = None,
                  launcher: Launcher | None = None, look: Look | None = None,
                  look_values: np.ndarray | None = None,
                  tint_defines: Mapping[str, Define] | None = None, **tuning) -> None:
@@ -181,17 +201,21 @@ class Renderer:
         #: Whether the camera moves (its argument is recomputed for every frame drawn).
         self.moving_camera = settings.camera is not None and animated(settings.camera)
         self.method, self.method_reason = choose_method(settings)
-        shared = {k: v for k, v in self.defines.items() if k in ("PRECISION_DOUBLE",
-                                                                "HAS_LIFETIME")}
+        if programs is None:
+            programs = render_plan(settings, runtime.traits, self.defines, look,
+                                   tint_defines).part.programs
+        #: Each planned program's defines, by source: what the kernels are built with.
+        self.programs: dict[str, Mapping[str, Define]] = {p.source: p.defines
+                                                          for p in programs}
+        #: The precision of the rasterisers' programs (the depth pass's too).
+        self._precision = rasteriser_precision(self.defines)
         #: Channels of the tint pass (0: none) and of the image.
         self.tint_channels = tint_channels(settings, look)
-        self.rasteriser = RASTERISERS[self.method](runtime, self.launcher, settings,
-                                                   self.real, shared,
-                                                   tint_channels=self.tint_channels, **tuning)
+        rasteriser = RASTERISERS[self.method]
+        self.rasteriser = rasteriser(runtime, self.launcher, settings, self.real,
+                                     self._precision, defines=self.planned(rasteriser.source),
+                                     tint_channels=self.tint_channels, **tuning)
         self.channels = self.rasteriser.channels
-        self._tint_defines = dict(tint_defines or {})
-        if self.real == np.float64:
-            self._tint_defines["PRECISION_DOUBLE"] = True
         if look_values is None:
             look_values = np.zeros(16)
         self._look = cl.Buffer(runtime.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
@@ -209,14 +233,26 @@ class Renderer:
         self._project_kernels: dict[bool, cl.Kernel] = {}
         self._flags: cl.Buffer | None = None
 
+    def planned(self, source: str) -> Mapping[str, Define]:
+        """The defines the plan builds ``source`` with."""
+        try:
+            return self.programs[source]
+        except KeyError:
+            raise ValueError(f"the render programs given plan no {source} (planned: "
+                             f"{', '.join(sorted(self.programs))}); they belong to other "
+                             "render settings") from None
+
     # -- the projection step ------------------------------------------------------------
 
     def _project_kernel(self, lifetime: bool) -> cl.Kernel:
         if lifetime not in self._project_kernels:
-            shared = {"PRECISION_DOUBLE": True} if self.real == np.float64 else {}
-            if lifetime:
-                shared["HAS_LIFETIME"] = True
-            defines = self.runtime.tuned("project.cl", projection_defines(self.settings, shared))
+            defines = self.planned("project.cl")
+            if lifetime != ("HAS_LIFETIME" in defines):
+                # Host positions (render_positions) have no lifetimes: the planned
+                # program with HAS_LIFETIME as asked.
+                defines = {k: v for k, v in defines.items() if k != "HAS_LIFETIME"}
+                if lifetime:
+                    defines["HAS_LIFETIME"] = True
             self._project_lanes = int(defines.get("LANES", 1))
             self._project_kernels[lifetime] = self.runtime.kernel("project.cl", defines,
                                                                   "project")
@@ -255,7 +291,7 @@ class Renderer:
         slot's weights per channel (:mod:`particles.look`)."""
         if not self.tint_channels:
             return None
-        kernel = self.runtime.kernel("tint.cl", self._tint_defines, "tint")
+        kernel = self.runtime.kernel("tint.cl", self.planned("tint.cl"), "tint")
         out = self._tint.get(count)
         real = self.real.type
         self.launcher.launch("tint", kernel, count, pos, motion, death, color, birth, screen,
@@ -283,9 +319,10 @@ class Renderer:
         (+inf where none), from ``count`` screen records (an exact depth pass, whatever
         the image's rasteriser)."""
         if self._depth_rasteriser is None:
-            shared = {"PRECISION_DOUBLE": True} if self.real == np.float64 else {}
+            # No plan holds the depth pass (a run asks for it or not): its program is
+            # made by the exact rasteriser's own define function.
             self._depth_rasteriser = ExactRasteriser(self.runtime, self.launcher,
-                                                     self.settings, self.real, shared,
+                                                     self.settings, self.real, self._precision,
                                                      depth_pass=True)
         if count <= 0:
             return np.full((self.height, self.width), np.inf, np.float32)
@@ -302,7 +339,7 @@ class Renderer:
         """Build what a written frame runs now, rather than at the first one."""
         self._project_kernel(self.has_lifetime)
         if self.tint_channels:
-            self.runtime.kernel("tint.cl", self._tint_defines, "tint")
+            self.runtime.kernel("tint.cl", self.planned("tint.cl"), "tint")
 
     def render(self, particle_pos: cl.Buffer, count: int,
                particle_death: cl.Buffer | None = None, frame: int = 0) -> RenderResult:

@@ -30,8 +30,10 @@ DOT_PIXELS = 2
 PREVIEW_COLOR = (1.0, 0.08, 0.04)
 
 
-def program_defines(shared: Mapping[str, Define]) -> dict[str, Define]:
-    defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+def program_defines(precision: Mapping[str, Define]) -> dict[str, Define]:
+    """render_preview.cl's defines (before the device's choices). ``precision``: the
+    scene's precision define (:func:`particles.render.pipeline.rasteriser_precision`)."""
+    defines: dict[str, Define] = dict(precision)
     defines["DOT"] = DOT_PIXELS
     return defines
 
@@ -67,14 +69,18 @@ def preview_reference(u: np.ndarray, v: np.ndarray, resolution: tuple[int, int]
 
 
 class PreviewRasteriser:
-    """Red dots over a screen buffer (see the module docstring)."""
+    """Red dots over a screen buffer (see the module docstring). ``defines``: its program
+    as the frame plan holds it (:meth:`plan_part`), which it builds; none given, one of
+    ``precision`` (the scene's precision define)."""
 
     method = "preview"
+    source = "render_preview.cl"
     channels = 3
     tint_channels = 0
 
     def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
-                 shared: Mapping[str, Define], **ignored) -> None:
+                 precision: Mapping[str, Define], *,
+                 defines: Mapping[str, Define] | None = None, **ignored) -> None:
         self.runtime = runtime
         self.launcher = launcher
         self.settings = settings
@@ -83,14 +89,16 @@ class PreviewRasteriser:
         ctx, mf = runtime.context, cl.mem_flags
         self._mask = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * 4)
         self._nonfinite = cl.Buffer(ctx, mf.READ_WRITE, 4)
-        self._kernel = runtime.kernel("render_preview.cl", program_defines(shared), "preview")
+        if defines is None:
+            defines = runtime.tuned(self.source, program_defines(precision))
+        self._kernel = runtime.kernel(self.source, defines, "preview")
 
     @classmethod
-    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
-                  tint_channels: int = 0) -> PlanPart:
+    def plan_part(cls, settings: Render, traits: DeviceTraits,
+                  precision: Mapping[str, Define], tint_channels: int = 0) -> PlanPart:
         w, h = settings.resolution
-        source = "render_preview.cl"
-        defines = tuned_defines(traits, source, program_defines(shared))
+        source = cls.source
+        defines = tuned_defines(traits, source, program_defines(precision))
         return PlanPart(
             (ProgramBuild(source, defines, "on the first written frame"),),
             (Launch("preview", source, WRITTEN,

@@ -255,9 +255,12 @@ class SplatLayout:
     float_grid: bool  # the device sums into the FFT's float64 rows (fp64 devices)
 
     @classmethod
-    def of(cls, settings: Render, traits: DeviceTraits, planes: int = 1) -> SplatLayout:
+    def of(cls, settings: Render, traits: DeviceTraits, planes: int = 1,
+           atomic: bool | None = None) -> SplatLayout:
+        """The device's layout (``atomic`` given: that deposit, whatever the device)."""
         _, _, gw, gh = grid_layout(settings)
-        atomic = not traits.is_cpu and traits.int64_atomics
+        if atomic is None:
+            atomic = not traits.is_cpu and traits.int64_atomics
         by_memory = max(1, traits.max_alloc_bytes // (gw * gh * 8 * planes))
         copies = 1 if atomic else max(1, min(traits.compute_units, by_memory))
         return cls(atomic, copies, traits.fp64)
@@ -266,9 +269,12 @@ class SplatLayout:
         return 1 if self.atomic else max(1, min(self.max_copies, -(-count // PARTICLES_PER_COPY)))
 
 
-def program_defines(shared: Mapping[str, Define], layout: SplatLayout,
+def program_defines(precision: Mapping[str, Define], layout: SplatLayout,
                     tint_channels: int = 0) -> dict[str, Define]:
-    defines: dict[str, Define] = {k: v for k, v in shared.items() if k == "PRECISION_DOUBLE"}
+    """render_splat.cl's defines (before the device's choices): the plan's
+    (:meth:`SplatRasteriser.plan_part`), and a forced deposit's. ``precision``: the
+    scene's precision define (:func:`particles.render.pipeline.rasteriser_precision`)."""
+    defines: dict[str, Define] = dict(precision)
     if tint_channels:
         defines["TINT_CHANNELS"] = tint_channels
     if layout.atomic:
@@ -279,12 +285,22 @@ def program_defines(shared: Mapping[str, Define], layout: SplatLayout,
 
 
 class SplatRasteriser:
-    """The splat rasteriser over a screen buffer (the module docstring has the method)."""
+    """The splat rasteriser over a screen buffer (the module docstring has the method).
+
+    ``defines``: render_splat.cl's program as the frame plan holds it (:meth:`plan_part`),
+    which the rasteriser builds; ``precision`` is the scene's precision define, for a
+    program the plan does not hold (none given, or ``deposit_atomic``).
+    ``deposit_atomic`` forces the deposit into one grid by 64-bit atomics (True) or into
+    a grid per core (False) instead of the device's choice; the image is the same bits.
+    """
 
     method = "splat"
+    source = "render_splat.cl"
 
     def __init__(self, runtime: Runtime, launcher: Launcher, settings: Render, real: np.dtype,
-                 shared: Mapping[str, Define], *, tint_channels: int = 0, **ignored) -> None:
+                 precision: Mapping[str, Define], *,
+                 defines: Mapping[str, Define] | None = None, tint_channels: int = 0,
+                 deposit_atomic: bool | None = None, **ignored) -> None:
         self.runtime = runtime
         #: Weights per channel from the tint pass (0: none), and the image's planes.
         self.tint_channels = tint_channels
@@ -303,11 +319,15 @@ class SplatRasteriser:
                               f"splat grid ({self.cells * 8 * self.channels:,} bytes in one "
                               "buffer)")
         self.fft_shape = (_fft_size(self.gh), _fft_size(self.gw))
-        layout = SplatLayout.of(st, runtime.traits, self.channels)
+        layout = SplatLayout.of(st, runtime.traits, self.channels, deposit_atomic)
         self.atomic = layout.atomic
         self.max_copies = layout.max_copies
         self.float_grid = layout.float_grid
-        self.shared = dict(shared)
+        if defines is None or deposit_atomic is not None:
+            defines = runtime.tuned(self.source, program_defines(precision, layout,
+                                                                 tint_channels))
+        #: render_splat.cl's defines as built (the device's choices included).
+        self.defines = dict(defines)
         self._grids: cl.Buffer | None = None
         self._grid_copies = 0
         # Per particle, its cell and weights (locate's output, scatter's input).
@@ -323,14 +343,15 @@ class SplatRasteriser:
         self._transform: np.ndarray | None = None
 
     @classmethod
-    def plan_part(cls, settings: Render, traits: DeviceTraits, shared: Mapping[str, Define],
-                  tint_channels: int = 0) -> PlanPart:
+    def plan_part(cls, settings: Render, traits: DeviceTraits,
+                  precision: Mapping[str, Define], tint_channels: int = 0) -> PlanPart:
         planes = 3 if tint_channels == 3 else 1
         layout = SplatLayout.of(settings, traits, planes)
         _, _, gw, gh = grid_layout(settings)
         gh *= planes  # the channels' planes stack like rows
-        source = "render_splat.cl"
-        defines = tuned_defines(traits, source, program_defines(shared, layout, tint_channels))
+        source = cls.source
+        defines = tuned_defines(traits, source, program_defines(precision, layout,
+                                                                tint_channels))
         deposit = ("slots in use, one per work item, 64-bit atomic adds into one grid"
                    if layout.atomic else
                    f"one work item per grid copy (up to {layout.max_copies}, one per core; one "
@@ -387,13 +408,10 @@ class SplatRasteriser:
 
     def _kernel(self, name: str) -> cl.Kernel:
         if self._kernels is None:
-            # Built with exactly these defines, so that the launch below uses the LANES
-            # the program was compiled for (the environment may change in between).
-            layout = SplatLayout(self.atomic, self.max_copies, self.float_grid)
-            defines = self.runtime.tuned("render_splat.cl", program_defines(
-                self.shared, layout, self.tint_channels))
-            self._locate_lanes = int(defines.get("LANES", 1))
-            self._kernels = {n: self.runtime.kernel("render_splat.cl", defines, n)
+            # The launches use the LANES these defines name: the program is built with
+            # them as they are (the environment may change in between).
+            self._locate_lanes = int(self.defines.get("LANES", 1))
+            self._kernels = {n: self.runtime.kernel(self.source, self.defines, n)
                              for n in ("locate", "scatter", "sum_copies")}
         return self._kernels[name]
 
