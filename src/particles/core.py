@@ -24,14 +24,14 @@ import pyopencl as cl
 from particles import diagnostics, preflight
 from particles.emitters import EmitterManager
 from particles.engine import readback, verdict
-from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build, shared_defines
+from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build
 from particles.engine.clock import Clock
 from particles.engine.state import SimState
 from particles.engine.stepper import Stepper
 from particles.errors import DeviceError, SceneError
 from particles.initial import initial_state
 from particles.integrators import INTEGRATORS
-from particles.look import look_of, look_params, tint_defines
+from particles.look import look_of, look_params
 from particles.messages import shown
 from particles.plan import Footprint, FramePlan
 from particles.render import auto
@@ -363,11 +363,11 @@ class SimulationCore:
             self.stepper.build = self.build
             if self._rendering is not None:  # and what it holds
                 self.preflight_memory(self.state.capacity)
-        self._renderer = Renderer(self.runtime, self.system.render.static,
-                                  shared_defines(self.system), launcher=self.launcher,
+        # The build's render programs, as planned: the renderer derives none of its own.
+        self._renderer = Renderer(self.runtime, self.system.render.static, self.build.shared,
+                                  programs=self.build.plan.programs, launcher=self.launcher,
                                   look=look_of(self.system),
-                                  look_values=look_params(self.system),
-                                  tint_defines=tint_defines(self.system))
+                                  look_values=look_params(self.system))
 
     @property
     def renderer(self) -> Renderer:

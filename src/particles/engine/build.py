@@ -80,6 +80,12 @@ class Build:
         """Each program's defines, by source: exactly what is built."""
         return {p.source: p.defines for p in self.plan.programs}
 
+    @cached_property
+    def shared(self) -> Mapping[str, Define]:
+        """The defines every program of the plan was made from (:func:`shared_defines`):
+        the renderer's programs outside the plan (the depth pass) take them too."""
+        return shared_defines(self.system)
+
     def launches(self, per: str) -> tuple[Launch, ...]:
         """The plan's launches of one :data:`~particles.plan.START`, ``FRAME`` or
         ``SUBSTEP``, in order."""
