@@ -153,6 +153,27 @@ def test_the_environment_chooses_the_pixels_per_work_item(runtime, monkeypatch):
     assert Renderer(runtime, st).pixel_vector == 4
 
 
+def test_a_renderer_builds_the_programs_it_is_given(runtime, seed):
+    """A simulation's renderer builds its build's programs as they are: given programs
+    marked with a define of their own, exactly those are built and the image is the
+    same (the renderer derives no defines of its own to drift from the plan)."""
+    from particles.plan import ProgramBuild
+    from particles.render.pipeline import render_plan
+
+    st = settings("smooth", resolution=(45, 19), epsilon=0.2)
+    plan = render_plan(st, runtime.traits, {"HAS_LIFETIME": True})
+    marked = [ProgramBuild(p.source, {**p.defines, "AS_PLANNED": True}, p.when)
+              for p in plan.part.programs]
+    r = Renderer(runtime, st, {"HAS_LIFETIME": True}, programs=marked)
+    pos = draw_positions(np.random.default_rng(seed), 50, st)
+    death = np.full(len(pos), -1, np.int32)
+    image = r.render(upload(runtime, real4(pos)), len(pos), upload(runtime, death)).image
+    for p in marked:
+        assert (p.source, runtime.options(p.defines)) in runtime._programs, p.source
+    expected = Renderer(runtime, st, {"HAS_LIFETIME": True}).render_positions(pos)
+    assert image.tobytes() == expected.tobytes(), f"seed={seed}"
+
+
 @pytest.mark.parametrize("mode", ["smooth", "cloudy"])
 def test_particle_exactly_on_a_pixel_centre(runtime, seed, mode):
     # Pixel size 1/16 and centre 0: pixel centres are exact binary fractions.
