@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from particles.emitters import EmitterManager
 from particles.errors import SceneError
 from particles.preflight import HOST_BYTES_PER_BIRTH, host_memory
-from particles.scene.limits import MAX_FRAMES
+from particles.scene.limits import MAX_FRAMES, MAX_PARTICLES
 from particles.scene.loader import loads
 from particles.simulation import Simulation
 
@@ -92,15 +93,19 @@ def test_emission_arcs_outside_one_turn_or_reversed_run(runtime, arc):
     assert sim.live_count == 15
 
 
-def _births_beyond_this_host() -> dict:
+def _births_beyond_this_host() -> tuple[dict, str]:
     """Births a frame whose making alone exceeds this host's memory (a fixed rate fits
-    the 128 GiB of a large machine, whose GPU then holds the slots too)."""
-    births = min(2 * host_memory() // HOST_BYTES_PER_BIRTH, 2**30)  # within 32-bit counts
-    return {"emitters": [{"birthRate": float(births), "lifetime": 1}]}
+    the 128 GiB of a large machine, whose GPU then holds the slots too), and the path
+    the refusal names: the births, or the slots where they pass 32-bit counts first."""
+    births = int(0.6 * host_memory() / HOST_BYTES_PER_BIRTH)
+    slots = EmitterManager.initial_capacity(
+        loads(json.dumps({"emitters": [{"birthRate": births}]})).emitters, 0)
+    return ({"emitters": [{"birthRate": births}]},
+            "emitters[0].birthRate" if slots <= MAX_PARTICLES else "emitters")
 
 
 @pytest.mark.parametrize(("doc", "path"), [
-    (_births_beyond_this_host(), "emitters[0].birthRate"),
+    _births_beyond_this_host(),
     ({"emitters": [{"birthRate": 1, "bursts": [{"frame": 1, "count": 10**9}]}]}, "emitters"),
     ({"initialParticles": {"count": 2**31 - 1}}, "initialParticles.count"),
 ])
