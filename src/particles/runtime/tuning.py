@@ -89,9 +89,10 @@ def pair_layout(device, double: bool) -> PairLayout:
         return PairLayout(variant=1, vector_width=width, vectors=2,
                           sqrt_builtin=sqrt_builtin(traits))
     if traits.is_nvidia:
-        # Not yet measured on an NVIDIA card (docs/benchmarks.md): the textbook layout,
-        # one tile per work-group load, rsqrt and reciprocal in hardware for float.
-        return PairLayout(variant=2, tile=128, unroll=8, native=not double)
+        # Measured on an H200 (docs/benchmarks.md, "GPU"): rsqrt and reciprocal in
+        # hardware make float 1.5x faster than IEEE; 256-particle tiles unrolled by 16
+        # are 3% faster than 128 by 8, and every tiling from 128 to 512 is within 4%.
+        return PairLayout(variant=2, tile=256, unroll=16, native=not double)
     # Other GPUs and accelerators: the local-memory layout, IEEE arithmetic.
     return PairLayout(variant=2, tile=128, unroll=8)
 
