@@ -12,7 +12,9 @@ checks the contract in ``pyproject.toml``, imports inside functions included):
 2. ``simulation``: :class:`Simulation`, the core with its outputs (``run``, checkpoints);
 3. ``frames`` and ``checkpoint``, then ``sinks``, then ``snapshot``: writing a run;
 4. ``core``: :class:`~particles.core.SimulationCore`, one scene running on one device;
-5. ``engine`` (the build, the state, the stepper) and ``diagnostics``; then ``render``;
+5. ``engine`` (the build, the state, the stepper), ``diagnostics``, ``preroll`` (the
+   auto view and exposure) and ``arguments`` (the core's argument checks); then
+   ``render``;
 6. ``preflight``, ``plan`` (what a run compiles, launches and copies), ``state`` (what
    each slot holds), ``params``, ``emitters``, ``initial``, ``reference``, ``look``;
 7. the declarations: ``scene`` with the registries it is written in (``forces``,

@@ -22,28 +22,28 @@ import numpy as np
 import pyopencl as cl
 
 from particles import diagnostics, preflight
+from particles.arguments import check_device, checked_seed, scene_of
 from particles.emitters import EmitterManager
 from particles.engine import readback, verdict
 from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build
 from particles.engine.clock import Clock
 from particles.engine.state import SimState
 from particles.engine.stepper import Stepper
-from particles.errors import DeviceError, SceneError
+from particles.errors import SceneError
 from particles.initial import initial_state
 from particles.integrators import INTEGRATORS
 from particles.look import look_of, look_params
 from particles.messages import shown
 from particles.plan import Footprint, FramePlan
+from particles.preroll import preroll
 from particles.render import auto
 from particles.render.pipeline import Renderer, render_footprint
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
-from particles.scene import from_dict, load
-from particles.scene.camera import OrthographicCamera
 from particles.scene.curves import Curve
 from particles.scene.digest import scene_digest
 from particles.scene.limits import frames_from
-from particles.scene.model import Render, System
+from particles.scene.model import System
 from particles.state import ParticleState
 
 __all__ = ["EXPLOSION_LIMIT", "SimulationCore"]
@@ -68,13 +68,13 @@ class SimulationCore:
     def __init__(self, system: System | str | os.PathLike | Mapping,
                  device: str | cl.Device | None = None,
                  seed: int | None = None, runtime: Runtime | None = None) -> None:
-        system = _scene_of(system)
-        _check_device(device, runtime)
+        system = scene_of(system)
+        check_device(device, runtime)
         self.system = system
         #: The scene as given (self.system holds the view the pre-roll chose, once it ran).
         self._given = system
         self._digest: str | None = None
-        self.seed = system.seed if seed is None else _checked_seed(seed)
+        self.seed = system.seed if seed is None else checked_seed(seed)
         self.integrator = INTEGRATORS[system.integration.kernel]
         self.runtime = runtime or Runtime(device)
         if system.integration.precision == "float64" and not self.runtime.has_fp64:
@@ -355,7 +355,8 @@ class SimulationCore:
             return
         self.preflight_render()  # before the pre-roll (which renders too)
         if auto.preroll_frames(self.system):
-            resolved = preroll(self.system, self.runtime, self.seed)
+            resolved = preroll(self.system, lambda scene: SimulationCore(
+                scene, runtime=self.runtime, seed=self.seed))
             self.system = dataclasses.replace(
                 self.system, render=dataclasses.replace(resolved, auto_view=False))
             # The chosen view can change what rendering runs (auto's method).
@@ -424,97 +425,3 @@ class SimulationCore:
                                   self.build.limit)
         verdict.judge(self.state, self.build, *self._renderer.state_flags())
         return screen
-
-
-def preroll(system: System, runtime: Runtime, seed: int) -> Render:
-    """``system``'s render settings with the pre-roll's view and exposure chosen (the
-    settings themselves when neither is asked for)."""
-    render = system.render
-    frames = auto.preroll_frames(system)
-    if not frames:
-        return render
-    probe_render = dataclasses.replace(render, exposure=1.0, auto_view=False)
-    probe = SimulationCore(dataclasses.replace(system, render=probe_render), runtime=runtime,
-                           seed=seed)
-    xs: list[np.ndarray] = []
-    ys: list[np.ndarray] = []
-    images: list[np.ndarray] = []
-
-    def sample_positions() -> None:
-        pos = probe.positions
-        if len(pos):
-            xs.append(pos[:, 0])
-            ys.append(pos[:, 1])
-
-    sample_positions()
-    view_frames = auto.PREROLL_FRAMES if auto.needs_view(system) else 0
-    for frame in range(1, frames + 1):
-        probe.step()
-        if frame <= view_frames:
-            sample_positions()
-    if view_frames and xs:
-        x = np.concatenate(xs)
-        y = np.concatenate(ys)
-        ok = np.isfinite(x) & np.isfinite(y)
-        if ok.any():
-            lo, hi = auto.VIEW_PERCENTILES
-            x0, x1 = np.percentile(x[ok], [lo, hi])
-            y0, y1 = np.percentile(y[ok], [lo, hi])
-            view = OrthographicCamera.framing([(x0, y0), (x1, y1)], render.resolution,
-                                              render.epsilon)
-            render = dataclasses.replace(render, center=view.center, width=view.width)
-    if render.auto_exposure:
-        settings = dataclasses.replace(render, exposure=1.0, auto_view=False)
-        probe = SimulationCore(dataclasses.replace(system, render=settings), runtime=runtime,
-                               seed=seed)
-        for frame in range(1, auto.EXPOSURE_FRAMES + 1):
-            probe.step()
-            if frame % auto.EXPOSURE_EVERY == 0 or frame == 1:
-                image = probe.render()
-                images.append(image.max(axis=2) if image.ndim == 3 else image)
-        render = render.with_exposure(auto.within_light(auto.auto_exposure(images, render.tonemap),
-                                                    render))
-    return render
-
-
-def _checked_seed(seed: object) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be a whole number, not {seed!r}")
-    if not 0 <= int(seed) < 2**63:
-        raise ValueError(f"seed must be from 0 to 2**63 - 1, not {seed}")
-    return int(seed)
-
-
-def _scene_of(system: object) -> System:
-    """The scene ``Simulation`` was given: a System, a ``.psys`` path or a dict."""
-    if isinstance(system, System):
-        return system
-    if isinstance(system, str) and system.lstrip().startswith("{"):
-        raise TypeError("Simulation takes a scene, a .psys path or a dict, not JSON text; "
-                        "build the scene with particles.loads(text) first")
-    if isinstance(system, (str, os.PathLike)):
-        return load(system)
-    if isinstance(system, Mapping):
-        return from_dict(dict(system))
-    raise TypeError(f"Simulation takes a scene: a particles.scene.System (from "
-                    f"particles.load), a .psys path or a dict of the file's keys; got "
-                    f"{type(system).__name__}")
-
-
-def _check_device(device: object, runtime: object) -> None:
-    if runtime is not None:
-        if not isinstance(runtime, Runtime):
-            raise TypeError(f"runtime must be a particles.runtime.Runtime, not "
-                            f"{type(runtime).__name__}")
-        if device is not None:
-            raise ValueError("give Simulation a device or a runtime, not both (a runtime "
-                             "already has its device)")
-        return
-    if device is None or isinstance(device, cl.Device):
-        return
-    if not isinstance(device, str):
-        raise TypeError(f"device must be a name substring or a 'platform:device' index such "
-                        f"as '0:0' (a str), a pyopencl.Device or None; got {device!r}")
-    if not device.strip():  # a DeviceError, as for any name that matches no device
-        raise DeviceError("device: got an empty name; expected a name substring or a "
-                          "'platform:device' index such as '0:0' (None: the default device)")

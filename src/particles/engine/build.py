@@ -122,7 +122,7 @@ def _preroll_lines(system: System) -> tuple[str, ...]:
         ("the default view (no render.center, width or camera)", needs_view(system)),
         ('exposure "auto"', system.render.auto_exposure)) if on)
     return (f"pre-roll: {frames} frames simulated once before the first written frame, "
-            f"for {why} (particles.core.preroll)",)
+            f"for {why} (particles.preroll)",)
 
 
 def _checkpoint_transfer(system: System) -> Transfer:
@@ -276,7 +276,7 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     # Written frames check the state on the projection's pass (render.pipeline); this
     # program serves Simulation.check() and the end of a run that writes nothing.
     programs.append(build("check.cl", dict(shared), CHECK_ONLY))
-    render = render_plan(system.render.static, traits, shared, look, tint_defines(system))
+    render = render_plan(system.render.static, traits, shared, look, tint_defines(system, shared))
     programs += render.part.programs
     launches += render.part.launches
     transfers += render.part.transfers

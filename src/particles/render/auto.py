@@ -3,7 +3,7 @@
 A scene that gives no view (no ``render.center``/``width``, no ``camera``) is framed by
 the loader from the places it names (initial particles, emitters, forces). What the run
 shows can be elsewhere: a fountain's spray, an emitter's trail. So before its first
-frame is drawn, a simulation runs a *pre-roll* (:func:`particles.core.preroll`): the same
+frame is drawn, a simulation runs a *pre-roll* (:func:`particles.preroll.preroll`): the same
 scene, seed and device simulated on its own for :data:`PREROLL_FRAMES` frames (nothing
 rendered for the view, nothing written), and
 
