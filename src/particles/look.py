@@ -24,6 +24,7 @@ numbers of the ramp); :func:`tint_reference` is the same arithmetic in NumPy.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,16 +148,13 @@ def tint_reference(system: System, *, colors: np.ndarray | None, ages: np.ndarra
     return np.clip(rgb * fade[:, None], 0.0, 1.0)
 
 
-def tint_defines(system: System) -> dict[str, Define]:
-    """tint.cl's whole structure for ``system``: the look's, the precision, and who is
-    alive (a fade out needs deaths; a scene whose particles never die has none)."""
+def tint_defines(system: System, shared: Mapping[str, Define]) -> dict[str, Define]:
+    """tint.cl's whole structure for ``system``: the scene's ``shared`` defines (the
+    precision, who is alive) and the look's; a fade out needs deaths, so a scene whose
+    particles never die has none."""
 
     verlet = INTEGRATORS[system.integration.kernel].motion == "previous"
-    defines = look_of(system).defines(verlet)
-    if system.integration.precision == "float64":
-        defines["PRECISION_DOUBLE"] = True
-    if system.has_mortal_particles:
-        defines["HAS_LIFETIME"] = True
-    else:
+    defines = dict(shared) | look_of(system).defines(verlet)
+    if "HAS_LIFETIME" not in shared:
         defines.pop("FADE_OUT", None)
     return defines
