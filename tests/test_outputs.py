@@ -526,6 +526,25 @@ def test_contradictory_or_unknown_outputs_exit_2(scene_file, tmp_path, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.psys"]
 
 
+def test_a_run_with_every_output_off_is_refused_before_simulating(
+        scene_file, tmp_path, monkeypatch, capsys, no_simulation):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(scene_file), "-n", "2", "-q", "--no-png"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    for option in ("--no-png", "--video", "--cache", "--energy-log", "--no-output"):
+        assert option in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.psys"]
+
+
+def test_no_output_simulates_only_and_says_so(scene_file, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(scene_file), "-n", "2", "-q", "--no-output"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("2 frames") and "simulated only, nothing written" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.psys"]
+
+
 def test_cache_format_is_guessed_from_the_path(tmp_path):
     assert cache_format_for("a.usdc").name == "usd"
     assert cache_format_for("a.USDA").name == "usd"

@@ -102,7 +102,8 @@ def _add_outputs(run: argparse.ArgumentParser) -> None:
                           "ply for a folder)")
     out.add_argument("--no-output", action="store_true",
                      help="simulate only: no frames, video or cache (an --energy-log is "
-                          "still written)")
+                          "still written); --no-png with no other output is refused "
+                          "without it")
     out.add_argument("--overwrite", action="store_true",
                      help="replace what an earlier run left (the folders then hold exactly "
                           "this run's frames; an existing video, cache or energy log is "
@@ -212,7 +213,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = sim.write(frames, sinks, keeper, resume=args.resume, progress=progress)
     from particles.messages import printable
 
-    print(printable(f"{summary.line()} on {sim.device_name}"))  # it names the outputs' paths
+    line = f"{summary.line()} on {sim.device_name}"  # it names the outputs' paths
+    if not sinks:
+        line += " (--no-output: simulated only, nothing written)"
+    print(printable(line))
     return 0
 
 
@@ -238,6 +242,13 @@ def _run_outputs(args: argparse.Namespace) -> dict:
           {"-o": args.out is not None, "--format": args.format is not None},
           "--no-png writes no frame files")
     frames = not (args.no_output or args.no_png)
+    if not (frames or args.no_output or args.video or args.cache or args.energy_log):
+        # A run that writes nothing would simulate the whole shot for no result; a run
+        # that means it (to time the simulation) says so with --no-output.
+        raise SceneError("--no-png with no --video, --cache or --energy-log writes nothing; "
+                         "expected one of them, or --no-output to simulate only.",
+                         value="--no-png",
+                         expected="--video, --cache, --energy-log or --no-output")
     out = Path(args.out or Path("out") / Path(args.scene).stem) if frames else None
     clash("--resume", args.resume, {"--overwrite": args.overwrite},
           "--resume continues an interrupted run's outputs, --overwrite starts them again")
