@@ -37,7 +37,7 @@ EXPOSURE_FRAMES = 24
 EXPOSURE_EVERY = 4
 #: The percentile of lit pixels that auto exposure places, and where (linear light).
 EXPOSURE_PERCENTILE = 99.5
-EXPOSURE_TARGET = {"clip": 0.9, "filmic": 2.0}
+EXPOSURE_TARGET = {"clip": 0.9, "filmic": 2.0, "luminance": 2.0}
 #: The percentiles of x and y the view frames.
 VIEW_PERCENTILES = (0.5, 99.5)
 #: All-pairs scenes larger than this keep the loader's framing (a pre-roll would cost
