@@ -471,6 +471,96 @@ def test_auto_exposure_is_one_value_for_the_run(runtime):
     assert sim.system.render.exposure == chosen
 
 
+def _growing(render: dict) -> dict:
+    """A slow emitter whose particles stay near it: the light grows with every frame."""
+    return {"seed": 3, "integration": {"kernel": "rk4", "timestep": 0.02},
+            "emitters": [{"particle": {"x": 0, "y": 0, "z": 0}, "birthRate": 30,
+                          "lifetime": 1000, "initialVelocity": 0.05,
+                          "initialVelocityNoise": 0.03, "emissionAngleStart": 0,
+                          "emissionAngleEnd": 6.283}],
+            "render": {"resolution": [40, 40], "epsilon": 0.12, "center": [0, 0],
+                       "width": 2.4, "method": "exact", "exposure": "auto", **render}}
+
+
+def test_auto_exposure_over_a_range_keeps_its_last_frame_within_the_percentile(runtime):
+    from particles.render.auto import EXPOSURE_PERCENTILE, EXPOSURE_TARGET
+
+    def last_frame(render: dict) -> tuple[float, np.ndarray]:
+        sim = Simulation(from_dict(_growing(render)), runtime=runtime)
+        sim.step(12)
+        early = sim.render()
+        chosen = sim.system.render.exposure
+        sim.step(48)
+        image = sim.render()
+        assert sim.system.render.exposure == chosen  # one value for the run
+        return chosen, early, image[image > 0]
+
+    target = EXPOSURE_TARGET["clip"]
+    first_frames, _, lit = last_frame({})
+    # The first frames' exposure (the default) clips the grown light of frame 60.
+    assert np.percentile(lit, EXPOSURE_PERCENTILE) > 1.5 * target
+    assert (lit > 1).mean() > 0.05
+    chosen, early, lit = last_frame({"exposureFrames": [1, 60]})
+    assert chosen < first_frames
+    assert np.percentile(lit, EXPOSURE_PERCENTILE) <= target * (1 + 1e-5)
+    assert np.percentile(early[early > 0], EXPOSURE_PERCENTILE) > 0.1 * target  # still lit
+
+
+def test_exposure_samples_are_bounded_and_spread_over_the_range():
+    from particles.render.auto import (
+        EXPOSURE_FRAMES,
+        EXPOSURE_SAMPLES,
+        exposure_samples,
+        preroll_frames,
+    )
+
+    render = from_dict({"render": {"exposure": "auto"}}).render
+    assert exposure_samples(render) == [1, 4, 8, 12, 16, 20, 24]  # the first frames
+    assert exposure_samples(render)[-1] == EXPOSURE_FRAMES
+    wide = replace(render, exposure_frames=(10, 1000))
+    samples = exposure_samples(wide)
+    assert len(samples) == EXPOSURE_SAMPLES and samples[0] == 10 and samples[-1] == 1000
+    assert np.ptp(np.diff(samples)) <= 1  # evenly spread
+    assert exposure_samples(replace(render, exposure_frames=(5, 7))) == [5, 6, 7]
+    assert exposure_samples(replace(render, exposure_frames=(9, 9))) == [9]
+    system = from_dict({"render": {"exposure": "auto", "exposureFrames": [1, 300],
+                                   "center": [0, 0], "width": 2}})
+    assert preroll_frames(system) == 300
+
+
+def test_auto_exposure_is_set_by_the_brightest_sample():
+    from particles.render.auto import auto_exposure
+
+    dim, bright = np.full((4, 4), 1.0), np.full((4, 4), 8.0)
+    assert auto_exposure([dim, bright], "clip") == pytest.approx(0.9 / 8)
+    assert auto_exposure([np.zeros((2, 2)), dim], "filmic") == pytest.approx(2.0)
+    assert auto_exposure([np.zeros((2, 2))], "clip") == 1.0
+
+
+@pytest.mark.parametrize(("render", "where", "words"), [
+    ({"exposure": "auto", "exposureFrames": [30, 10]}, "render.exposureFrames",
+     "first <= last"),
+    ({"exposure": "auto", "exposureFrames": [0, 10]}, "render.exposureFrames[0]", ">= 1"),
+    ({"exposure": "auto", "exposureFrames": [1, 2.5]}, "render.exposureFrames[1]", "1"),
+    ({"exposure": "auto", "exposureFrames": [1]}, "render.exposureFrames", "2 frames"),
+    ({"exposure": 2.0, "exposureFrames": [1, 10]}, "render.exposureFrames", '"auto"'),
+])
+def test_exposure_frames_are_checked_with_their_path(render, where, words):
+    from particles.errors import SceneError
+
+    with pytest.raises(SceneError) as caught:
+        from_dict({"render": render})
+    assert f"{where}:" in str(caught.value), str(caught.value)
+    assert words in str(caught.value)
+
+
+def test_exposure_frames_round_trip_through_json():
+    system = from_dict({"render": {"exposure": "auto", "exposureFrames": [4, 90]}})
+    assert system.render.exposure_frames == (4, 90)
+    assert system.render.to_json()["exposureFrames"] == [4, 90]
+    assert "exposureFrames" not in from_dict({}).render.to_json()
+
+
 def test_run_preview_writes_red_dots(tmp_path):
     from particles.cli import main
 

@@ -1,5 +1,6 @@
-"""The pre-roll: the default view and exposure "auto", chosen from a run's own first
-frames simulated once on their own (:mod:`particles.render.auto` has the rules).
+"""The pre-roll: the default view and exposure "auto", chosen from a run's own frames
+(its first, or for the exposure those ``render.exposureFrames`` names) simulated once
+on their own (:mod:`particles.render.auto` has the rules).
 
 It runs before the first frame is drawn (:meth:`particles.core.SimulationCore.
 choose_view`), on probe runs of the same scene, device and seed, so that the chosen
@@ -38,23 +39,23 @@ def preroll(system: System, probe: Callable[[System], Probe]) -> Render:
     frames = auto.preroll_frames(system)
     if not frames:
         return render
-    probe_render = dataclasses.replace(render, exposure=1.0, auto_view=False)
-    probe_run = probe(dataclasses.replace(system, render=probe_render))
     xs: list[np.ndarray] = []
     ys: list[np.ndarray] = []
     images: list[np.ndarray] = []
-
-    def sample_positions() -> None:
-        pos = probe_run.positions
-        if len(pos):
-            xs.append(pos[:, 0])
-            ys.append(pos[:, 1])
-
-    sample_positions()
     view_frames = auto.PREROLL_FRAMES if auto.needs_view(system) else 0
-    for frame in range(1, frames + 1):
-        probe_run.step()
-        if frame <= view_frames:
+    if view_frames:
+        probe_render = dataclasses.replace(render, exposure=1.0, auto_view=False)
+        probe_run = probe(dataclasses.replace(system, render=probe_render))
+
+        def sample_positions() -> None:
+            pos = probe_run.positions
+            if len(pos):
+                xs.append(pos[:, 0])
+                ys.append(pos[:, 1])
+
+        sample_positions()
+        for _ in range(view_frames):  # no further: nothing past them is read
+            probe_run.step()
             sample_positions()
     if view_frames and xs:
         x = np.concatenate(xs)
@@ -70,11 +71,12 @@ def preroll(system: System, probe: Callable[[System], Probe]) -> Render:
     if render.auto_exposure:
         settings = dataclasses.replace(render, exposure=1.0, auto_view=False)
         probe_run = probe(dataclasses.replace(system, render=settings))
-        for frame in range(1, auto.EXPOSURE_FRAMES + 1):
-            probe_run.step()
-            if frame % auto.EXPOSURE_EVERY == 0 or frame == 1:
-                image = probe_run.render()
-                images.append(image.max(axis=2) if image.ndim == 3 else image)
+        frame = 0
+        for sample in auto.exposure_samples(render):
+            probe_run.step(sample - frame)
+            frame = sample
+            image = probe_run.render()
+            images.append(image.max(axis=2) if image.ndim == 3 else image)
         render = render.with_exposure(auto.within_light(auto.auto_exposure(images, render.tonemap),
                                                     render))
     return render

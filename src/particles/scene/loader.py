@@ -450,6 +450,15 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
     kwargs.update({k: block[k] for k in ("mode", "method", "tonemap") if k in block})
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))
+    if "exposureFrames" in block:
+        frames = block["exposureFrames"]
+        if block.get("exposure") != "auto":
+            raise scene_error(source, ("render", "exposureFrames"), "frames to choose an "
+                              "exposure from, but the exposure is not \"auto\"", value=frames,
+                              expected='exposure "auto" with exposureFrames, or no '
+                                       'exposureFrames')
+        kwargs["exposure_frames"] = (frames[0], frames[1]) if isinstance(frames, list) \
+            and len(frames) == 2 else frames  # anything else: refused by the schema
     for key, cls in (("camera", CameraSpec), ("color", ColorRamp), ("fade", Fade)):
         if key in block:
             kwargs[key] = _built(source, ("render", key),

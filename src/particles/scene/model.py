@@ -870,7 +870,9 @@ class Render:
     ``camera`` (a :class:`CameraSpec`, 3-D). ``auto_view`` (not a file key) marks a view
     the file did not give: the loader framed it from the scene's places, and a
     simulation frames it from a pre-roll of the run (:mod:`particles.render.auto`);
-    ``exposure`` may be ``"auto"`` likewise. ``color`` (a :class:`ColorRamp`) and the
+    ``exposure`` may be ``"auto"`` likewise, chosen from the pre-roll's frames
+    ``exposure_frames`` (``[first, last]``, file key ``exposureFrames``; None: the run's
+    first frames). ``color`` (a :class:`ColorRamp`) and the
     emitters' colours make a colour scene; ``fade`` fades particles in and out.
     """
 
@@ -882,6 +884,7 @@ class Render:
     width: float = 3.5  # scene units across the image
     method: str = "auto"
     tonemap: str = "clip"
+    exposure_frames: tuple[int, int] | None = None
     camera: CameraSpec | None = None
     color: ColorRamp | None = None
     fade: Fade | None = None
@@ -889,6 +892,8 @@ class Render:
 
     def __post_init__(self) -> None:
         _check(self, "render")
+        if self.exposure_frames is not None:
+            self._check_exposure_frames()
         if self.camera is not None and self.camera.projection == "perspective":
             if self.method == "splat":
                 raise _problem(("method",), "the splat draws one disc size, a perspective "
@@ -898,6 +903,20 @@ class Render:
                 and self.color.range is None:
             raise _problem(("color", "range"), 'missing "range" of a color by depth', None,
                            "the depths [near, far] the ramp spans")
+
+    def _check_exposure_frames(self) -> None:
+        """The frames an auto exposure is measured over: [first, last] of the run's
+        frames, first <= last (the loader refuses them beside a given exposure; they
+        are kept, unread, once the pre-roll has chosen one)."""
+        from particles.scene.limits import MAX_FRAMES
+
+        first, last = self.exposure_frames
+        if first > last:
+            raise _problem(("exposureFrames",), "first frame after the last",
+                           list(self.exposure_frames), "[first, last] with first <= last")
+        if last > MAX_FRAMES:
+            raise _problem(("exposureFrames", 1), "past the last frame a run can have", last,
+                           f"a frame from 1 to {MAX_FRAMES}")
 
     @property
     def pixel_size(self) -> float:
@@ -940,6 +959,10 @@ class Render:
                                "exposure": number_to_json(self.exposure),
                                "resolution": list(self.resolution), "method": self.method,
                                "tonemap": self.tonemap}
+        if self.exposure_frames is not None:
+            frames = self.exposure_frames
+            out["exposureFrames"] = list(frames) if isinstance(frames, (tuple, list)) \
+                else frames
         if self.camera is None:
             out.update(center=list(self.center), width=self.width)
         else:
