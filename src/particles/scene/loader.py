@@ -37,6 +37,7 @@ from particles.scene.model import (
     Force,
     InitialParticles,
     Integration,
+    MotionBlur,
     Render,
     System,
 )
@@ -450,10 +451,12 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
     kwargs.update({k: block[k] for k in ("mode", "method", "tonemap") if k in block})
     if "resolution" in block:
         kwargs["resolution"] = (int(block["resolution"][0]), int(block["resolution"][1]))
-    for key, cls in (("camera", CameraSpec), ("color", ColorRamp), ("fade", Fade)):
+    for key, field_name, cls in (("camera", "camera", CameraSpec), ("color", "color", ColorRamp),
+                                 ("fade", "fade", Fade),
+                                 ("motionBlur", "motion_blur", MotionBlur)):
         if key in block:
-            kwargs[key] = _built(source, ("render", key),
-                                 lambda b=block[key], c=cls: c.from_json(b))
+            kwargs[field_name] = _built(source, ("render", key),
+                                        lambda b=block[key], c=cls: c.from_json(b))
     if "camera" in block:
         for key in ("center", "width"):
             if key in block:

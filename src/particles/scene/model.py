@@ -862,6 +862,44 @@ class Fade:
         return {"in": self.fade_in, "out": self.fade_out}
 
 
+#: The most samples a motion-blurred frame takes: each is a whole projection and
+#: rasterisation, so the cost grows with N; past 64 the streak is smooth to the eye.
+MOTION_BLUR_MAX_SAMPLES = 64
+
+
+@dataclass(frozen=True)
+class MotionBlur:
+    """``render.motionBlur``: the shutter stays open ``shutter`` of a frame, centred on
+    the frame's time (the usual VFX convention: the streak leads and trails the drawn
+    position equally), and each particle is drawn at ``samples`` times within it, each
+    with 1/samples of its light. Sample k of N is at ``((k + 0.5) / N - 0.5) * shutter``
+    frames from the frame's time, along ``x + v t`` (the velocity at the frame's
+    state; the acceleration within one frame is left out). ``samples`` 1 draws exactly
+    the unblurred frame."""
+
+    shutter: float = 0.5
+    samples: int = 8
+
+    def __post_init__(self) -> None:
+        _check(self, "motionBlur")
+
+    @property
+    def blurred(self) -> bool:
+        return self.samples > 1
+
+    def offsets(self) -> tuple[float, ...]:
+        """Each sample's time from the frame's, in frames (deterministic, centred)."""
+        n = self.samples
+        return tuple(((k + 0.5) / n - 0.5) * self.shutter for k in range(n))
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> MotionBlur:
+        return cls(float(block.get("shutter", 0.5)), int(block.get("samples", 8)))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"shutter": self.shutter, "samples": self.samples}
+
+
 @dataclass(frozen=True)
 class Render:
     """How frames are rendered: the paper's section 3.5 renderer.
@@ -871,7 +909,8 @@ class Render:
     the file did not give: the loader framed it from the scene's places, and a
     simulation frames it from a pre-roll of the run (:mod:`particles.render.auto`);
     ``exposure`` may be ``"auto"`` likewise. ``color`` (a :class:`ColorRamp`) and the
-    emitters' colours make a colour scene; ``fade`` fades particles in and out.
+    emitters' colours make a colour scene; ``fade`` fades particles in and out;
+    ``motion_blur`` (a :class:`MotionBlur`) streaks them along their velocity.
     """
 
     mode: str = "smooth"
@@ -885,6 +924,7 @@ class Render:
     camera: CameraSpec | None = None
     color: ColorRamp | None = None
     fade: Fade | None = None
+    motion_blur: MotionBlur | None = None
     auto_view: bool = field(default=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -907,6 +947,11 @@ class Render:
         from particles.scene.camera import camera_at
 
         return camera_at(self, 0.0).pixel_size(self.resolution)
+
+    @property
+    def blur_samples(self) -> int:
+        """Projections and rasterisations per drawn frame (1: no motion blur)."""
+        return self.motion_blur.samples if self.motion_blur is not None else 1
 
     @property
     def auto_exposure(self) -> bool:
@@ -948,6 +993,8 @@ class Render:
             out["color"] = self.color.to_json()
         if self.fade is not None:
             out["fade"] = self.fade.to_json()
+        if self.motion_blur is not None:
+            out["motionBlur"] = self.motion_blur.to_json()
         return out
 
 
