@@ -10,23 +10,57 @@
  * (one real4 read and one written per particle). A group that straddles the count goes
  * lane by lane, reading nothing past it: the host may pass buffers of exactly count
  * slots (an upload of host positions, a death buffer).
+ *
+ * MOTION_BLUR (render.motionBlur with more than one sample): each slot is projected at
+ * a time offset along its velocity, p + vscale * (m - pscale * p) with m its motion
+ * record: position Verlet's previous position (pscale 1, vscale -t / dt_prev, so the
+ * difference m - p is taken exactly before it is scaled) or the velocity itself
+ * (pscale 0, vscale t). The host runs it once per sample and sums the images. The
+ * state check reads the positions as they are, not the displaced ones.
  */
 #include "camera.h"
 #include "state_check.h"
 
 #pragma OPENCL FP_CONTRACT OFF
 
+#ifdef MOTION_BLUR
+#define BLUR_ARGS , __global const real4 *particle_motion, const real pscale, const real vscale
+/* The position drawn for one sample: x, y, z moved along the velocity. */
+inline pvec blur_displace(pvec p, pvec m, real pscale, real vscale)
+{
+    p.x = p.x + vscale * (m.x - pscale * p.x);
+    p.y = p.y + vscale * (m.y - pscale * p.y);
+    p.z = p.z + vscale * (m.z - pscale * p.z);
+    return p;
+}
+#if LANES > 1
+inline real4 blur_displace_one(real4 p, real4 m, real pscale, real vscale)
+{
+    p.x = p.x + vscale * (m.x - pscale * p.x);
+    p.y = p.y + vscale * (m.y - pscale * p.y);
+    p.z = p.z + vscale * (m.z - pscale * p.z);
+    return p;
+}
+#endif
+#define BLUR_ONE(p, i) blur_displace_one((p), particle_motion[i], pscale, vscale)
+#define BLUR_PASS , particle_motion, pscale, vscale
+#else
+#define BLUR_ARGS
+#define BLUR_ONE(p, i) (p)
+#define BLUR_PASS
+#endif
+
 #if LANES > 1
 /* One slot of a straddling group, with the operations of the vector path. */
 inline real4 project_one(__global const real4 *particle_pos,
                          __global const int *particle_death, uint i, int frame,
-                         camera_t c, real limit, __global int *flags)
+                         camera_t c, real limit, __global int *flags BLUR_ARGS)
 {
     const real4 p = particle_pos[i];
     const int alive = PARTICLE_ALIVE(particle_death, i, frame);
     if (alive)
         check_one(p, limit, flags);
-    return camera_project_one(p, c, alive);
+    return camera_project_one(BLUR_ONE(p, i), c, alive);
 }
 #endif
 
@@ -37,7 +71,7 @@ __kernel void project(__global const real4 *particle_pos,
                       const camera_t camera,
                       const real limit,
                       __global int *flags,
-                      __global real4 *particle_screen)
+                      __global real4 *particle_screen BLUR_ARGS)
 {
     const uint base = get_global_id(0) * LANES;
     if (base >= count)
@@ -46,7 +80,7 @@ __kernel void project(__global const real4 *particle_pos,
     if (count - base < LANES) {
         for (uint i = base; i < count; ++i)
             particle_screen[i] = project_one(particle_pos, particle_death, i, frame, camera,
-                                             limit, flags);
+                                             limit, flags BLUR_PASS);
         return;
     }
 #endif
@@ -54,5 +88,10 @@ __kernel void project(__global const real4 *particle_pos,
     const lane_mask alive = lanes_alive(idx, count, base, particle_death, frame);
     const pvec p = pload(particle_pos, base);
     check_lanes(p, alive, base, count, frame, limit, particle_pos, particle_death, flags);
-    pstore(particle_screen, base, camera_project(p, camera, alive));
+#ifdef MOTION_BLUR
+    const pvec drawn = blur_displace(p, pload(particle_motion, base), pscale, vscale);
+#else
+    const pvec drawn = p;
+#endif
+    pstore(particle_screen, base, camera_project(drawn, camera, alive));
 }

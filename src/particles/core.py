@@ -391,19 +391,48 @@ class SimulationCore:
         renderer = self._renderer
         if not self.count:
             return renderer.rasterise(None, 0).image
-        screen = self._project()
-        s, clock = self.state.buffers, self.state.clock
-        tint = renderer.tint(screen, self.count, pos=s.particle_pos, motion=s.particle_motion,
-                             death=s.particle_death, color=s.particle_color,
-                             birth=s.particle_birth, now=float(self.frame),
-                             inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(clock.dt_prev))
-        image = renderer.rasterise(screen, self.count, tint).image
+        blur = renderer.settings.motion_blur
+        if blur is None or not blur.blurred:
+            image = self._draw(None)
+        else:
+            image = self._draw_blurred(blur.offsets())
         exposure = self.system.render.exposure
         if not isinstance(exposure, Curve):
             return image
         # An animated exposure's frame: the image made at its peak, scaled to this frame.
         scale = exposure(float(self.frame)) / renderer.settings.exposure
         return (image * np.float32(scale)).astype(np.float32, copy=False)
+
+    def _draw(self, blur: tuple[cl.Buffer, float, float] | None) -> np.ndarray:
+        """One projection, tint and rasterisation of the current state (``blur``: the
+        projection's time offset, :meth:`Renderer.project`)."""
+        renderer = self._renderer
+        screen = self._project(blur)
+        s, clock = self.state.buffers, self.state.clock
+        tint = renderer.tint(screen, self.count, pos=s.particle_pos, motion=s.particle_motion,
+                             death=s.particle_death, color=s.particle_color,
+                             birth=s.particle_birth, now=float(self.frame),
+                             inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(clock.dt_prev))
+        return renderer.rasterise(screen, self.count, tint).image
+
+    def _draw_blurred(self, offsets: tuple[float, ...]) -> np.ndarray:
+        """Motion blur: the frame drawn at each of ``offsets`` (frames from its time) along
+        every particle's velocity, x + v t with t in simulated time (a frame lasts
+        ``substeps`` steps), the images summed on the host with weight 1 / N each, so
+        the total light is the unblurred frame's. Colours, fades and the state check
+        are the frame's own at every sample; only the positions drawn move."""
+        s, clock = self.state.buffers, self.state.clock
+        frame_time = self.system.integration.substeps * float(clock.timestep)
+        total: np.ndarray | None = None
+        for offset in offsets:
+            t = offset * frame_time
+            if s.stores_velocity:
+                blur = (s.particle_motion, 0.0, t)
+            else:  # position Verlet: v = (p - p_prev) / dt_prev
+                blur = (s.particle_motion, 1.0, -t / float(clock.dt_prev))
+            image = self._draw(blur).astype(np.float64)
+            total = image if total is None else total + image
+        return (total * (1.0 / len(offsets))).astype(np.float32)
 
     def render_depth(self) -> np.ndarray:
         """(h, w) float32: per pixel the camera depth (scene units along the view) of the
@@ -416,12 +445,12 @@ class SimulationCore:
             return self._renderer.depth(None, 0)
         return self._renderer.depth(self._project(), self.count)
 
-    def _project(self) -> cl.Buffer:
+    def _project(self, blur: tuple[cl.Buffer, float, float] | None = None) -> cl.Buffer:
         """The projection step over the slots in use (and the state check on its pass)."""
         s = self.state.buffers
         renderer = self._renderer
         screen = renderer.project(s.particle_pos, self.count, s.particle_death,
                                   self.state.clock.shown_frame, renderer.has_lifetime,
-                                  self.build.limit)
+                                  self.build.limit, blur)
         verdict.judge(self.state, self.build, *self._renderer.state_flags())
         return screen

@@ -20,6 +20,7 @@ compiler refuses, a layout the caller forces) comes from the same functions.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -88,8 +89,24 @@ def tint_channels(settings: Render, look: Look | None) -> int:
 
 
 def projection_defines(settings: Render, shared: Mapping[str, Define]) -> dict[str, Define]:
-    """project.cl's defines: the scene's shared ones and the camera's projection."""
-    return dict(shared) | camera_at(settings, 0.0).defines()
+    """project.cl's defines: the scene's shared ones and the camera's projection (and
+    MOTION_BLUR, the time offset along the velocity, for a blurred frame)."""
+    defines = dict(shared) | camera_at(settings, 0.0).defines()
+    if settings.blur_samples > 1:
+        defines["MOTION_BLUR"] = True
+    return defines
+
+
+def _per_sample(launches: Iterable[Launch], transfers: Iterable[Transfer], samples: int
+                ) -> tuple[tuple[Launch, ...], tuple[Transfer, ...]]:
+    """A written frame's launches and transfers, made once per motion-blur sample (the
+    host sums the samples' images: the rasteriser runs whole for each)."""
+    if samples == 1:
+        return tuple(launches), tuple(transfers)
+    return (tuple(dataclasses.replace(x, times=x.times * samples) if x.per == WRITTEN
+                  else x for x in launches),
+            tuple(dataclasses.replace(x, bytes=x.bytes * samples) if x.per == WRITTEN
+                  else x for x in transfers))
 
 
 def rasteriser_precision(shared: Mapping[str, Define]) -> dict[str, Define]:
@@ -121,8 +138,13 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
     part = RASTERISERS[method].plan_part(settings, traits, rasteriser_precision(shared),
                                          channels)
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
-    return RenderPlan(PlanPart((*programs, *part.programs), (*launches, *part.launches),
-                               (flags, *part.transfers)), method, reason)
+    samples = settings.blur_samples
+    launches, transfers = _per_sample((*launches, *part.launches), (flags, *part.transfers),
+                                      samples)
+    if samples > 1:
+        reason += f"; motion blur: {samples} projections, tints and rasterisations a frame"
+    return RenderPlan(PlanPart((*programs, *part.programs), launches, transfers), method,
+                      reason)
 
 
 def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
@@ -139,6 +161,11 @@ def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
     rasteriser = RASTERISERS[method]
     part = rasteriser.footprint(settings, traits, real_bytes, channels, capacity=capacity)
     total = Footprint.buffers(*per_slot) + part
+    if settings.blur_samples > 1:
+        # The samples' images are summed on the host, in float64.
+        w, h = settings.resolution
+        total = total + Footprint(host=w * h * (3 if settings.colored or channels == 3 else 1)
+                                  * 8)
     if depth:
         total = total + ExactRasteriser.footprint(settings, traits, real_bytes,
                                                   depth_pass=True, capacity=capacity)
@@ -260,11 +287,14 @@ class Renderer:
 
 
     def project(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
-                lifetime: bool, limit: float = math.inf) -> cl.Buffer:
+                lifetime: bool, limit: float = math.inf,
+                blur: tuple[cl.Buffer, float, float] | None = None) -> cl.Buffer:
         """Run the projection step over ``count`` slots of ``pos``; the screen buffer.
 
         The same pass checks the state: live particles with a non-finite position or a
-        coordinate beyond ``limit`` are counted (:meth:`state_flags`)."""
+        coordinate beyond ``limit`` are counted (:meth:`state_flags`). With motion blur
+        ``blur`` is (motion buffer, pscale, vscale): the positions drawn are moved along
+        the velocity (project.cl's MOTION_BLUR); None draws them where they are."""
         kernel = self._project_kernel(lifetime)
         if self.moving_camera and frame + 1 != self._camera_frame:
             # The camera at the frame drawn (state time frame + 1, see Simulation).
@@ -279,8 +309,13 @@ class Renderer:
         items = -(-count // self._project_lanes)
         with np.errstate(over="ignore"):
             bound = self.real.type(limit)
-        self.launcher.launch("project", kernel, items, pos, death, np.uint32(count),
-                             np.int32(frame), self._camera_values, bound, self._flags, screen)
+        args = [pos, death, np.uint32(count), np.int32(frame), self._camera_values, bound,
+                self._flags, screen]
+        if "MOTION_BLUR" in self.planned("project.cl"):
+            # Without a motion record (host positions): m = p and no offset, p as it is.
+            motion, pscale, vscale = blur or (pos, 1.0, 0.0)
+            args += [motion, self.real.type(pscale), self.real.type(vscale)]
+        self.launcher.launch("project", kernel, items, *args)
         self._last_screen = (screen, count)
         return screen
 

@@ -1,0 +1,156 @@
+"""render.motionBlur: each particle drawn at N times within the shutter, x + v t.
+
+Tolerances, and why:
+
+* samples 1 draws through the very program and calls of an unblurred frame: bit for bit.
+* Against the NumPy reference (the particles moved to the sample times in float64,
+  each drawn with the exact rasteriser and the images averaged): the kernel moves them
+  in float32 (a few ulps of coordinates of magnitude <= 2, under 1e-6 scene units),
+  and the smooth disc is continuous (exposure * (epsilon - d)), so a pixel may differ by
+  about hits * exposure * 1e-6; atol 1e-5 covers it with room.
+* Light: a smooth disc's sum over the pixel centres depends on where it falls between
+  them (a fraction of a percent for discs several pixels wide), so blurred and
+  unblurred sums of many particles agree to 1%.
+* Streak length: measured between the first and last lit columns, minus the same for
+  the unblurred disc, within one pixel of speed * shutter * frame time / pixel size
+  (the samples span (1 - 1/N) of the shutter; with N = 64 that is 0.16 px short here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from particles.errors import SceneError
+from particles.render import Renderer
+from particles.render.pipeline import render_footprint, render_plan
+from particles.scene.loader import from_dict
+from particles.scene.model import MotionBlur
+from particles.simulation import Simulation
+
+TIMESTEP = 0.02
+SUBSTEPS = 2
+
+
+def _scene(positions, velocities, blur: dict | None, integrator: str = "verlet",
+           **render) -> dict:
+    block = {"resolution": [96, 64], "epsilon": 0.08, "exposure": 0.5, "center": [0.0, 0.0],
+             "width": 3.0, "method": "exact", **render}
+    if blur is not None:
+        block["motionBlur"] = blur
+    return {
+        "integration": {"kernel": integrator, "timestep": TIMESTEP, "substeps": SUBSTEPS},
+        "initialParticles": {"particles": [
+            {"position": [float(c) for c in p], "velocity": [float(c) for c in v]}
+            for p, v in zip(positions, velocities, strict=True)]},
+        "render": block,
+    }
+
+
+def _random(seed: int, n: int = 40):
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(-1.0, 1.0, n), rng.uniform(-0.6, 0.6, n), np.zeros(n)])
+    vel = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), np.zeros(n)])
+    return pos, vel
+
+
+def _frame(runtime, doc: dict, frames: int = 2) -> tuple[Simulation, np.ndarray]:
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(frames)
+    return sim, sim.render()
+
+
+@pytest.mark.parametrize("integrator", ["verlet", "rk4"])
+def test_one_sample_is_the_unblurred_frame_bit_for_bit(runtime, seed, integrator):
+    pos, vel = _random(seed)
+    _, plain = _frame(runtime, _scene(pos, vel, None, integrator))
+    _, one = _frame(runtime, _scene(pos, vel, {"shutter": 0.7, "samples": 1}, integrator))
+    assert one.tobytes() == plain.tobytes(), f"seed={seed}"
+
+
+@pytest.mark.parametrize("integrator", ["verlet", "rk4"])
+def test_blur_is_the_mean_of_the_frames_at_the_sample_times(runtime, seed, integrator):
+    pos, vel = _random(seed)
+    blur = MotionBlur(shutter=0.6, samples=5)
+    sim, image = _frame(runtime, _scene(pos, vel, blur.to_json(), integrator))
+    # No forces: the velocity is constant, x + v t is the path itself.
+    p, v = sim.positions, sim.velocities
+    frame_time = SUBSTEPS * TIMESTEP
+    plain = Renderer(runtime, dataclasses.replace(sim.system.render, motion_blur=None))
+    expected = np.mean([plain.render_positions(p + v * (k * frame_time))
+                        for k in blur.offsets()], axis=0)
+    assert expected.max() > 0.01
+    np.testing.assert_allclose(image, expected, rtol=0, atol=1e-5, err_msg=f"seed={seed}")
+    # And it is not the unblurred frame.
+    assert np.abs(image - plain.render_positions(p)).max() > 0.1 * expected.max()
+
+
+def test_blur_keeps_the_total_light(runtime, seed):
+    rng = np.random.default_rng(seed)
+    n = 200
+    pos = np.column_stack([rng.uniform(-0.9, 0.9, n), rng.uniform(-0.4, 0.4, n), np.zeros(n)])
+    vel = np.column_stack([rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), np.zeros(n)])
+    _, plain = _frame(runtime, _scene(pos, vel, None, epsilon=0.15))
+    _, blurred = _frame(runtime, _scene(pos, vel, {"shutter": 1.0, "samples": 16},
+                                        epsilon=0.15))
+    total, blurred_total = float(plain.sum(dtype=np.float64)), float(
+        blurred.sum(dtype=np.float64))
+    assert blurred_total == pytest.approx(total, rel=1e-2), f"seed={seed}"
+    assert blurred.max() < plain.max()  # the light is spread, not added
+
+
+def _lit_columns(image: np.ndarray) -> int:
+    cols = np.flatnonzero(image.max(axis=0) > 0)
+    return int(cols[-1] - cols[0])
+
+
+@pytest.mark.parametrize("integrator", ["verlet", "euler"])
+def test_streak_length_is_speed_times_shutter_time(runtime, integrator):
+    speed, shutter = 10.0, 0.5
+    render = {"resolution": [200, 20], "width": 2.0, "epsilon": 0.02, "center": [0.0, 0.0]}
+    pos, vel = [[-0.3, 0.0, 0.0]], [[speed, 0.0, 0.0]]
+    _, plain = _frame(runtime, _scene(pos, vel, None, integrator, **render), frames=1)
+    _, blurred = _frame(runtime, _scene(pos, vel, {"shutter": shutter, "samples": 64},
+                                        integrator, **render), frames=1)
+    pixel = 2.0 / 200
+    expected = speed * shutter * SUBSTEPS * TIMESTEP / pixel  # 20 px
+    streak = _lit_columns(blurred) - _lit_columns(plain)
+    assert abs(streak - expected) <= 1, (streak, expected)
+
+
+@pytest.mark.parametrize(("blur", "path"), [
+    ({"shutter": 0, "samples": 4}, "render.motionBlur.shutter"),
+    ({"shutter": -0.5}, "render.motionBlur.shutter"),
+    ({"shutter": 1.5}, "render.motionBlur.shutter"),
+    ({"samples": 0}, "render.motionBlur.samples"),
+    ({"samples": 65}, "render.motionBlur.samples"),
+    ({"samples": 2.5}, "render.motionBlur.samples"),
+    ({"exposure": 1}, "render.motionBlur.exposure"),
+])
+def test_bad_motion_blur_is_refused_with_its_path(blur, path):
+    with pytest.raises(SceneError) as caught:
+        from_dict(_scene([[0, 0, 0]], [[0, 0, 0]], blur), source="blur.psys")
+    assert caught.value.json_path == path
+    assert "blur.psys" in str(caught.value) and path in str(caught.value)
+
+
+def test_the_plan_and_the_memory_check_count_the_samples(runtime):
+    system = from_dict(_scene([[0, 0, 0]], [[0, 0, 0]], {"shutter": 0.5, "samples": 8},
+                              method="splat", epsilon=0.5))
+    blurred = system.render
+    plain = dataclasses.replace(blurred, motion_blur=None)
+    traits = runtime.traits
+    a = render_plan(plain, traits, {}).part
+    b = render_plan(blurred, traits, {}).part
+    times = {launch.kernel: launch.times for launch in a.launches}
+    assert {launch.kernel: launch.times for launch in b.launches} == {
+        k: 8 * t for k, t in times.items()}
+    assert sum(t.bytes for t in b.transfers) == 8 * sum(t.bytes for t in a.transfers)
+    project = next(p for p in b.programs if p.source == "project.cl")
+    assert "MOTION_BLUR" in project.defines
+    w, h = blurred.resolution
+    grow = (render_footprint(blurred, traits, 4, None, 1000).host
+            - render_footprint(plain, traits, 4, None, 1000).host)
+    assert grow == w * h * 8
