@@ -15,8 +15,10 @@
  * a time offset along its velocity, p + vscale * (m - pscale * p) with m its motion
  * record: position Verlet's previous position (pscale 1, vscale -t / dt_prev, so the
  * difference m - p is taken exactly before it is scaled) or the velocity itself
- * (pscale 0, vscale t). The host runs it once per sample and sums the images. The
- * state check reads the positions as they are, not the displaced ones.
+ * (pscale 0, vscale t). The host runs it once per sample, each into its own range of
+ * the screen buffer (from screen_offset), and rasterises them together, or rasterises
+ * each and sums the images (a tinted scene: the tint pass reads one sample's records).
+ * The state check reads the positions as they are, not the displaced ones.
  */
 #include "camera.h"
 #include "state_check.h"
@@ -71,8 +73,15 @@ __kernel void project(__global const real4 *particle_pos,
                       const camera_t camera,
                       const real limit,
                       __global int *flags,
-                      __global real4 *particle_screen BLUR_ARGS)
+                      __global real4 *particle_screen BLUR_ARGS
+#ifdef MOTION_BLUR
+                      , const uint screen_offset
+#endif
+                      )
 {
+#ifdef MOTION_BLUR
+    particle_screen += screen_offset;
+#endif
     const uint base = get_global_id(0) * LANES;
     if (base >= count)
         return;

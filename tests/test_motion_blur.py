@@ -1,5 +1,8 @@
 """render.motionBlur: each particle drawn at N times within the shutter, x + v t.
 
+Untinted scenes rasterise every sample's records at once, tinted ones each sample on
+its own (the images summed on the host): both paths are compared here.
+
 Tolerances, and why:
 
 * samples 1 draws through the very program and calls of an unblurred frame: bit for bit.
@@ -24,6 +27,7 @@ import numpy as np
 import pytest
 
 from particles.errors import SceneError
+from particles.look import look_of
 from particles.render import Renderer
 from particles.render.pipeline import render_footprint, render_plan
 from particles.scene.loader import from_dict
@@ -87,17 +91,38 @@ def test_blur_is_the_mean_of_the_frames_at_the_sample_times(runtime, seed, integ
     assert np.abs(image - plain.render_positions(p)).max() > 0.1 * expected.max()
 
 
-def test_blur_keeps_the_total_light(runtime, seed):
+WHITE = {"by": "speed", "range": [0, 5], "ramp": [[0, "#ffffff"]]}
+RAMP = {"by": "speed", "range": [0, 3], "ramp": [[0, "#ff2000"], [1, "#2040ff"]]}
+
+
+@pytest.mark.parametrize("integrator", ["verlet", "rk4"])
+def test_tinted_blur_sums_its_samples_like_the_untinted(runtime, seed, integrator):
+    # A tinted scene rasterises every sample on its own and sums the images; an untinted
+    # one rasterises all the samples' records at once. White tints weigh 1: the same light.
+    pos, vel = _random(seed)
+    blur = {"shutter": 0.8, "samples": 6}
+    _, grey = _frame(runtime, _scene(pos, vel, blur, integrator))
+    _, white = _frame(runtime, _scene(pos, vel, blur, integrator, color=WHITE))
+    assert white.shape == (*grey.shape, 3)
+    for c in range(3):
+        np.testing.assert_allclose(white[..., c], grey, rtol=0, atol=1e-5,
+                                   err_msg=f"seed={seed}")
+
+
+@pytest.mark.parametrize("color", [None, RAMP])
+def test_blur_keeps_the_total_light(runtime, seed, color):
     rng = np.random.default_rng(seed)
     n = 200
     pos = np.column_stack([rng.uniform(-0.9, 0.9, n), rng.uniform(-0.4, 0.4, n), np.zeros(n)])
     vel = np.column_stack([rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), np.zeros(n)])
-    _, plain = _frame(runtime, _scene(pos, vel, None, epsilon=0.15))
+    look = {} if color is None else {"color": color}
+    _, plain = _frame(runtime, _scene(pos, vel, None, epsilon=0.15, **look))
     _, blurred = _frame(runtime, _scene(pos, vel, {"shutter": 1.0, "samples": 16},
-                                        epsilon=0.15))
-    total, blurred_total = float(plain.sum(dtype=np.float64)), float(
-        blurred.sum(dtype=np.float64))
-    assert blurred_total == pytest.approx(total, rel=1e-2), f"seed={seed}"
+                                        epsilon=0.15, **look))
+    axes = (0, 1)
+    total = plain.sum(axis=axes, dtype=np.float64)
+    blurred_total = blurred.sum(axis=axes, dtype=np.float64)
+    np.testing.assert_allclose(blurred_total, total, rtol=1e-2, err_msg=f"seed={seed}")
     assert blurred.max() < plain.max()  # the light is spread, not added
 
 
@@ -142,15 +167,32 @@ def test_the_plan_and_the_memory_check_count_the_samples(runtime):
     blurred = system.render
     plain = dataclasses.replace(blurred, motion_blur=None)
     traits = runtime.traits
+    # Untinted: 8 projections into one screen buffer, one rasterisation of 8000 records.
     a = render_plan(plain, traits, {}).part
     b = render_plan(blurred, traits, {}).part
     times = {launch.kernel: launch.times for launch in a.launches}
     assert {launch.kernel: launch.times for launch in b.launches} == {
-        k: 8 * t for k, t in times.items()}
-    assert sum(t.bytes for t in b.transfers) == 8 * sum(t.bytes for t in a.transfers)
+        **times, "project": 8 * times["project"]}
     project = next(p for p in b.programs if p.source == "project.cl")
     assert "MOTION_BLUR" in project.defines
+    assert "MOTION_BLUR" not in next(p for p in a.programs if p.source == "project.cl").defines
+    grown = render_footprint(blurred, traits, 4, None, 1000)
+    assert grown.device > render_footprint(plain, traits, 4, None, 1000).device
+    assert grown.device == render_footprint(plain, traits, 4, None, 8000).device
+    # Tinted: the whole pipeline per sample, the images summed on the host.
+    system = from_dict(_scene([[0, 0, 0]], [[0, 0, 0]], {"shutter": 0.5, "samples": 8},
+                              method="splat", epsilon=0.5, color=RAMP))
+    look = look_of(system)
+    blurred = system.render
+    plain = dataclasses.replace(blurred, motion_blur=None)
+    a = render_plan(plain, traits, {}, look).part
+    b = render_plan(blurred, traits, {}, look).part
+    times = {launch.kernel: launch.times for launch in a.launches}
+    assert "tint" in times
+    assert {launch.kernel: launch.times for launch in b.launches} == {
+        k: 8 * t for k, t in times.items()}
+    assert sum(t.bytes for t in b.transfers) == 8 * sum(t.bytes for t in a.transfers)
     w, h = blurred.resolution
-    grow = (render_footprint(blurred, traits, 4, None, 1000).host
-            - render_footprint(plain, traits, 4, None, 1000).host)
-    assert grow == w * h * 8
+    grow = (render_footprint(blurred, traits, 4, look, 1000).host
+            - render_footprint(plain, traits, 4, look, 1000).host)
+    assert grow == w * h * 3 * 8

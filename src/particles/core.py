@@ -418,21 +418,34 @@ class SimulationCore:
     def _draw_blurred(self, offsets: tuple[float, ...]) -> np.ndarray:
         """Motion blur: the frame drawn at each of ``offsets`` (frames from its time) along
         every particle's velocity, x + v t with t in simulated time (a frame lasts
-        ``substeps`` steps), the images summed on the host with weight 1 / N each, so
-        the total light is the unblurred frame's. Colours, fades and the state check
-        are the frame's own at every sample; only the positions drawn move."""
+        ``substeps`` steps), each sample with weight 1 / N, so the total light is the
+        unblurred frame's. Untinted, every sample's records go into one screen buffer,
+        rasterised once (:attr:`Renderer.stacks_samples`); tinted, each sample is
+        tinted and rasterised on its own and the images are summed on the host. Colours,
+        fades and the state check are the frame's own at every sample; only the
+        positions drawn move."""
         s, clock = self.state.buffers, self.state.clock
+        renderer = self._renderer
         frame_time = self.system.integration.substeps * float(clock.timestep)
-        total: np.ndarray | None = None
+        blurs = []
         for offset in offsets:
             t = offset * frame_time
             if s.stores_velocity:
-                blur = (s.particle_motion, 0.0, t)
+                blurs.append((s.particle_motion, 0.0, t))
             else:  # position Verlet: v = (p - p_prev) / dt_prev
-                blur = (s.particle_motion, 1.0, -t / float(clock.dt_prev))
-            image = self._draw(blur).astype(np.float64)
-            total = image if total is None else total + image
-        return (total * (1.0 / len(offsets))).astype(np.float32)
+                blurs.append((s.particle_motion, 1.0, -t / float(clock.dt_prev)))
+        n = len(offsets)
+        if renderer.stacks_samples:
+            # Every sample into one screen buffer, one rasterisation of n times the records.
+            for k, blur in enumerate(blurs):
+                screen = self._project(blur, k)
+            total = renderer.rasterise(screen, self.count * n).image.astype(np.float64)
+        else:
+            total = None
+            for blur in blurs:
+                image = self._draw(blur).astype(np.float64)
+                total = image if total is None else total + image
+        return (total * (1.0 / n)).astype(np.float32)
 
     def render_depth(self) -> np.ndarray:
         """(h, w) float32: per pixel the camera depth (scene units along the view) of the
@@ -445,12 +458,13 @@ class SimulationCore:
             return self._renderer.depth(None, 0)
         return self._renderer.depth(self._project(), self.count)
 
-    def _project(self, blur: tuple[cl.Buffer, float, float] | None = None) -> cl.Buffer:
+    def _project(self, blur: tuple[cl.Buffer, float, float] | None = None, sample: int = 0
+                 ) -> cl.Buffer:
         """The projection step over the slots in use (and the state check on its pass)."""
         s = self.state.buffers
         renderer = self._renderer
         screen = renderer.project(s.particle_pos, self.count, s.particle_death,
                                   self.state.clock.shown_frame, renderer.has_lifetime,
-                                  self.build.limit, blur)
+                                  self.build.limit, blur, sample)
         verdict.judge(self.state, self.build, *self._renderer.state_flags())
         return screen

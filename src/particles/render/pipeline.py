@@ -99,8 +99,7 @@ def projection_defines(settings: Render, shared: Mapping[str, Define]) -> dict[s
 
 def _per_sample(launches: Iterable[Launch], transfers: Iterable[Transfer], samples: int
                 ) -> tuple[tuple[Launch, ...], tuple[Transfer, ...]]:
-    """A written frame's launches and transfers, made once per motion-blur sample (the
-    host sums the samples' images: the rasteriser runs whole for each)."""
+    """A written frame's launches and transfers, made once per motion-blur sample."""
     if samples == 1:
         return tuple(launches), tuple(transfers)
     return (tuple(dataclasses.replace(x, times=x.times * samples) if x.per == WRITTEN
@@ -139,10 +138,20 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
                                          channels)
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
     samples = settings.blur_samples
-    launches, transfers = _per_sample((*launches, *part.launches), (flags, *part.transfers),
-                                      samples)
-    if samples > 1:
-        reason += f"; motion blur: {samples} projections, tints and rasterisations a frame"
+    if samples > 1 and not channels:
+        # Every sample projected into one screen buffer, rasterised once (N times the
+        # records: the splat's deposit grows, its FFT does not).
+        launches, transfers = _per_sample((*launches,), (flags,), samples)
+        launches += tuple(part.launches)
+        transfers += tuple(part.transfers)
+        reason += (f"; motion blur: {samples} projections a frame into one screen buffer "
+                   f"of {samples} x the slots, rasterised at once")
+    else:
+        launches, transfers = _per_sample((*launches, *part.launches),
+                                          (flags, *part.transfers), samples)
+        if samples > 1:
+            reason += (f"; motion blur: {samples} projections, tints and rasterisations a "
+                       "frame, the images summed on the host")
     return RenderPlan(PlanPart((*programs, *part.programs), launches, transfers), method,
                       reason)
 
@@ -156,13 +165,18 @@ def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
     (:func:`particles.preflight.check_memory`)."""
     method, _ = choose_method(settings)
     channels = tint_channels(settings, look)
-    slots = round_up(max(capacity, 1), SCREEN_GRANULE) * 4 * real_bytes
+    samples = settings.blur_samples
+    stacked = samples > 1 and not channels
+    # An untinted blur's screen buffer holds every sample's records, all rasterised.
+    records = max(capacity, 1) * (samples if stacked else 1)
+    slots = round_up(records, SCREEN_GRANULE) * 4 * real_bytes
     per_slot = [slots, slots] if channels else [slots]
     rasteriser = RASTERISERS[method]
-    part = rasteriser.footprint(settings, traits, real_bytes, channels, capacity=capacity)
+    part = rasteriser.footprint(settings, traits, real_bytes, channels,
+                                capacity=capacity * samples if stacked else capacity)
     total = Footprint.buffers(*per_slot) + part
-    if settings.blur_samples > 1:
-        # The samples' images are summed on the host, in float64.
+    if samples > 1 and not stacked:
+        # A tinted blur's images are summed on the host, in float64.
         w, h = settings.resolution
         total = total + Footprint(host=w * h * (3 if settings.colored or channels == 3 else 1)
                                   * 8)
@@ -288,13 +302,16 @@ class Renderer:
 
     def project(self, pos: cl.Buffer, count: int, death: cl.Buffer | None, frame: int,
                 lifetime: bool, limit: float = math.inf,
-                blur: tuple[cl.Buffer, float, float] | None = None) -> cl.Buffer:
+                blur: tuple[cl.Buffer, float, float] | None = None, sample: int = 0
+                ) -> cl.Buffer:
         """Run the projection step over ``count`` slots of ``pos``; the screen buffer.
 
         The same pass checks the state: live particles with a non-finite position or a
         coordinate beyond ``limit`` are counted (:meth:`state_flags`). With motion blur
         ``blur`` is (motion buffer, pscale, vscale): the positions drawn are moved along
-        the velocity (project.cl's MOTION_BLUR); None draws them where they are."""
+        the velocity (project.cl's MOTION_BLUR); None draws them where they are.
+        ``sample``: which of an untinted blur's samples (:attr:`stacks_samples`), written
+        to slots ``sample * count`` on of the one screen buffer all of them share."""
         kernel = self._project_kernel(lifetime)
         if self.moving_camera and frame + 1 != self._camera_frame:
             # The camera at the frame drawn (state time frame + 1, see Simulation).
@@ -302,7 +319,10 @@ class Renderer:
             self.camera = camera_at(self.settings, float(frame + 1))
             self._camera_values = self.camera.kernel_values(
                 self.settings.resolution, self.settings.epsilon).astype(self.real)
-        screen = self._screen.get(count)
+        samples = self.settings.blur_samples
+        stacked = samples > 1 and not self.tint_channels
+        # Untinted motion blur: every sample's records in one buffer, rasterised at once.
+        screen = self._screen.get(count * samples if stacked else count)
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
         self.launcher.fill(self._flags, np.int32(0), 8)
@@ -314,10 +334,19 @@ class Renderer:
         if "MOTION_BLUR" in self.planned("project.cl"):
             # Without a motion record (host positions): m = p and no offset, p as it is.
             motion, pscale, vscale = blur or (pos, 1.0, 0.0)
-            args += [motion, self.real.type(pscale), self.real.type(vscale)]
+            args += [motion, self.real.type(pscale), self.real.type(vscale),
+                     np.uint32(sample * count if stacked else 0)]
         self.launcher.launch("project", kernel, items, *args)
         self._last_screen = (screen, count)
         return screen
+
+    @property
+    def stacks_samples(self) -> bool:
+        """Whether a blurred frame's samples are rasterised together, from one screen
+        buffer of ``samples`` times the slots (untinted scenes: the splat's FFT then
+        runs once a frame instead of once a sample), rather than each on its own and
+        summed on the host (tinted: the tint pass reads one sample's records)."""
+        return self.settings.blur_samples > 1 and not self.tint_channels
 
     def tint(self, screen: cl.Buffer, count: int, *, pos: cl.Buffer, motion: cl.Buffer | None,
              death: cl.Buffer | None, color: cl.Buffer | None, birth: cl.Buffer | None,
