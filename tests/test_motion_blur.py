@@ -22,6 +22,7 @@ Tolerances, and why:
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -88,7 +89,11 @@ def test_blur_is_the_mean_of_the_frames_at_the_sample_times(runtime, seed, integ
     assert expected.max() > 0.01
     np.testing.assert_allclose(image, expected, rtol=0, atol=1e-5, err_msg=f"seed={seed}")
     # And it is not the unblurred frame.
-    assert np.abs(image - plain.render_positions(p)).max() > 0.1 * expected.max()
+    still = plain.render_positions(p)
+    assert np.abs(image - still).max() > 0.1 * expected.max()
+    # Host positions carry no velocity: a blurred renderer draws them where they are.
+    blurred = Renderer(runtime, sim.system.render)
+    assert blurred.render_positions(p).tobytes() == still.tobytes()
 
 
 WHITE = {"by": "speed", "range": [0, 5], "ramp": [[0, "#ffffff"]]}
@@ -159,6 +164,16 @@ def test_bad_motion_blur_is_refused_with_its_path(blur, path):
         from_dict(_scene([[0, 0, 0]], [[0, 0, 0]], blur), source="blur.psys")
     assert caught.value.json_path == path
     assert "blur.psys" in str(caught.value) and path in str(caught.value)
+
+
+def test_the_cli_refuses_bad_motion_blur_with_exit_code_2(tmp_path, capsys):
+    from particles.cli import main
+
+    scene = tmp_path / "blur.psys"
+    scene.write_text(json.dumps(_scene([[0, 0, 0]], [[0, 0, 0]], {"samples": 100})))
+    assert main(["plan", str(scene)]) == 2
+    err = capsys.readouterr().err
+    assert "render.motionBlur.samples" in err and "from 1 to 64" in err
 
 
 def test_the_plan_and_the_memory_check_count_the_samples(runtime):

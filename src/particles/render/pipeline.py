@@ -142,7 +142,9 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
         # Every sample projected into one screen buffer, rasterised once (N times the
         # records: the splat's deposit grows, its FFT does not).
         launches, transfers = _per_sample((*launches,), (flags,), samples)
-        launches += tuple(part.launches)
+        launches += tuple(dataclasses.replace(x, work_items=x.work_items.replace(
+            "slots in use", f"{samples} x the slots in use (every sample's records)"))
+            for x in part.launches)
         transfers += tuple(part.transfers)
         reason += (f"; motion blur: {samples} projections a frame into one screen buffer "
                    f"of {samples} x the slots, rasterised at once")
@@ -319,9 +321,10 @@ class Renderer:
             self.camera = camera_at(self.settings, float(frame + 1))
             self._camera_values = self.camera.kernel_values(
                 self.settings.resolution, self.settings.epsilon).astype(self.real)
-        samples = self.settings.blur_samples
-        stacked = samples > 1 and not self.tint_channels
-        # Untinted motion blur: every sample's records in one buffer, rasterised at once.
+        samples, stacked = self.settings.blur_samples, self.stacks_samples
+        if stacked and count * samples >= 2**32:
+            raise ValueError(f"{count} slots x {samples} motion-blur samples are more than "
+                             "the 2**32 - 1 screen records a rasteriser takes")
         screen = self._screen.get(count * samples if stacked else count)
         if self._flags is None:
             self._flags = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE, 8)
