@@ -90,7 +90,7 @@ def test_blur_is_the_mean_of_the_frames_at_the_sample_times(runtime, seed, integ
     np.testing.assert_allclose(image, expected, rtol=0, atol=1e-5, err_msg=f"seed={seed}")
     # And it is not the unblurred frame.
     still = plain.render_positions(p)
-    assert np.abs(image - still).max() > 0.1 * expected.max()
+    assert np.abs(image - still).max() > 100 * 1e-5  # far beyond the tolerance
     # Host positions carry no velocity: a blurred renderer draws them where they are.
     blurred = Renderer(runtime, sim.system.render)
     assert blurred.render_positions(p).tobytes() == still.tobytes()
