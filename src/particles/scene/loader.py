@@ -37,6 +37,7 @@ from particles.scene.model import (
     Force,
     InitialParticles,
     Integration,
+    MotionBlur,
     Render,
     System,
 )
@@ -459,10 +460,12 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
                                        'exposureFrames')
         kwargs["exposure_frames"] = (frames[0], frames[1]) if isinstance(frames, list) \
             and len(frames) == 2 else frames  # anything else: refused by the schema
-    for key, cls in (("camera", CameraSpec), ("color", ColorRamp), ("fade", Fade)):
+    for key, field_name, cls in (("camera", "camera", CameraSpec), ("color", "color", ColorRamp),
+                                 ("fade", "fade", Fade),
+                                 ("motionBlur", "motion_blur", MotionBlur)):
         if key in block:
-            kwargs[key] = _built(source, ("render", key),
-                                 lambda b=block[key], c=cls: c.from_json(b))
+            kwargs[field_name] = _built(source, ("render", key),
+                                        lambda b=block[key], c=cls: c.from_json(b))
     if "camera" in block:
         for key in ("center", "width"):
             if key in block:
