@@ -81,12 +81,28 @@ def shape(name: str) -> ColliderShape:
     return SHAPES[name]
 
 
+#: The ``emitters`` key every force and collider may have (particles.scene.model
+#: GROUP_DOC): which emitters' particles it acts on, and "initial" for the initial ones.
+GROUP_SCHEMA: Mapping[str, Any] = {
+    "description": "NEW. Acts only on the particles of these emitters (each a name, or an "
+                   "index in emitters counting from 0) and, with \"initial\", on the "
+                   "initial particles; without the key, on every particle.",
+    "type": "array",
+    "minItems": 1,
+    "items": {"anyOf": [{"type": "string", "minLength": 1},
+                        {"type": "integer", "minimum": 0}],
+              "x-expected": 'an emitter\'s name, its index, or "initial"'},
+    "x-expected": 'a non-empty list of emitter names, emitter indices or "initial"',
+}
+
+
 def schema_definitions() -> dict[str, Any]:
     """The ``collider`` definition (one ``collider-<shape>`` per shape, chosen by ``shape``)."""
     common = {
         "bounce": {"type": "number", "minimum": 0, "maximum": 1, "default": 0.5},
         "friction": {"type": "number", "minimum": 0, "maximum": 1, "default": 0},
         "action": {"type": "string", "enum": list(ACTIONS), "default": "bounce"},
+        "emitters": dict(GROUP_SCHEMA),
     }
     defs: dict[str, Any] = {
         "collider": {

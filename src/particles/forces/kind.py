@@ -143,6 +143,10 @@ class ForceKind:
             if k.schema.get("type") == "number" and "const" not in k.schema:
                 # Every plain number of a force may be a curve (particles.scene.curves).
                 properties[k.json]["x-animatable"] = True
+        # Pair kinds refuse it with their own message (particles.scene.model.Force).
+        from particles.colliders import GROUP_SCHEMA
+
+        properties["emitters"] = dict(GROUP_SCHEMA)
         return {
             "type": "object",
             "description": self.summary,

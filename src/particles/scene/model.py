@@ -214,6 +214,34 @@ class Softening:
                 else {"law": self.law})
 
 
+# --------------------------------------------------------------------------- groups
+
+#: The word of an ``emitters`` list that stands for the initial particles.
+INITIAL = "initial"
+#: Emitters a scene with groups may have: a group is one 32-bit mask on the device, bit 0
+#: for the initial particles and bit k + 1 for emitter k.
+MAX_GROUP_EMITTERS = 31
+GROUP_DOC = """``emitters``: the emitters (by ``name``, or by index in ``emitters`` counting
+from 0) whose particles a force or collider acts on, and ``"initial"`` for the initial
+particles; absent, it acts on every particle."""
+
+
+def _group(value: Any) -> Any:
+    """An ``emitters`` list as a tuple (anything else is left for the schema to name)."""
+    if isinstance(value, list):
+        return tuple(value)
+    return value
+
+
+def _group_json(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+def group_code(emitter: int) -> int:
+    """The bit of the group mask of emitter index ``emitter`` (-1: an initial particle)."""
+    return emitter + 1
+
+
 # --------------------------------------------------------------------------- forces
 
 #: The fields every force has; a kind's other keys live in ``Force.options``.
@@ -249,9 +277,12 @@ class Force:
     noise: float
     position: Vec3
     options: tuple[tuple[str, Any], ...]
+    #: The particles it acts on (see :data:`GROUP_DOC`); None: every particle.
+    emitters: tuple[str | int, ...] | None
 
     def __init__(self, kernel: str, strength: float = 1.0, noise: float = 0.0,
-                 position: Vec3 = (0.0, 0.0, 0.0), options: Any = (), **values: Any) -> None:
+                 position: Vec3 = (0.0, 0.0, 0.0), options: Any = (),
+                 emitters: Any = None, **values: Any) -> None:
         kind = _force_kind(kernel)
         given = dict(options)
         given.update(values)
@@ -269,6 +300,13 @@ class Force:
             raise _problem(("particle",), "wrong type", position, "a point (x, y, z)")
         set_(self, "position", _vec3(position))
         set_(self, "options", filled)
+        set_(self, "emitters", _group(emitters))
+        if self.emitters is not None and not kind.is_point:
+            # A pair force is a sum over pairs: restricting it would need a rule for
+            # mixed pairs, which no scene has asked for yet.
+            raise _problem(("emitters",), f'emitter groups are for point forces, this is a '
+                           f'pairwise "{kind.name}" force', list(self.emitters),
+                           f'no "emitters" key on a "{kind.name}" force')
         _check(self, "force")
         for key in kind.option_keys:  # rules the schema cannot say (a nonzero axis)
             if key.check is not None:
@@ -301,6 +339,8 @@ class Force:
                 except SceneError as exc:
                     from particles.scene.validation import relocate  # a cycle within the scene
                     raise relocate(exc, None, (key.json,)) if exc.path_elements else exc from None
+        if "emitters" in block:
+            values["emitters"] = block["emitters"]
         return cls(kind.name, **values)
 
     def to_json(self) -> dict[str, Any]:
@@ -309,6 +349,8 @@ class Force:
             value = getattr(self, key.attr)
             if value is not None:  # an optional key left out (boids' radius)
                 out[key.json] = key.to_json(value)
+        if self.emitters is not None:
+            out["emitters"] = _group_json(self.emitters)
         return out
 
 
@@ -536,11 +578,14 @@ class Collider:
     bounce: float = 0.5
     friction: float = 0.0
     action: str = "bounce"
+    #: The particles it acts on (see :data:`GROUP_DOC`); None: every particle.
+    emitters: tuple[str | int, ...] | None = None
 
     def __post_init__(self) -> None:
         from particles.colliders import SHAPES
 
         set_ = object.__setattr__
+        set_(self, "emitters", _group(self.emitters))
         for name in ("point", "normal", "center", "min", "max"):
             value = getattr(self, name)
             if _is_vec3(value):
@@ -579,7 +624,7 @@ class Collider:
         for key in ("radius", "bounce", "friction"):
             if key in block:
                 kwargs[key] = float(block[key])
-        for key in ("inside", "action"):
+        for key in ("inside", "action", "emitters"):
             if key in block:
                 kwargs[key] = block[key]
         return cls(**kwargs)
@@ -595,6 +640,8 @@ class Collider:
             if SHAPES[self.shape].default_inside is not None:
                 out["inside"] = self.inside
         out.update(bounce=self.bounce, friction=self.friction, action=self.action)
+        if self.emitters is not None:
+            out["emitters"] = _group_json(self.emitters)
         return out
 
 
@@ -995,6 +1042,7 @@ class System:
         if not 0 <= self.seed < 2**63:
             raise _problem(("seed",), "out of range", self.seed, "an integer from 0 to 2**63 - 1")
         self._check_force_groups()
+        self._check_emitter_groups()
         from particles.scene.limits import check_system
 
         check_system(self)
@@ -1013,6 +1061,62 @@ class System:
                 value = next(key_.to_json(getattr(force, key_.attr))
                              for key_ in force.kind.keys if key_.json == key)
                 raise _problem(("forces", indices[k], key), problem, value, expected)
+
+    def _check_emitter_groups(self) -> None:
+        """Every ``emitters`` entry names one emitter (see :data:`GROUP_DOC`), and a scene
+        with groups has no more emitters than a group mask has bits."""
+        if not self.uses_groups:
+            return
+        if len(self.emitters) > MAX_GROUP_EMITTERS:
+            raise _problem(("emitters", MAX_GROUP_EMITTERS), "too many emitters for a scene "
+                           "with emitter groups", len(self.emitters),
+                           f"at most {MAX_GROUP_EMITTERS} emitters where a force or collider "
+                           'has an "emitters" list')
+        named: dict[str, list[int]] = {}
+        for i, emitter in enumerate(self.emitters):
+            if emitter.name is not None:
+                named.setdefault(emitter.name, []).append(i)
+        choices = ", ".join([f'"{INITIAL}"', *(f'"{n}"' for n in named)])
+        count = len(self.emitters)
+        indices = f"an index from 0 to {count - 1}" if count else "no index (no emitters)"
+        for key, items in (("forces", self.forces), ("colliders", self.colliders)):
+            for i, item in enumerate(items):
+                for j, ref in enumerate(item.emitters or ()):
+                    where = (key, i, "emitters", j)
+                    if ref == INITIAL:
+                        continue
+                    if isinstance(ref, int):
+                        if ref >= count:
+                            raise _problem(where, "no emitter at this index", ref,
+                                           f"one of {choices}, or {indices}")
+                        continue
+                    if ref not in named:
+                        raise _problem(where, "unknown emitter name", ref,
+                                       f"one of {choices}, or {indices}")
+                    if len(named[ref]) > 1:
+                        first, second = named[ref][:2]
+                        raise _problem(where, f"emitters {first} and {second} share this "
+                                       "name", ref, "a name only one emitter has, or an "
+                                       "emitter's index")
+
+    @property
+    def uses_groups(self) -> bool:
+        """Whether any force or collider acts only on some emitters' particles."""
+        return any(item.emitters is not None for item in (*self.forces, *self.colliders))
+
+    def group_mask(self, item: Force | Collider) -> int:
+        """The particles ``item`` acts on as a 32-bit mask: bit 0 the initial particles,
+        bit k + 1 emitter k's (every bit: no ``emitters`` list)."""
+        if item.emitters is None:
+            return 0xFFFFFFFF
+        named = {e.name: i for i, e in enumerate(self.emitters) if e.name is not None}
+        mask = 0
+        for ref in item.emitters:
+            if ref == INITIAL:
+                mask |= 1 << group_code(-1)
+            else:
+                mask |= 1 << group_code(ref if isinstance(ref, int) else named[ref])
+        return mask
 
     def forces_of(self, kernel: str) -> tuple[Force, ...]:
         return tuple(f for f in self.forces if f.kernel == kernel)

@@ -140,7 +140,7 @@ def _all_force_keys() -> list[str]:
     keys = ["kernel"]
     for kind in kinds().values():
         keys += [k.json for k in kind.keys if k.json not in keys]
-    return keys
+    return [*keys, "emitters"]
 
 
 def _force_definitions() -> dict[str, Any]:
