@@ -267,8 +267,17 @@ inline lane_mask clamp_into_box(pvec *p1, lane_mask active, real lx, real ly, re
 
 #define CP(i, k) force_params[COLLIDER_PARAMS + (i) * COLLIDER_RECORD + (k)]
 
+/* The lanes collider i acts on: with emitter groups, those whose particle's bit is in
+ * its mask COLLIDER_GROUP_i (forces.h's group_has). */
+#ifdef GROUPS
+#define COLLIDER_ACTIVE(i) (active_all & group_has(COLLIDER_GROUP_##i, group))
+#else
+#define COLLIDER_ACTIVE(i) active_all
+#endif
+
 #define COLLIDE_ONE(i)                                                                     \
     do {                                                                                   \
+        const lane_mask active = COLLIDER_ACTIVE(i);                                       \
         const real bounce_ = CP(i, COLLIDER_BOUNCE), friction_ = CP(i, COLLIDER_FRICTION); \
         if (COLLIDER_SHAPE_##i == 0) {                                                     \
             touched |= collide_plane(p0, p1, v, active, CP(i, 0), CP(i, 1), CP(i, 2),      \
@@ -303,8 +312,9 @@ inline lane_mask clamp_into_box(pvec *p1, lane_mask active, real lx, real ly, re
 
 /* Every collider of the scene on this work item's paths p0 -> *p1 (lanes `active`);
  * returns the lanes any collider moved; *killed gets the lanes a kill collider took. */
-inline lane_mask collide_all(pvec p0, pvec *p1, pvec *v, lane_mask active, lane_mask *killed,
-                             __constant const real *force_params)
+inline lane_mask collide_all(pvec p0, pvec *p1, pvec *v, lane_mask active_all,
+                             lane_mask *killed, __constant const real *force_params
+                             GROUP_PARAM)
 {
     lane_mask touched = (lane_mask)(0);
 #if COLLIDERS > 0

@@ -44,8 +44,18 @@
 #define F_FALLOFF_MIN 9
 #define F_FALLOFF_MAX 10
 #define F_FALLOFF_SHAPE 11 /* 0 sphere, 1 tube, 2 plane */
+#ifdef GROUPS
+/* A scene with emitter groups (particles/scene/model.py System.group_mask): each record
+ * carries the 32-bit mask of the particles it acts on as two exact 16-bit halves (a
+ * float32 real holds integers to 2^24 only), bit 0 the initial particles and bit k + 1
+ * emitter k's; particle_group holds each particle's bit number. */
+#define F_GROUP_LO 12
+#define F_GROUP_HI 13
+#define F_PARAMS 14
+#else
 /* The kind's own numbers start here. */
 #define F_PARAMS 12
+#endif
 
 /* -- the falloff every point force shares -------------------------------------------
  *
@@ -193,17 +203,41 @@ inline lane falloff_factor(lane rx, lane ry, lane rz, lane len2, __constant cons
 #define NOISE_FACTOR(f) ((lane)(R(1)))
 #endif
 
+#ifdef GROUPS
+/* Whether each lane's particle (its bit number in group) is in a mask's set. */
+inline lane_mask group_has(uint mask, lane_int group)
+{
+    return LANE_MASK(((((lane_int)((int)mask)) >> group) & 1) != 0);
+}
+/* The lanes whose particles the force of record f acts on. */
+inline lane_mask in_group(__constant const real *f, lane_int group)
+{
+    return group_has((uint)f[F_GROUP_LO] | ((uint)f[F_GROUP_HI] << 16), group);
+}
+/* A force's acceleration kept where it acts, exactly zero elsewhere (a select, not a
+ * product: an infinite acceleration outside the group stays out). */
+#define GROUP_KEEP(f, a) pselect(pzero(), (a), in_group((f), group))
+#define GROUP_PARAM , lane_int group
+#define GROUP_PASS , group
+#else
+#define GROUP_KEEP(f, a) (a)
+#define GROUP_PARAM
+#define GROUP_PASS
+#endif
+
 /* The forces of slot i, one record after the other. */
 #define PF_ACCUMULATE(i)                                                                   \
     for (int k = 0; k < PF_COUNT_##i; ++k) {                                              \
         __constant const real *f = force_params + PF_OFFSET_##i + k * PF_STRIDE_##i;      \
-        a = padd(a, pscale(PF_CAT(PF_KIND_##i, _accel)(p, v, f, time, seed),               \
-                           NOISE_FACTOR(f)));                                              \
+        a = padd(a, GROUP_KEEP(f, pscale(PF_CAT(PF_KIND_##i, _accel)(p, v, f, time, seed), \
+                                         NOISE_FACTOR(f))));                               \
     }
 
+/* group (GROUPS only): each lane's particle's bit number in the forces' masks. */
 inline pvec total_accel(pvec p, pvec v, __constant const real *force_params,
                         __global const real4 *particle_pair_accel,
-                        uint base, lane_uint idx, uint step_index, uint seed, real time)
+                        uint base, lane_uint idx, uint step_index, uint seed, real time
+                        GROUP_PARAM)
 {
     pvec a = pzero();
 #if POINT_FORCE_KINDS > 0

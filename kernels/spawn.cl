@@ -5,7 +5,8 @@
  * motion (the previous position for position Verlet, else the velocity) and an
  * (slot, death frame) int pair; for scenes whose look needs them (particles/render/
  * look.py), its emitter's colour and index (PARTICLE_COLORS) and its birth time
- * (PARTICLE_BIRTHS). Nothing else of the state crosses to the device.
+ * (PARTICLE_BIRTHS); with emitter groups, its bit number in the group masks
+ * (GROUPS: the emitter's index + 1). Nothing else of the state crosses to the device.
  */
 #include "common.h"
 
@@ -20,7 +21,9 @@ __kernel void spawn(__global real4 *particle_pos,
                     __global real4 *particle_color,
                     __global const real4 *new_color,
                     __global real *particle_birth,
-                    __global const real *new_birth)
+                    __global const real *new_birth,
+                    __global int *particle_group,
+                    __global const int *new_group)
 {
     const uint gid = get_global_id(0);
     if (gid >= n_new)
@@ -38,5 +41,8 @@ __kernel void spawn(__global real4 *particle_pos,
 #endif
 #ifdef PARTICLE_BIRTHS
     particle_birth[sd.x] = new_birth[gid];
+#endif
+#ifdef GROUPS
+    particle_group[sd.x] = new_group[gid];
 #endif
 }

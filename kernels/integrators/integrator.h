@@ -21,12 +21,22 @@
 /* Contraction into fused multiply-adds would make results depend on the compiler. */
 #pragma OPENCL FP_CONTRACT OFF
 
+/* With emitter groups (GROUPS) the common arguments end with particle_group: each
+ * particle's bit number in the forces' and colliders' masks (forces.h). */
+#ifdef GROUPS
+#define GROUP_ARG , __global const int *particle_group
+#define GROUP_OF , LANE_LOAD_INT(particle_group, base)
+#else
+#define GROUP_ARG
+#define GROUP_OF
+#endif
+
 #define INTEGRATOR_ARGS                                                              \
     __global real4 *particle_pos, __global real4 *particle_motion,                  \
     __global int *particle_death, __global const uchar *particle_fixed,             \
     __global const real4 *particle_pair_accel, __constant const real *force_params, \
     const uint count, const step_params step, __global uint *kill_count,            \
-    __global uint *kill_list
+    __global uint *kill_list GROUP_ARG
 
 /* Live lanes (lanes_alive, lanes.h) not fixed in place. */
 inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *particle_fixed)
@@ -58,11 +68,11 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
 #ifdef FORCES_NEED_VELOCITY
 #define ACCEL_AT(p, v)                                                                     \
     total_accel((p), (v), force_params, particle_pair_accel, base, idx, step_index, seed,   \
-                step.time)
+                step.time GROUP_OF)
 #else
 #define ACCEL_AT(p, v)                                                                     \
     total_accel((p), pzero(), force_params, particle_pair_accel, base, idx, step_index, seed, \
-                step.time)
+                step.time GROUP_OF)
 #endif
 
 /* The end of a step through the scene's colliders (colliders.h): COLLIDE(p0, p1, v) moves
@@ -74,16 +84,17 @@ inline lane_mask lanes_moving(lane_mask alive, uint base, __global const uchar *
 inline lane_mask collide_step(pvec p0, pvec *p1, pvec *v, lane_mask active, uint base,
                               uint count, int frame, __global int *particle_death,
                               __global uint *kill_count, __global uint *kill_list,
-                              __constant const real *force_params)
+                              __constant const real *force_params GROUP_PARAM)
 {
     lane_mask killed = (lane_mask)(0);
-    const lane_mask touched = collide_all(p0, p1, v, active, &killed, force_params);
+    const lane_mask touched = collide_all(p0, p1, v, active, &killed, force_params
+                                          GROUP_PASS);
     kill_lanes(killed & active, base, count, frame, particle_death, kill_count, kill_list);
     return touched;
 }
 #define COLLIDE(p0, p1, v)                                                                 \
     collide_step((p0), &(p1), &(v), moving, base, count, frame, particle_death, kill_count, \
-                 kill_list, force_params)
+                 kill_list, force_params GROUP_OF)
 #else
 #define COLLIDE(p0, p1, v) ((lane_mask)(0))
 #endif

@@ -41,6 +41,9 @@ from particles.scene.model import System, most
 #: The fields every point force's record starts with, in order (kernels/forces.h).
 POINT_HEADER = ("X", "Y", "Z", "STRENGTH", "NOISE", "AX", "AY", "AZ", "FALLOFF",
                 "FALLOFF_MIN", "FALLOFF_MAX", "FALLOFF_SHAPE")
+#: The fields a point force's header gains in a scene with emitter groups: its group
+#: mask (System.group_mask) as two 16-bit halves, exact in float32 (kernels/forces.h).
+GROUP_HEADER = ("GROUP_LO", "GROUP_HI")
 #: FALLOFF_SHAPE's numbers, and the bits of <KIND>_FALLOFF_SHAPES.
 FALLOFF_SHAPE_CODES = {"sphere": 0, "tube": 1, "plane": 2}
 
@@ -54,6 +57,19 @@ def point_header(force) -> list[float]:
     fall = force.falloff
     return [*force.position, force.strength, force.noise, *axis, fall.strength, fall.min,
             fall.max, float(FALLOFF_SHAPE_CODES[fall.shape])]
+
+
+def header_size(system: System) -> int:
+    """Reals of the header of each point force's record in ``system``."""
+    return len(POINT_HEADER) + (len(GROUP_HEADER) if system.uses_groups else 0)
+
+
+def group_header(system: System, force) -> list[float]:
+    """The group fields of a point force's record (GROUP_HEADER), empty without groups."""
+    if not system.uses_groups:
+        return []
+    mask = system.group_mask(force)
+    return [float(mask & 0xFFFF), float(mask >> 16)]
 
 
 @dataclass(frozen=True)
@@ -111,7 +127,12 @@ class ParamLayout:
         if not system.colliders:
             return {}
 
-        return colliders.defines(system.colliders) | {"COLLIDER_PARAMS": self.collider_offset}
+        out = colliders.defines(system.colliders) | {"COLLIDER_PARAMS": self.collider_offset}
+        if system.uses_groups:
+            # Which particles each collider acts on is structure, fixed for a run.
+            for i, collider in enumerate(system.colliders):
+                out[f"COLLIDER_GROUP_{i}"] = system.group_mask(collider)
+        return out
 
     def grid_kinds(self, system: System) -> tuple[str, ...]:
         """The macros of the pair kinds whose neighbours come from the grid."""
@@ -146,7 +167,7 @@ def layout(system: System) -> ParamLayout:
     for name in order:
         kind = force_kind(name)
         if kind.is_point:
-            stride = len(POINT_HEADER) + len(kind.param_names)
+            stride = header_size(system) + len(kind.param_names)
             point.append(ForceGroup(name, tuple(members[name]), offset, stride))
             offset += stride * len(members[name])
     pair: list[ForceGroup] = []
@@ -175,9 +196,9 @@ def pack(system: System, time: float = 0.0, param_layout: ParamLayout | None = N
         for k, j in enumerate(group.forces):
             force = forces[j]
             at = group.offset + k * group.stride
-            values = [*point_header(force), *kind.params(force)]
+            values = [*point_header(force), *group_header(system, force), *kind.params(force)]
             if len(values) != group.stride:
-                raise ValueError(f"{kind.name}.params gave {len(values) - len(POINT_HEADER)} "
+                raise ValueError(f"{kind.name}.params gave {len(values) - header_size(system)} "
                                  f"numbers; its param_names name {len(kind.param_names)}")
             out[at:at + group.stride] = values
     for group in lay.pair_groups:

@@ -94,6 +94,10 @@ ATTRIBUTES: tuple[Attribute, ...] = (
               lambda s: look_of(s).needs_color_buffer),
     Attribute("particle_birth", "real", 1, "the birth time in frames (age, fades)",
               lambda s: look_of(s).births),
+    # Fresh slots read 0: an initial particle, so only births upload it.
+    Attribute("particle_group", "int32", 1,
+              "the bit of the emitter groups' masks: 0 initial, emitter index + 1",
+              lambda s: s.uses_groups),
 )
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.engine.state import SimState
+from particles.reference.physics import in_group
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
 from particles.scene.curves import evaluated
@@ -38,19 +39,27 @@ def motion_of(state: SimState, position: np.ndarray, velocity: np.ndarray) -> np
 
 
 def point_accel(system: System, seed: int, time: float, position: np.ndarray,
-                frame: float) -> np.ndarray:
+                frame: float, emitter: np.ndarray | None = None) -> np.ndarray:
     """The point forces at host positions (their float64 references, at rest; curves at
     ``frame``, the kinds that depend on time at ``time``), for newborns' advance and
-    second-order start."""
+    second-order start. ``emitter`` (each particle's emitter index, -1 initial) keeps
+    a force with an ``emitters`` list to the particles of its group."""
     a = np.zeros_like(position)
     still = np.zeros_like(position)
-    for force in (evaluated(f, float(frame)) for f in system.forces):
+    for source, force in zip(system.forces, (evaluated(f, float(frame))
+                                             for f in system.forces), strict=True):
         kind = force.kind
         if kind.needs_time:
-            a += kind.accel(position, still, force, time=time, seed=seed)
+            term = kind.accel(position, still, force, time=time, seed=seed)
         elif kind.is_point:
-            a += kind.accel(position, still, force)
+            term = kind.accel(position, still, force)
+        else:
+            continue
+        if source.emitters is not None and emitter is not None:
+            term = np.where(in_group(system, source, emitter)[:, None], term, 0.0)
+        a += term
     return a
+
 
 
 class Spawner:
@@ -84,7 +93,8 @@ class Spawner:
             return
         state.pairs_current = False
         s, real = state.buffers, state.buffers.real
-        a = point_accel(self.system, self.seed, clock.time, births.position, clock.frame - 0.5)
+        a = point_accel(self.system, self.seed, clock.time, births.position, clock.frame - 0.5,
+                        births.emitter)
         tau = (births.advance * frame_dt)[:, None]
         position = births.position + births.velocity * tau + 0.5 * a * tau**2
         velocity = births.velocity + a * tau
@@ -99,7 +109,7 @@ class Spawner:
         staging = self._staging(n, s.real_bytes)
         for buf, host in zip(staging, (pos_mass, motion, slot_death), strict=True):
             self.launcher.upload(buf, host)
-        color = birth = None
+        color = birth = group = None
         if s.particle_color is not None:
             rgb = np.ones((n, 4), dtype=real)
             rgb[:, :3] = births.color
@@ -109,9 +119,13 @@ class Spawner:
         if s.particle_birth is not None:
             birth = self._extra("birth", n, s.real_bytes)
             self.launcher.upload(birth, births.birth_time.astype(real))
+        if s.particle_group is not None:
+            group = self._extra("group", n, 4)
+            self.launcher.upload(group, (np.asarray(births.emitter) + 1).astype(np.int32))
         self.launcher.launch("spawn", self._kernel(), n, s.particle_pos, s.particle_motion,
                              s.particle_mass, s.particle_death, *staging, np.uint32(n),
-                             s.particle_color, color, s.particle_birth, birth)
+                             s.particle_color, color, s.particle_birth, birth,
+                             s.particle_group, group)
 
     def _extra(self, name: str, n: int, row: int) -> cl.Buffer:
         """An upload buffer for the look's per-particle extras, grown and reused."""

@@ -194,6 +194,8 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
         step_defines["HAS_PAIR_FORCES"] = True
     if system.has_fixed_particles:
         step_defines["HAS_FIXED"] = True
+    if system.uses_groups:
+        step_defines["GROUPS"] = True
     integrator = INTEGRATORS[system.integration.kernel]
     verlet = integrator.motion == "previous"
     state_bytes = 4 * real_bytes
@@ -225,6 +227,8 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
     if system.emitters:
         spawn_defines = dict(shared) | {k: v for k, v in look.defines(verlet).items()
                                         if k in ("PARTICLE_COLORS", "PARTICLE_BIRTHS")}
+        if system.uses_groups:
+            spawn_defines["GROUPS"] = True
         programs.append(build("spawn.cl", spawn_defines))
         launches.append(Launch("spawn", "spawn.cl", FRAME,
                                "the particles born during the frame, after its steps",
@@ -232,10 +236,11 @@ def plan_frame(system: System, traits: DeviceTraits | None = None) -> FramePlan:
         births = sum(most(e.birth_rate) for e in system.emitters)
         animated_rate = any(not isinstance(e.birth_rate, float) for e in system.emitters)
         # pos+mass, prev pos or velocity, (slot, death), and what the look keeps.
-        per_particle = 2 * state_bytes + 2 * 4 + look_bytes
+        per_particle = 2 * state_bytes + 2 * 4 + look_bytes + (4 if system.uses_groups else 0)
         transfers.append(Transfer(
             f"newborn particles ({per_particle} B each: position+mass, {motion}, slot+death"
-            f"{', ' + look_words if look_words else ''};"
+            f"{', ' + look_words if look_words else ''}"
+            f"{', emitter group' if system.uses_groups else ''};"
             f" {births:g} per frame{' at the highest rate' if animated_rate else ''})",
             "host->device", births * per_particle, FRAME,
             "frames with births"))

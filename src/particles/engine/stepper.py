@@ -150,9 +150,12 @@ class Stepper:
     def _common_args(self, state: SimState, frame: int | None = None) -> list:
         """The arguments every integrator kernel starts with (INTEGRATOR_ARGS)."""
         s = state.buffers
-        return [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
+        args = [s.particle_pos, s.particle_motion, s.particle_death, s.particle_fixed,
                 s.particle_pair_accel, self.params, np.uint32(state.count),
                 self.step_params(state, frame), self._kill_count, s.particle_kill_list]
+        if s.particle_group is not None:  # GROUPS: the last common argument
+            args.append(s.particle_group)
+        return args
 
     def _stage(self, state: SimState, launch: Launch) -> None:
         """An integrator stage (or its start): the common arguments, then those the

@@ -41,21 +41,34 @@ def boids_accel(pos: np.ndarray, prev: np.ndarray, dt_prev: float, force: Force)
     return force.kind.accel(pos, (pos - prev) / dt_prev, np.ones(len(pos)), force)
 
 
+def in_group(system: System, item, emitter: np.ndarray) -> np.ndarray:
+    """Which particles, by emitter index (-1: initial), a force or collider acts on
+    (``System.group_mask``: bit 0 initial, bit k + 1 emitter k)."""
+    mask = system.group_mask(item)
+    return ((mask >> (np.asarray(emitter, dtype=np.int64) + 1)) & 1).astype(bool)
+
+
 def total_accel(system: System, pos: np.ndarray, vel: np.ndarray, mass: np.ndarray,
-                time: float = 0.0, seed: int | None = None) -> np.ndarray:
+                time: float = 0.0, seed: int | None = None,
+                emitter: np.ndarray | None = None) -> np.ndarray:
     """The acceleration every force of ``system`` puts on each particle (noise off);
     ``vel`` is the velocity the integrator gives velocity-dependent forces, ``time`` and
-    ``seed`` (default: the scene's) what time-dependent and seeded fields see."""
+    ``seed`` (default: the scene's) what time-dependent and seeded fields see. With
+    ``emitter`` (each particle's emitter index, -1 initial), a force with an ``emitters``
+    list acts only on its group's particles (without, on all: pair forces have none)."""
     a = np.zeros_like(pos, dtype=np.float64)
     for force in system.forces:
         kind = force.kind
         if kind.needs_time:
-            a += kind.accel(pos, vel, force, time=time,
-                            seed=system.seed if seed is None else seed)
+            term = kind.accel(pos, vel, force, time=time,
+                              seed=system.seed if seed is None else seed)
         elif kind.is_point:
-            a += kind.accel(pos, vel, force)
+            term = kind.accel(pos, vel, force)
         else:
-            a += kind.accel(pos, vel, mass, force)
+            term = kind.accel(pos, vel, mass, force)
+        if force.emitters is not None and emitter is not None:
+            term = np.where(in_group(system, force, emitter)[:, None], term, 0.0)
+        a += term
     return a
 
 
