@@ -22,7 +22,7 @@ import particles.forces
 from conftest import REPO
 from particles.engine.build import plan_frame
 from particles.forces import PAIR, POINT, kinds
-from particles.params import POINT_HEADER, layout, pack
+from particles.params import GROUP_HEADER, POINT_HEADER, layout, pack
 from particles.runtime import programs
 from particles.scene import loads, schema
 from particles.scene.model import ExplicitParticle, InitialParticles, Integration, System
@@ -94,6 +94,10 @@ def test_the_header_of_every_point_force_matches_forces_h():
     for k, field in enumerate(POINT_HEADER):
         assert re.search(rf"#define F_{field} {k}\b", text), field
     assert re.search(rf"#define F_PARAMS {len(POINT_HEADER)}\b", text)
+    # With emitter groups the mask follows the common header.
+    for k, field in enumerate(GROUP_HEADER, start=len(POINT_HEADER)):
+        assert re.search(rf"#define F_{field} {k}\b", text), field
+    assert re.search(rf"#define F_PARAMS {len(POINT_HEADER) + len(GROUP_HEADER)}\b", text)
     slots = len(re.findall(r"#if POINT_FORCE_KINDS > \d+\n#include", text))
     assert slots >= len([k for k in kinds().values() if k.role == POINT])
 
@@ -102,7 +106,9 @@ def test_schema_lists_every_kind_with_exactly_its_keys():
     defs = schema()["$defs"]
     assert defs["force"]["properties"]["kernel"]["enum"] == list(kinds())
     for name, kind in kinds().items():
-        assert set(defs[f"force-{name}"]["properties"]) == {"kernel", *(k.json for k in kind.keys)}
+        # "emitters" (emitter groups) is every force's; pair kinds refuse it by name.
+        assert set(defs[f"force-{name}"]["properties"]) == {"kernel", "emitters",
+                                                             *(k.json for k in kind.keys)}
 
 
 def test_every_kind_refuses_the_keys_it_does_not_take():
