@@ -129,7 +129,8 @@ def test_the_restricted_acceleration_matches_numpy(runtime):
     system = two_emitters([WELL, restricted], initial=20)
     sim = Simulation(system, runtime=runtime)
     sim.step(10)
-    emitter = sim.emitter_indices
+    # Per slot, as the accelerations and downloads are.
+    emitter = sim.state.slots.slot_emitter[:sim.count]
     alive = sim.alive_mask
     got = sim.accelerations()
     pos = sim.download("particle_pos")[:, :3]
@@ -146,6 +147,15 @@ def test_the_restricted_acceleration_matches_numpy(runtime):
     assert left.any() and others.any()
     np.testing.assert_allclose(got[left], well_only[left], rtol=0, atol=1e-11 * 1e3)
     assert (np.abs(got[others] - well_only[others]).max(axis=1) > 1e-6).all()
+
+
+def test_a_scene_with_a_restricted_force_reports_no_energy():
+    from particles.diagnostics import check_energy_defined
+
+    with pytest.raises(SceneError, match=r"forces\[1\]: a gravity force acts on some "
+                       r"emitters' particles only"):
+        check_energy_defined(two_emitters([WELL, Force("gravity", emitters=("left",))]))
+    check_energy_defined(two_emitters([WELL]))
 
 
 def _file(forces, colliders=(), emitters=None) -> str:

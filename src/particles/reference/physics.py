@@ -82,7 +82,11 @@ def verlet_step(pos: np.ndarray, prev: np.ndarray, accel: np.ndarray, dt: float,
 
 def force_has_potential(force: Force) -> bool:
     """Whether this force has a potential (its kind's, and none of its options, such as a
-    falloff, makes it something else: the kind's function gives None then)."""
+    falloff, makes it something else: the kind's function gives None then). A force
+    restricted to some emitters' particles is not counted: the energy sums would need
+    each particle's emitter, which the energy's callers do not carry."""
+    if force.emitters is not None:
+        return False
     energy = force.kind.potential_energy
     return energy is not None and energy(np.zeros((0, 3)), np.zeros(0), force) is not None
 
@@ -101,7 +105,8 @@ def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray) -> float
     total = 0.0
     for i, force in enumerate(system.forces):
         energy = force.kind.potential_energy
-        value = None if energy is None else energy(pos, mass, force)
+        value = (None if energy is None or force.emitters is not None
+                 else energy(pos, mass, force))
         if value is None:
             raise no_potential(system, i)
         total += value
@@ -112,7 +117,8 @@ def no_potential(system: System, index: int) -> SceneError:
     force = system.forces[index]
     conservative = ", ".join(f.kind.name for f in system.forces if force_has_potential(f))
     with_potential = sorted({name for name, kind in _kinds().items() if kind.potential_energy})
-    why = ("has no potential" if force.kind.potential_energy is None
+    why = ("acts on some emitters' particles only (emitters)" if force.emitters is not None
+           else "has no potential" if force.kind.potential_energy is None
            else "has no potential with this falloff")
     return SceneError(
         f"{shown(system.source or '<scene>')}: forces[{index}]: a {force.kernel} force {why}, so "
