@@ -195,12 +195,21 @@ inline lane falloff_factor(lane rx, lane ry, lane rz, lane len2, __constant cons
 #include PF_FILE(PF_KIND_15)
 #endif
 
-#ifdef FORCE_NOISE
-/* The force's stream is its record's offset: unique in the scene. */
-#define NOISE_FACTOR(f) \
-    (R(1) + (f)[F_NOISE] * lane_signed_unit(seed, idx, step_index, (uint)((f) - force_params)))
+/* The force's stream is its record's offset as it would be without emitter groups:
+ * unique in the scene, and a force's noise stays the same when a group is added to the
+ * scene (PF_RECORDS_i: the point force records before slot i, each 2 group fields
+ * longer). */
+#ifdef GROUPS
+#define NOISE_STREAM(f, i, k) \
+    ((uint)((f) - force_params) - 2u * (uint)(PF_RECORDS_##i + (k)))
 #else
-#define NOISE_FACTOR(f) ((lane)(R(1)))
+#define NOISE_STREAM(f, i, k) ((uint)((f) - force_params))
+#endif
+#ifdef FORCE_NOISE
+#define NOISE_FACTOR(f, stream) \
+    (R(1) + (f)[F_NOISE] * lane_signed_unit(seed, idx, step_index, (stream)))
+#else
+#define NOISE_FACTOR(f, stream) ((lane)(R(1)))
 #endif
 
 #ifdef GROUPS
@@ -230,7 +239,7 @@ inline lane_mask in_group(__constant const real *f, lane_int group)
     for (int k = 0; k < PF_COUNT_##i; ++k) {                                              \
         __constant const real *f = force_params + PF_OFFSET_##i + k * PF_STRIDE_##i;      \
         a = padd(a, GROUP_KEEP(f, pscale(PF_CAT(PF_KIND_##i, _accel)(p, v, f, time, seed), \
-                                         NOISE_FACTOR(f))));                               \
+                                         NOISE_FACTOR(f, NOISE_STREAM(f, i, k))))); \
     }
 
 /* group (GROUPS only): each lane's particle's bit number in the forces' masks. */

@@ -94,6 +94,18 @@ def test_every_integrator_keeps_the_group(runtime, kernel):
                          kernel=kernel), {0})
 
 
+def test_adding_a_group_keeps_the_other_forces_noise(runtime):
+    # A noisy force's stream is keyed on its record's place, which the group mask moves
+    # (the restricted force is of a kind of its own, after the others: without groups
+    # their records would not move).
+    noisy = [Force("wind", strength=0.4, noise=0.8, position=(0.0, 1.0, 0.0)),
+             Force("gravity", mass=2e9, noise=0.5, position=(0.0, -0.5, 0.0)),
+             Force("wind", strength=0.2, noise=0.3, position=(0.0, 0.0, 1.0))]
+    restricted = Force("harmonic", strength=-3.0, position=(1.0, 0.0, 0.0),
+                       emitters=("right",))
+    compare(runtime, two_emitters([*noisy, restricted]), two_emitters(noisy), {1})
+
+
 def test_emitters_may_be_named_by_index(runtime):
     restricted = Force("wind", strength=3.0, position=(1.0, 0.0, 0.0), emitters=(0,))
     compare(runtime, two_emitters([WELL, restricted]), two_emitters([WELL]), {0})

@@ -98,6 +98,7 @@ class ParamLayout:
         if not self.point_groups:
             return out
         out["POINT_FORCE_KINDS"] = len(self.point_groups)
+        records = 0
         for i, group in enumerate(self.point_groups):
             kind = force_kind(group.kind)
             forces = [system.forces[j] for j in group.forces]
@@ -105,6 +106,10 @@ class ParamLayout:
             out[f"PF_COUNT_{i}"] = len(group.forces)
             out[f"PF_OFFSET_{i}"] = group.offset
             out[f"PF_STRIDE_{i}"] = group.stride
+            if system.uses_groups:
+                # Noise streams as without groups (kernels/forces.h NOISE_STREAM).
+                out[f"PF_RECORDS_{i}"] = records
+            records += len(group.forces)
             # The falloff's structure, shared by every kind (forces.h): a common small
             # integer exponent becomes multiplications (-1: powr at run time), and only
             # the distance shapes the forces use are compiled in (a bit each).
