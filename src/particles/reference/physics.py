@@ -41,21 +41,34 @@ def boids_accel(pos: np.ndarray, prev: np.ndarray, dt_prev: float, force: Force)
     return force.kind.accel(pos, (pos - prev) / dt_prev, np.ones(len(pos)), force)
 
 
+def in_group(system: System, item, emitter: np.ndarray) -> np.ndarray:
+    """Which particles, by emitter index (-1: initial), a force or collider acts on
+    (``System.group_mask``: bit 0 initial, bit k + 1 emitter k)."""
+    mask = system.group_mask(item)
+    return ((mask >> (np.asarray(emitter, dtype=np.int64) + 1)) & 1).astype(bool)
+
+
 def total_accel(system: System, pos: np.ndarray, vel: np.ndarray, mass: np.ndarray,
-                time: float = 0.0, seed: int | None = None) -> np.ndarray:
+                time: float = 0.0, seed: int | None = None,
+                emitter: np.ndarray | None = None) -> np.ndarray:
     """The acceleration every force of ``system`` puts on each particle (noise off);
     ``vel`` is the velocity the integrator gives velocity-dependent forces, ``time`` and
-    ``seed`` (default: the scene's) what time-dependent and seeded fields see."""
+    ``seed`` (default: the scene's) what time-dependent and seeded fields see. With
+    ``emitter`` (each particle's emitter index, -1 initial), a force with an ``emitters``
+    list acts only on its group's particles (without, on all: pair forces have none)."""
     a = np.zeros_like(pos, dtype=np.float64)
     for force in system.forces:
         kind = force.kind
         if kind.needs_time:
-            a += kind.accel(pos, vel, force, time=time,
-                            seed=system.seed if seed is None else seed)
+            term = kind.accel(pos, vel, force, time=time,
+                              seed=system.seed if seed is None else seed)
         elif kind.is_point:
-            a += kind.accel(pos, vel, force)
+            term = kind.accel(pos, vel, force)
         else:
-            a += kind.accel(pos, vel, mass, force)
+            term = kind.accel(pos, vel, mass, force)
+        if force.emitters is not None and emitter is not None:
+            term = np.where(in_group(system, force, emitter)[:, None], term, 0.0)
+        a += term
     return a
 
 
@@ -69,7 +82,11 @@ def verlet_step(pos: np.ndarray, prev: np.ndarray, accel: np.ndarray, dt: float,
 
 def force_has_potential(force: Force) -> bool:
     """Whether this force has a potential (its kind's, and none of its options, such as a
-    falloff, makes it something else: the kind's function gives None then)."""
+    falloff, makes it something else: the kind's function gives None then). A force
+    restricted to some emitters' particles is not counted: the energy sums would need
+    each particle's emitter, which the energy's callers do not carry."""
+    if force.emitters is not None:
+        return False
     energy = force.kind.potential_energy
     return energy is not None and energy(np.zeros((0, 3)), np.zeros(0), force) is not None
 
@@ -88,7 +105,8 @@ def potential_energy(system: System, pos: np.ndarray, mass: np.ndarray) -> float
     total = 0.0
     for i, force in enumerate(system.forces):
         energy = force.kind.potential_energy
-        value = None if energy is None else energy(pos, mass, force)
+        value = (None if energy is None or force.emitters is not None
+                 else energy(pos, mass, force))
         if value is None:
             raise no_potential(system, i)
         total += value
@@ -99,7 +117,8 @@ def no_potential(system: System, index: int) -> SceneError:
     force = system.forces[index]
     conservative = ", ".join(f.kind.name for f in system.forces if force_has_potential(f))
     with_potential = sorted({name for name, kind in _kinds().items() if kind.potential_energy})
-    why = ("has no potential" if force.kind.potential_energy is None
+    why = ("acts on some emitters' particles only (emitters)" if force.emitters is not None
+           else "has no potential" if force.kind.potential_energy is None
            else "has no potential with this falloff")
     return SceneError(
         f"{shown(system.source or '<scene>')}: forces[{index}]: a {force.kernel} force {why}, so "
