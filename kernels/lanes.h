@@ -226,11 +226,21 @@ inline pvec pload(__global const real4 *a, uint base)
 
 inline void pstore(__global real4 *a, uint base, pvec p)
 {
+#ifdef LANES_UNALIGNED_STORE
+    /* a + base need not be aligned to four records (project.cl's motion-blur samples
+     * start at any record of one screen buffer): vstore16 asks only the element's. */
+#pragma unroll
+    for (int k = 0; k < LANES / 4; ++k)
+        vstore16(((real16)(LANE_QUAD(p.x, k), LANE_QUAD(p.y, k), LANE_QUAD(p.z, k),
+                           LANE_QUAD(p.w, k))).s048c159d26ae37bf,
+                 0, (__global real *)(a + base + 4 * k));
+#else
     __global real16 *chunk = (__global real16 *)(a + base);
 #pragma unroll
     for (int k = 0; k < LANES / 4; ++k)
         chunk[k] = ((real16)(LANE_QUAD(p.x, k), LANE_QUAD(p.y, k), LANE_QUAD(p.z, k),
                              LANE_QUAD(p.w, k))).s048c159d26ae37bf;
+#endif
 }
 #endif
 

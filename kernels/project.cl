@@ -20,6 +20,9 @@
  * each and sums the images (a tinted scene: the tint pass reads one sample's records).
  * The state check reads the positions as they are, not the displaced ones.
  */
+#ifdef MOTION_BLUR
+#define LANES_UNALIGNED_STORE
+#endif
 #include "camera.h"
 #include "state_check.h"
 

@@ -211,3 +211,17 @@ def test_the_plan_and_the_memory_check_count_the_samples(runtime):
     grow = (render_footprint(blurred, traits, 4, look, 1000).host
             - render_footprint(plain, traits, 4, look, 1000).host)
     assert grow == w * h * 3 * 8
+
+
+def test_the_preview_draws_its_dots_unblurred(runtime, seed):
+    """The preview is a quick look: its dots sit where the particles are, blur or not
+    (and draws no N-fold screen buffer)."""
+    pos, vel = _random(seed)
+    images = []
+    for blur in (None, {"shutter": 1.0, "samples": 8}):
+        sim = Simulation(from_dict(_scene(pos, vel, blur, mode="preview", method="auto")),
+                         runtime=runtime)
+        sim.step(1)
+        images.append(sim.render())
+        assert "MOTION_BLUR" not in sim.renderer.planned("project.cl")
+    np.testing.assert_array_equal(images[0], images[1])

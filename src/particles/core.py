@@ -391,11 +391,10 @@ class SimulationCore:
         renderer = self._renderer
         if not self.count:
             return renderer.rasterise(None, 0).image
-        blur = renderer.settings.motion_blur
-        if blur is None or not blur.blurred:
+        if renderer.settings.blur_samples == 1:
             image = self._draw(None)
         else:
-            image = self._draw_blurred(blur.offsets())
+            image = self._draw_blurred(renderer.settings.motion_blur.offsets())
         exposure = self.system.render.exposure
         if not isinstance(exposure, Curve):
             return image

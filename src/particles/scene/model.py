@@ -1016,8 +1016,11 @@ class Render:
 
     @property
     def blur_samples(self) -> int:
-        """Projections and rasterisations per drawn frame (1: no motion blur)."""
-        return self.motion_blur.samples if self.motion_blur is not None else 1
+        """Projections and rasterisations per drawn frame (1: no motion blur; the
+        preview's dots, a quick look, are always drawn where the particles are)."""
+        if self.motion_blur is None or self.mode == "preview":
+            return 1
+        return self.motion_blur.samples
 
     @property
     def auto_exposure(self) -> bool:
