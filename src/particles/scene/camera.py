@@ -19,6 +19,23 @@ camera coordinates x_c = d.r, y_c = d.u and depth z_c = d.f. With the image w x 
 
 The original's view (``render.center`` and ``width``) is the orthographic camera at
 (cx, cy, 0) looking down -z with +y up: x_c = x - cx, y_c = y - cy, depth -z.
+
+Depth of field (a perspective camera with ``fStop`` N and ``focusDistance`` s): the
+pinhole becomes a thin lens. Its focal length f follows from the field of view by the
+full-frame convention: a film 36 mm wide spans the image's width, with one scene unit
+read as one metre, so the film is 0.036 scene units wide and f = 0.036 F / w scene
+units, F = h / (2 t) the pixels per unit of x_c / z_c. The aperture is A = f / N, and a
+point at depth z is imaged as a blur circle of diameter c = A |z - s| / z f / (s - f) on
+the film, c_px = c w / 0.036 = F f / (N (s - f)) |z - s| / z pixels. Each disc is then
+drawn with radius sqrt(r^2 + (c_px / 2)^2), r the pinhole radius: the disc convolved
+with the blur circle has the second moment of a disc of that radius (second moments of
+independent spreads add: a uniform disc of radius a has mean squared radius a^2 / 2), and
+the radius stays r, with a continuous slope, as c_px goes to 0, where r + c_px / 2
+would widen a barely defocused disc by a kink. The particle's light is kept: both modes'
+profiles are scaled shapes of the disc (cloudy a constant, smooth a cone of peak
+exposure epsilon), so their integral is proportional to the radius squared, and each hit
+is weighted by (r / r_new)^2. A particle at the focus (c = 0) keeps radius r and weight
+1 exactly. s must exceed f (nearer, a thin lens focuses nothing).
 """
 
 from __future__ import annotations
@@ -35,6 +52,9 @@ from particles.runtime.defines import Define
 FRAME_MARGIN = 0.1
 #: Reals in the camera argument of kernels/project.cl (a real16; see camera.h).
 CAMERA_REALS = 16
+#: The film width of the depth-of-field lens, in scene units: 36 mm (full frame) with
+#: one scene unit read as one metre (see the module docstring).
+FILM_WIDTH = 0.036
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -61,10 +81,14 @@ class Camera:
     #: The original's view onto xy (CAMERA_XY: x_c = x - cx, y_c = y - cy, depth -z,
     #: computed without the frame, so that z alone never spoils x and y).
     xy: bool = False
+    #: The thin lens's f-number and focus distance (both or neither; perspective only).
+    f_stop: float | None = None
+    focus_distance: float | None = None
 
     @classmethod
     def looking(cls, projection: str, position, look_at, up, fov: float | None = None,
-                width: float | None = None) -> Camera:
+                width: float | None = None, f_stop: float | None = None,
+                focus_distance: float | None = None) -> Camera:
         p = np.asarray(position, dtype=np.float64)
         f = np.asarray(look_at, dtype=np.float64) - p
         focus = float(np.linalg.norm(f))
@@ -72,7 +96,7 @@ class Camera:
         r = _unit(np.cross(f, np.asarray(up, dtype=np.float64)))
         u = np.cross(r, f)
         return cls(projection, tuple(p), tuple(r), tuple(u), tuple(f), fov, width,
-                   focus if focus > 0 else 1.0)
+                   focus if focus > 0 else 1.0, f_stop=f_stop, focus_distance=focus_distance)
 
     @property
     def perspective(self) -> bool:
@@ -85,8 +109,14 @@ class Camera:
             return 2.0 * self.focus * math.tan(math.radians(self.fov) / 2.0) / h
         return self.width / w
 
+    @property
+    def depth_of_field(self) -> bool:
+        return self.perspective and self.f_stop is not None and self.focus_distance is not None
+
     def defines(self) -> dict[str, Define]:
         if self.perspective:
+            if self.depth_of_field:
+                return {"CAMERA_PERSPECTIVE": True, "DEPTH_OF_FIELD": True}
             return {"CAMERA_PERSPECTIVE": True}
         return {"CAMERA_ORTHOGRAPHIC": True, **({"CAMERA_XY": True} if self.xy else {})}
 
@@ -96,6 +126,41 @@ class Camera:
         if self.perspective:
             return h / (2.0 * math.tan(math.radians(self.fov) / 2.0))
         return w / self.width
+
+    def focal_length(self, resolution: tuple[int, int]) -> float:
+        """The thin lens's focal length in scene units: 0.036 F / w (FILM_WIDTH)."""
+        return FILM_WIDTH * self._focal(resolution) / resolution[0]
+
+    def lens_values(self, resolution: tuple[int, int]) -> np.ndarray:
+        """project.cl's ``lens`` argument (DEPTH_OF_FIELD): the focus distance s and the
+        blur circle's radius in pixels per unit of |z - s| / z, F f / (2 N (s - f))."""
+        from particles.scene.validation import bound, scene_error
+
+        s, n = float(self.focus_distance), float(self.f_stop)
+        f = self.focal_length(resolution)
+        if not s > f:
+            # A curve may pass under f where the loader could not check it.
+            raise scene_error(None, ("render", "camera", "focusDistance"), "the focus is "
+                              f"nearer than the lens's focal length ({bound(f)} scene units)",
+                              value=s, expected=f"a distance > {bound(f)}")
+        return np.array([s, self._focal(resolution) * f / (2.0 * n * (s - f))])
+
+    def defocus(self, depth: np.ndarray, radius: np.ndarray, resolution: tuple[int, int]
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The drawn radii and light weights of discs of pinhole ``radius`` (pixels) at
+        ``depth`` (float64; see the module docstring): the radius and 1 unchanged
+        without depth of field, or where a disc is not drawn."""
+        radius = np.asarray(radius, np.float64)
+        if not self.depth_of_field:
+            return radius, np.ones_like(radius)
+        s, k = self.lens_values(resolution)
+        drawn = radius > 0
+        z = np.where(drawn, np.asarray(depth, np.float64), 1.0)
+        half = k * np.abs(z - s) / z
+        wide = np.where(drawn, np.sqrt(radius**2 + half**2), radius)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            light = np.where(drawn, (radius / np.where(drawn, wide, 1.0)) ** 2, 1.0)
+        return wide, light
 
     def kernel_values(self, resolution: tuple[int, int], epsilon: float) -> np.ndarray:
         """The 16 numbers of project.cl's ``camera`` argument (float64; the caller casts):
@@ -153,9 +218,13 @@ def camera_at(settings, frame: float) -> Camera:
     from particles.scene.curves import evaluated
 
     s = evaluated(spec, frame)
+    lens = s.projection == "perspective" and s.f_stop is not None \
+        and s.focus_distance is not None
     return Camera.looking(s.projection, s.position, s.look_at, s.up,
                           fov=float(s.field_of_view) if s.projection == "perspective" else None,
-                          width=float(s.width) if s.width is not None else None)
+                          width=float(s.width) if s.width is not None else None,
+                          f_stop=float(s.f_stop) if lens else None,
+                          focus_distance=float(s.focus_distance) if lens else None)
 
 
 @dataclass(frozen=True)
@@ -177,6 +246,41 @@ class OrthographicCamera:
 
     def defines(self) -> dict[str, Define]:
         return self.camera.defines()
+
+    def focal_length(self, resolution: tuple[int, int]) -> float:
+        """The thin lens's focal length in scene units: 0.036 F / w (FILM_WIDTH)."""
+        return FILM_WIDTH * self._focal(resolution) / resolution[0]
+
+    def lens_values(self, resolution: tuple[int, int]) -> np.ndarray:
+        """project.cl's ``lens`` argument (DEPTH_OF_FIELD): the focus distance s and the
+        blur circle's radius in pixels per unit of |z - s| / z, F f / (2 N (s - f))."""
+        from particles.scene.validation import bound, scene_error
+
+        s, n = float(self.focus_distance), float(self.f_stop)
+        f = self.focal_length(resolution)
+        if not s > f:
+            # A curve may pass under f where the loader could not check it.
+            raise scene_error(None, ("render", "camera", "focusDistance"), "the focus is "
+                              f"nearer than the lens's focal length ({bound(f)} scene units)",
+                              value=s, expected=f"a distance > {bound(f)}")
+        return np.array([s, self._focal(resolution) * f / (2.0 * n * (s - f))])
+
+    def defocus(self, depth: np.ndarray, radius: np.ndarray, resolution: tuple[int, int]
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The drawn radii and light weights of discs of pinhole ``radius`` (pixels) at
+        ``depth`` (float64; see the module docstring): the radius and 1 unchanged
+        without depth of field, or where a disc is not drawn."""
+        radius = np.asarray(radius, np.float64)
+        if not self.depth_of_field:
+            return radius, np.ones_like(radius)
+        s, k = self.lens_values(resolution)
+        drawn = radius > 0
+        z = np.where(drawn, np.asarray(depth, np.float64), 1.0)
+        half = k * np.abs(z - s) / z
+        wide = np.where(drawn, np.sqrt(radius**2 + half**2), radius)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            light = np.where(drawn, (radius / np.where(drawn, wide, 1.0)) ** 2, 1.0)
+        return wide, light
 
     def kernel_values(self, resolution: tuple[int, int], epsilon: float) -> np.ndarray:
         return self.camera.kernel_values(resolution, epsilon)

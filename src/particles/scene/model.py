@@ -760,8 +760,10 @@ class Integration:
 class CameraSpec:
     """``render.camera``: a ``perspective`` pinhole (vertical field of view ``fov`` in
     degrees) or an ``orthographic`` view (``width`` scene units across), at ``position``
-    looking at ``look_at`` with ``up`` (see :mod:`particles.scene.camera`). Every
-    number may be a curve, every vector per component."""
+    looking at ``look_at`` with ``up`` (see :mod:`particles.scene.camera`). A
+    perspective camera with both ``f_stop`` (file key ``fStop``) and ``focus_distance``
+    (``focusDistance``) is a thin lens with depth of field. Every number may be a
+    curve, every vector per component."""
 
     projection: str = "perspective"
     position: Vec3 = (0.0, 0.0, 5.0)
@@ -769,6 +771,8 @@ class CameraSpec:
     up: Vec3 = (0.0, 1.0, 0.0)
     fov: Number | None = None
     width: Number | None = None
+    f_stop: Number | None = None
+    focus_distance: Number | None = None
 
     def __post_init__(self) -> None:
         for name in ("position", "look_at", "up"):
@@ -789,6 +793,19 @@ class CameraSpec:
             if self.width is None:
                 raise _problem(("width",), 'missing required key "width" of an '
                                'orthographic camera', None, "the view's width in scene units")
+            for key, value in (("fStop", self.f_stop), ("focusDistance", self.focus_distance)):
+                # Every point of an orthographic view is as far from the lens: no depth
+                # of field to model.
+                if value is not None:
+                    raise _problem((key,), f"{key} is a perspective camera's (depth of "
+                                   "field)", number_to_json(value), f'no {key}, or '
+                                   '"projection": "perspective"')
+        if (self.f_stop is None) != (self.focus_distance is None):
+            # One alone would be silently ignored: the lens needs both.
+            given, missing = (("fStop", "focusDistance") if self.focus_distance is None
+                              else ("focusDistance", "fStop"))
+            raise _problem((missing,), f'missing key "{missing}" beside "{given}": depth of '
+                           "field needs both", None, f"{missing} as well, or neither")
         if all(_static(x) for x in (*self.position, *self.look_at, *self.up)):
             forward = [a - b for a, b in zip(self.look_at, self.position, strict=True)]
             if not any(forward):
@@ -805,6 +822,11 @@ class CameraSpec:
     def field_of_view(self) -> Number:
         return 40.0 if self.fov is None else self.fov
 
+    @property
+    def depth_of_field(self) -> bool:
+        """Whether the camera is a thin lens (both fStop and focusDistance given)."""
+        return self.f_stop is not None and self.focus_distance is not None
+
     @classmethod
     def from_json(cls, block: Mapping[str, Any]) -> CameraSpec:
         kwargs: dict[str, Any] = {}
@@ -814,9 +836,10 @@ class CameraSpec:
             if key in block:
                 kwargs[attr] = tuple(number_from_json(x, (key, i))
                                      for i, x in enumerate(block[key]))
-        for key in ("fov", "width"):
+        for key, attr in (("fov", "fov"), ("width", "width"), ("fStop", "f_stop"),
+                          ("focusDistance", "focus_distance")):
             if key in block:
-                kwargs[key] = number_from_json(block[key], (key,))
+                kwargs[attr] = number_from_json(block[key], (key,))
         return cls(**kwargs)
 
     def to_json(self) -> dict[str, Any]:
@@ -824,8 +847,9 @@ class CameraSpec:
                                "position": number_to_json(self.position),
                                "lookAt": number_to_json(self.look_at),
                                "up": number_to_json(self.up)}
-        for key in ("fov", "width"):
-            value = getattr(self, key)
+        for key, attr in (("fov", "fov"), ("width", "width"), ("fStop", "f_stop"),
+                          ("focusDistance", "focus_distance")):
+            value = getattr(self, attr)
             if value is not None:
                 out[key] = number_to_json(value)
         return out
@@ -986,10 +1010,25 @@ class Render:
                 raise _problem(("method",), "the splat draws one disc size, a perspective "
                                "camera many", self.method, '"exact" or "auto" with a '
                                'perspective camera')
+            if self.camera.depth_of_field and all(
+                    _static(x) for x in (self.camera.focus_distance, self.camera.fov)):
+                self._check_focus()
         if self.color is not None and self.color.by == "depth" and self.camera is None \
                 and self.color.range is None:
             raise _problem(("color", "range"), 'missing "range" of a color by depth', None,
                            "the depths [near, far] the ramp spans")
+
+    def _check_focus(self) -> None:
+        """A thin lens focuses only beyond its focal length (s > f; the blur's f / (s - f)
+        has no meaning nearer). Animated values are checked per frame drawn
+        (:meth:`particles.scene.camera.Camera.lens_values`)."""
+        from particles.scene.camera import camera_at
+
+        f = camera_at(self, 0.0).focal_length(self.resolution)
+        if not float(self.camera.focus_distance) > f:
+            raise _problem(("camera", "focusDistance"), "the focus is nearer than the lens's "
+                           f"focal length ({_bound(f)} scene units)",
+                           float(self.camera.focus_distance), f"a distance > {_bound(f)}")
 
     def _check_exposure_frames(self) -> None:
         """The frames an auto exposure is measured over: [first, last] of the run's
