@@ -15,6 +15,12 @@
  *   CAMERA_PERSPECTIVE   u = x_c / z_c sc + sd, v = -y_c / z_c sc + se, radius
  *                        sf / z_c; drawn only where z_c > epsilon (= sf / sc): in
  *                        front of the camera by more than a disc's radius.
+ * DEPTH_OF_FIELD (a perspective camera with fStop and focusDistance; camera.py has the
+ * thin-lens model): camera_defocus widens each drawn disc after the projection, from
+ * the lens argument, a lens_t (two reals): s0 the focus distance s, s1 the blur circle's radius in
+ * pixels per unit of |z_c - s| / z_c. The radius becomes sqrt(r^2 + b^2), b that blur
+ * radius, and stays r bit for bit where b is 0 (a particle at the focus); the light
+ * weight (r / r_new)^2 is the rasteriser's to compute, from r = sf / z_c again.
  */
 #ifndef PARTICLES_CAMERA_H
 #define PARTICLES_CAMERA_H
@@ -27,8 +33,10 @@
 
 #ifdef PRECISION_DOUBLE
 typedef double16 camera_t;
+typedef double2 lens_t;
 #else
 typedef float16 camera_t;
+typedef float2 lens_t;
 #endif
 
 /* The screen record of live lanes with position p: (u, v, depth, radius in pixels). The
@@ -90,5 +98,29 @@ inline real4 camera_project_one(real4 p, camera_t c, int alive)
 #endif
     return (real4)(u, v, zc, alive ? (finite ? rad : R(-1)) : R(0));
 }
+
+#ifdef DEPTH_OF_FIELD
+/* Screen records s of live lanes with their discs widened by the lens (see above);
+ * records that are not discs (w <= 0) are kept as they are. */
+inline pvec camera_defocus(pvec s, lens_t lens)
+{
+    const lane_mask drawn = LANE_MASK(s.w > R(0));
+    const lane z = LANE_SELECT((lane)(R(1)), s.z, drawn);
+    const lane blur = (lane)(lens.y) * fabs(s.z - (lane)(lens.x)) / z;
+    const lane wide = sqrt(s.w * s.w + blur * blur);
+    s.w = LANE_SELECT(s.w, wide, LANE_MASK((s.w > R(0)) & (blur > R(0))));
+    return s;
+}
+
+inline real4 camera_defocus_one(real4 s, lens_t lens)
+{
+    if (!(s.w > R(0)))
+        return s;
+    const real blur = lens.y * fabs(s.z - lens.x) / s.z;
+    if (blur > R(0))
+        s.w = sqrt(s.w * s.w + blur * blur);
+    return s;
+}
+#endif
 
 #endif

@@ -19,6 +19,9 @@
  * the screen buffer (from screen_offset), and rasterises them together, or rasterises
  * each and sums the images (a tinted scene: the tint pass reads one sample's records).
  * The state check reads the positions as they are, not the displaced ones.
+ *
+ * DEPTH_OF_FIELD: each record's disc is widened by the thin lens (camera.h's
+ * camera_defocus, from the lens argument, last).
  */
 #include "camera.h"
 #include "state_check.h"
@@ -52,17 +55,29 @@ inline real4 blur_displace_one(real4 p, real4 m, real pscale, real vscale)
 #define BLUR_PASS
 #endif
 
+#ifdef DEPTH_OF_FIELD
+#define LENS_ARGS , const lens_t lens
+#define LENS_PASS , lens
+#define DEFOCUS(s) camera_defocus((s), lens)
+#define DEFOCUS_ONE(s) camera_defocus_one((s), lens)
+#else
+#define LENS_ARGS
+#define LENS_PASS
+#define DEFOCUS(s) (s)
+#define DEFOCUS_ONE(s) (s)
+#endif
+
 #if LANES > 1
 /* One slot of a straddling group, with the operations of the vector path. */
 inline real4 project_one(__global const real4 *particle_pos,
                          __global const int *particle_death, uint i, int frame,
-                         camera_t c, real limit, __global int *flags BLUR_ARGS)
+                         camera_t c, real limit, __global int *flags BLUR_ARGS LENS_ARGS)
 {
     const real4 p = particle_pos[i];
     const int alive = PARTICLE_ALIVE(particle_death, i, frame);
     if (alive)
         check_one(p, limit, flags);
-    return camera_project_one(BLUR_ONE(p, i), c, alive);
+    return DEFOCUS_ONE(camera_project_one(BLUR_ONE(p, i), c, alive));
 }
 #endif
 
@@ -77,7 +92,7 @@ __kernel void project(__global const real4 *particle_pos,
 #ifdef MOTION_BLUR
                       , const uint screen_offset
 #endif
-                      )
+                      LENS_ARGS)
 {
 #ifdef MOTION_BLUR
     particle_screen += screen_offset;
@@ -89,7 +104,7 @@ __kernel void project(__global const real4 *particle_pos,
     if (count - base < LANES) {
         for (uint i = base; i < count; ++i)
             particle_screen[i] = project_one(particle_pos, particle_death, i, frame, camera,
-                                             limit, flags BLUR_PASS);
+                                             limit, flags BLUR_PASS LENS_PASS);
         return;
     }
 #endif
@@ -102,5 +117,5 @@ __kernel void project(__global const real4 *particle_pos,
 #else
     const pvec drawn = p;
 #endif
-    pstore(particle_screen, base, camera_project(drawn, camera, alive));
+    pstore(particle_screen, base, DEFOCUS(camera_project(drawn, camera, alive)));
 }

@@ -33,7 +33,15 @@
  *
  * Every view quantity (radius, sizes) is a kernel argument; compile-time options are
  * RENDER_SMOOTH or RENDER_CLOUDY (the mode's define, particles/render/modes.py),
- * TILE_SIZE, PIXEL_VEC, TINT_CHANNELS, ENTRY_RADIUS, DEPTH_PASS and the shared PRECISION_DOUBLE of common.h.
+ * TILE_SIZE, PIXEL_VEC, TINT_CHANNELS, ENTRY_RADIUS, DEPTH_OF_FIELD, DEPTH_PASS and the shared PRECISION_DOUBLE of common.h.
+ *
+ * DEPTH_OF_FIELD (with ENTRY_RADIUS): the projection widened each disc from its
+ * pinhole radius r to r_new (camera.h's camera_defocus); every hit is weighted by
+ * (r / r_new)^2, which keeps a particle's light: both profiles are the disc's shape
+ * scaled to its radius (cloudy flat, smooth a cone of peak exposure * epsilon), so
+ * their sums over the pixels grow as the radius squared. bin_particles finds r as the
+ * projection did, radius_depth / depth (radius_depth: camera.h's sf), so a disc the
+ * lens left alone has weight 1 exactly and draws the bits it draws without the lens.
  */
 #include "common.h"
 
@@ -48,7 +56,8 @@
 /* What a tile-list entry holds, by structure: always the particle's (u, v); with
  * ENTRY_RADIUS its own disc radius in pixels (a perspective camera: discs shrink with
  * depth; else every disc has the argument rad); with DEPTH_PASS its camera depth (the
- * depth image: gather with DEPTH_PASS); with TINT_CHANNELS (1 or 3) its weights per channel from
+ * depth image: gather with DEPTH_PASS); with DEPTH_OF_FIELD its light weight
+ * (r / r_new)^2, in (0, 1]; with TINT_CHANNELS (1 or 3) its weights per channel from
  * the tint pass (tint.cl), each in [0, 1]. The image has CHANNELS planes: 3 for colour,
  * else 1. */
 #ifndef TINT_CHANNELS
@@ -64,7 +73,16 @@
 #else
 #define ENTRY_D 0
 #endif
-#define ENTRY_TINT (2 + ENTRY_R + ENTRY_D)
+#ifdef DEPTH_OF_FIELD
+#ifndef ENTRY_RADIUS
+#error "DEPTH_OF_FIELD needs ENTRY_RADIUS (a perspective camera)"
+#endif
+#define ENTRY_L 1
+#else
+#define ENTRY_L 0
+#endif
+#define ENTRY_LIGHT (2 + ENTRY_R + ENTRY_D)
+#define ENTRY_TINT (2 + ENTRY_R + ENTRY_D + ENTRY_L)
 #define ENTRY_REALS (ENTRY_TINT + TINT_CHANNELS)
 #if TINT_CHANNELS == 3
 #define CHANNELS 3
@@ -80,8 +98,9 @@
  * [0, 1] then converts to a 32-bit int exactly and cheaply, vectorised even without
  * 64-bit conversions in the SIMD unit, before its 64-bit sum), 1 for cloudy (a hit
  * counts 1, exactly). A tinted hit (TINT_CHANNELS) is weighted, so it is 2^30 there
- * for cloudy too: the weight times the tint, in [0, 1], then in units of 2^-30. */
-#if defined(RENDER_SMOOTH) || TINT_CHANNELS > 0
+ * for cloudy too: the weight times the tint, in [0, 1], then in units of 2^-30; so is
+ * a hit weighted by DEPTH_OF_FIELD's light. */
+#if defined(RENDER_SMOOTH) || TINT_CHANNELS > 0 || defined(DEPTH_OF_FIELD)
 #define FIXED_ONE R(1073741824.0)
 #else
 #define FIXED_ONE R(1)
@@ -111,7 +130,11 @@ __kernel void bin_particles(__global const real4 *particle_screen,
                             __global uint *tile_cursor,
                             __global const uint *tile_offsets,
                             __global real *tile_list,
-                            __global const real4 *particle_tint)
+                            __global const real4 *particle_tint
+#ifdef DEPTH_OF_FIELD
+                            , const real radius_depth
+#endif
+                            )
 {
     const uint gid = get_global_id(0);
     if (gid >= n)
@@ -161,6 +184,17 @@ __kernel void bin_particles(__global const real4 *particle_screen,
 #endif
 #ifdef DEPTH_PASS
                     e[2 + ENTRY_R] = sp.z;
+#endif
+#ifdef DEPTH_OF_FIELD
+                    /* The pinhole radius as camera.h computed it (sp.z is the z_c it
+                     * divided by). A ratio within 2^-20 of 1 is a disc the lens left
+                     * alone (a device whose vector and scalar divisions round
+                     * differently), taken as 1 so that it draws exactly its pinhole
+                     * bits; a disc really widened that little differs in light by
+                     * under 2e-6, below the float32 projection's own error. */
+                    const real ratio = fmin(radius_depth / sp.z / sp.w, R(1));
+                    e[ENTRY_LIGHT] =
+                        ratio > R(1) - R(9.5367431640625e-07) ? R(1) : ratio * ratio;
 #endif
 #if TINT_CHANNELS > 0
                     const real4 t = particle_tint[start + gid];
@@ -279,6 +313,13 @@ void gather(__global const uint *tile_counts,
         const real rad = e[2];
         const real rad2 = rad * rad;
 #endif
+#ifndef DEPTH_PASS
+#ifdef DEPTH_OF_FIELD
+        const real unit = e[ENTRY_LIGHT] * FIXED_ONE;
+#else
+        const real unit = FIXED_ONE;
+#endif
+#endif
         /* Skip a particle whose disc misses this row, or this work item's segment of
          * it: exact (never skips a hit), since rounding is monotone, a lane's du is at
          * least the nearer end's and d2 >= du * du, dv2. */
@@ -301,10 +342,10 @@ void gather(__global const uint *tile_counts,
         const vreal weight = PICK(d2 < (vreal)(rad2), (vreal)(R(1)));
 #endif
 #if TINT_CHANNELS == 0
-        sum[0] += convert_vlong(convert_vint_rte(weight * FIXED_ONE));
+        sum[0] += convert_vlong(convert_vint_rte(weight * unit));
 #else
         for (int c = 0; c < CHANNELS; ++c)
-            sum[c] += convert_vlong(convert_vint_rte(weight * (e[ENTRY_TINT + c] * FIXED_ONE)));
+            sum[c] += convert_vlong(convert_vint_rte(weight * (e[ENTRY_TINT + c] * unit)));
 #endif
 #endif
     }

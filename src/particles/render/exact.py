@@ -97,6 +97,12 @@ def per_particle_radius(settings: Render) -> bool:
     return settings.camera is not None and settings.camera.projection == "perspective"
 
 
+def depth_of_field(settings: Render) -> bool:
+    """Whether discs are widened by a thin lens (camera.fStop and focusDistance): their
+    hits then carry a light weight (render.cl's DEPTH_OF_FIELD)."""
+    return per_particle_radius(settings) and settings.camera.depth_of_field
+
+
 def image_channels(tint_channels: int) -> int:
     """Planes of the image: 3 for colour, else 1 (grey, tinted or not)."""
     return 3 if tint_channels == 3 else 1
@@ -117,6 +123,9 @@ def program_defines(settings: Render, precision: Mapping[str, Define], tile: int
         defines["TINT_CHANNELS"] = tint_channels
     if per_particle_radius(settings):
         defines["ENTRY_RADIUS"] = True
+    if depth_of_field(settings) and not depth_pass:
+        # The depth image tests coverage only: the widened radius, no light weight.
+        defines["DEPTH_OF_FIELD"] = True
     if depth_pass:
         defines["DEPTH_PASS"] = True
     return defines
@@ -124,12 +133,16 @@ def program_defines(settings: Render, precision: Mapping[str, Define], tile: int
 
 def entry_reals(settings: Render, tint_channels: int = 0, depth_pass: bool = False) -> int:
     """Reals per tile-list entry (render.cl's ENTRY_REALS)."""
-    return 2 + per_particle_radius(settings) + depth_pass + tint_channels
+    return (2 + per_particle_radius(settings) + depth_pass
+            + (depth_of_field(settings) and not depth_pass) + tint_channels)
 
 
 def fixed_one(settings: Render, tint_channels: int) -> float:
-    """The fixed-point unit of a full-weight hit (render.cl's FIXED_ONE)."""
-    return 2.0**30 if tint_channels else MODES[settings.mode].fixed_one
+    """The fixed-point unit of a full-weight hit (render.cl's FIXED_ONE): weighted hits
+    (tinted, or with depth of field) count in 2^-30."""
+    if tint_channels or depth_of_field(settings):
+        return 2.0**30
+    return MODES[settings.mode].fixed_one
 
 
 def tile_grid(settings: Render, tile: int) -> tuple[int, int]:
@@ -201,6 +214,15 @@ class ExactRasteriser:
         # steady scene does not re-count an oversized first chunk every frame.
         self._chunk_hint: int | None = None
         self.chunks_last_frame = 0
+        #: With depth of field, the pinhole disc radius times the depth (camera.h's sf,
+        #: in the kernels' real) of the camera whose records are rasterised: the
+        #: renderer sets it with each projection (a camera's fov may move).
+        self.radius_depth: float | None = None
+        if depth_of_field(settings) and not depth_pass:
+            from particles.scene.camera import camera_at
+
+            self.radius_depth = float(self.real.type(camera_at(settings, 0.0).kernel_values(
+                settings.resolution, settings.epsilon)[15]))
         # With depth_pass, gather makes the depth image instead (render.cl, DEPTH_PASS).
         names = ("bin_particles", "gather") if depth_pass else ("bin_particles", "gather",
                                                                 "finish")
@@ -344,6 +366,7 @@ class ExactRasteriser:
         nonfinite = 0
         counts = np.empty(self.tiles + 1, _INDEX)
         offsets = np.empty(self.tiles, _INDEX)
+        lens = () if self.radius_depth is None else (real(self.radius_depth),)
         start = 0
         chunk = min(self._chunk_hint or count, count)
         while start < count:
@@ -352,7 +375,7 @@ class ExactRasteriser:
                         np.int32(self.height), np.int32(self.tiles_x), np.int32(self.tiles))
             launcher.fill(self._counts, np.uint32(0), (self.tiles + 1) * _INDEX.itemsize)
             launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(0),
-                            self._counts, None, None, None, None)
+                            self._counts, None, None, None, None, *lens)
             launcher.download(counts, self._counts)
             total = int(counts[: self.tiles].sum(dtype=np.int64))
             if total > self.list_capacity and n > 1:
@@ -369,7 +392,8 @@ class ExactRasteriser:
                 tile_list = self._ensure_list(total)
                 launcher.fill(self._cursor, np.uint32(0), self.tiles * _INDEX.itemsize)
                 launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(1),
-                                self._counts, self._cursor, self._offsets, tile_list, tint)
+                                self._counts, self._cursor, self._offsets, tile_list, tint,
+                                *lens)
                 launcher.launch_shaped(
                     "gather_depth" if self.depth_pass else "gather", gather,
                     (self.tiles_x * (t // v), self.tiles_y * t), (t // v, t),

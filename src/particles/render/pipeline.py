@@ -339,6 +339,12 @@ class Renderer:
             motion, pscale, vscale = blur or (pos, 1.0, 0.0)
             args += [motion, self.real.type(pscale), self.real.type(vscale),
                      np.uint32(sample * count if stacked else 0)]
+        if "DEPTH_OF_FIELD" in self.planned("project.cl"):
+            # The lens of the camera drawn, and the pinhole radius the rasteriser
+            # weighs each widened disc's light by.
+            args.append(self.camera.lens_values(self.settings.resolution).astype(self.real))
+            if hasattr(self.rasteriser, "radius_depth"):
+                self.rasteriser.radius_depth = float(self._camera_values[15])
         self.launcher.launch("project", kernel, items, *args)
         self._last_screen = (screen, count)
         return screen
