@@ -20,7 +20,8 @@ from particles.render import Renderer
 from particles.scene.camera import camera_at
 from particles.scene.loader import from_dict, loads
 from particles.scene.model import CameraSpec, Render
-from test_render_color import assert_close, near_edges
+from particles.simulation import Simulation
+from test_render_color import COLOUR, _emitting, assert_close, near_edges, tinted_render
 
 RES = (160, 120)
 FOV = 40.0
@@ -129,6 +130,74 @@ def test_random_particles_match_the_brute_force_lens(runtime, seed, mode):
     ref = render_screen_reference(u, v, wide, st, light[:, None])
     assert (wide > rad + 1).sum() > 30, f"seed={seed}"  # most discs visibly widened
     assert_close(image, ref, seed, exclude=near_edges(u, v, wide, st.resolution))
+
+
+@pytest.mark.parametrize("mode", ["smooth", "cloudy"])
+def test_colour_weights_and_the_lens_multiply(runtime, seed, mode):
+    """A tinted scene's hits carry both weights: the tint pass's per channel, and the
+    lens's light (the tint and the light share the 2^-30 fixed-point unit)."""
+    rng = np.random.default_rng(seed)
+    f_stop, focus = 0.03, 4.5
+    st = lens_render(mode, f_stop, focus, epsilon=0.05)
+    q = rng.uniform(-1.0, 1.0, (50, 3)) * np.array([1.2, 0.9, 2.0])
+    weights = rng.uniform(0, 1, (len(q), 3))
+    image = tinted_render(runtime, st, q, weights, COLOUR)
+    u, v, z, rad = camera_at(st, 0.0).project(q.astype(np.float32), st.resolution, st.epsilon)
+    wide, light = thin_lens(z, rad, f_stop, focus, FOV, *st.resolution)
+    wide = np.where(rad > 0, wide, 0.0)
+    ref = render_screen_reference(u, v, wide, st,
+                                  weights.astype(np.float32) * np.where(rad > 0, light, 0)[:, None])
+    edges = near_edges(u, v, wide, st.resolution)
+    assert_close(image, ref, seed, exclude=np.repeat(edges[:, :, None], 3, axis=2))
+
+
+@pytest.mark.parametrize("mode", ["smooth", "cloudy"])
+def test_the_lens_in_float64(runtime, seed, mode):
+    """The double-precision programs (the lens argument a double2) match the reference
+    too, and keep the in-focus bits."""
+    if not runtime.has_fp64:
+        pytest.skip("the device has no fp64")
+    rng = np.random.default_rng(seed)
+    f_stop, focus = 0.03, 4.5
+    st = lens_render(mode, f_stop, focus, epsilon=0.05)
+    q = rng.uniform(-1.0, 1.0, (40, 3)) * np.array([1.2, 0.9, 2.0])
+    image = Renderer(runtime, st, {"PRECISION_DOUBLE": True}).render_positions(q)
+    u, v, z, rad = camera_at(st, 0.0).project(q, st.resolution, st.epsilon)
+    wide, light = thin_lens(z, rad, f_stop, focus, FOV, *st.resolution)
+    wide = np.where(rad > 0, wide, 0.0)
+    ref = render_screen_reference(u, v, wide, st, np.where(rad > 0, light, 0.0)[:, None])
+    assert_close(image, ref, seed, exclude=near_edges(u, v, wide, st.resolution, 1e-9))
+    flat = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.0]])
+    focused = lens_render(mode, f_stop, EYE, epsilon=0.05)
+    assert np.array_equal(
+        Renderer(runtime, focused, {"PRECISION_DOUBLE": True}).render_positions(flat),
+        Renderer(runtime, lens_render(mode, epsilon=0.05),
+                 {"PRECISION_DOUBLE": True}).render_positions(flat))
+
+
+def test_a_simulated_frame_follows_an_animated_lens(runtime, seed):
+    """A run's frame (programs from the frame plan) with the field of view and the focus
+    both animated: the lens of the frame drawn, against the brute-force image of the
+    run's positions."""
+    doc = _emitting({}, seed % 2**31)
+    for e in doc["emitters"]:
+        del e["color"]
+    render = doc["render"]
+    del render["center"], render["width"]
+    render["camera"] = {"position": [0.4, 0.3, 3.0], "lookAt": [0, 0, 0],
+                        "fov": {"keys": [[0, 35], [20, 55]]}, "fStop": 0.1,
+                        "focusDistance": {"keys": [[0, 1.0], [20, 1.6]]}}
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(11)
+    image = sim.render()
+    st = sim.system.render
+    cam = camera_at(st, float(sim.frame))
+    assert cam.fov != camera_at(st, 0.0).fov and cam.focus_distance != 1.0
+    u, v, z, rad = cam.project(sim.positions.astype(np.float32), st.resolution, st.epsilon)
+    wide, light = cam.defocus(z, rad, st.resolution)
+    assert (wide > rad + 1).sum() > 10, f"seed={seed}"
+    ref = render_screen_reference(u, v, wide, st, light[:, None])
+    assert_close(image, ref, seed, rtol=1e-5, exclude=near_edges(u, v, wide, st.resolution))
 
 
 def test_the_camera_module_is_the_written_out_lens(seed):
