@@ -24,7 +24,7 @@ import pyopencl as cl
 from particles import diagnostics, preflight
 from particles.arguments import check_device, checked_seed, scene_of
 from particles.emitters import EmitterManager
-from particles.engine import readback, verdict
+from particles.engine import drawing, readback, verdict
 from particles.engine.build import EXPLOSION_LIMIT, Build, compile_build
 from particles.engine.clock import Clock
 from particles.engine.state import SimState
@@ -40,7 +40,6 @@ from particles.render import auto
 from particles.render.pipeline import Renderer, render_footprint
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
-from particles.scene.curves import Curve
 from particles.scene.digest import scene_digest
 from particles.scene.limits import frames_from
 from particles.scene.model import System
@@ -388,64 +387,21 @@ class SimulationCore:
         or has exploded: the projection checks the state on its pass over the positions."""
         verdict.raise_if_known_broken(self.state)
         self.choose_view()
-        renderer = self._renderer
-        if not self.count:
-            return renderer.rasterise(None, 0).image
-        blur = renderer.settings.motion_blur
-        if blur is None or not blur.blurred:
-            image = self._draw(None)
-        else:
-            image = self._draw_blurred(blur.offsets())
-        exposure = self.system.render.exposure
-        if not isinstance(exposure, Curve):
-            return image
-        # An animated exposure's frame: the image made at its peak, scaled to this frame.
-        scale = exposure(float(self.frame)) / renderer.settings.exposure
-        return (image * np.float32(scale)).astype(np.float32, copy=False)
+        # The drawing itself is shared with frames drawn from a point cache
+        # (particles.engine.drawing), so that both draw a state the same way.
+        return drawing.draw_state(self._renderer, self._drawn(), self.system.render.exposure,
+                                  self._judge)
 
-    def _draw(self, blur: tuple[cl.Buffer, float, float] | None) -> np.ndarray:
-        """One projection, tint and rasterisation of the current state (``blur``: the
-        projection's time offset, :meth:`Renderer.project`)."""
-        renderer = self._renderer
-        screen = self._project(blur)
-        s, clock = self.state.buffers, self.state.clock
-        tint = renderer.tint(screen, self.count, pos=s.particle_pos, motion=s.particle_motion,
-                             death=s.particle_death, color=s.particle_color,
-                             birth=s.particle_birth, now=float(self.frame),
-                             inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(clock.dt_prev))
-        return renderer.rasterise(screen, self.count, tint).image
+    def _drawn(self) -> drawing.DrawnState:
+        """The current state as the renderer reads it."""
+        clock = self.state.clock
+        return drawing.DrawnState(
+            self.state.buffers, self.count, self.frame, clock.shown_frame, float(clock.dt_prev),
+            self.system.integration.substeps * float(clock.timestep), self.build.limit)
 
-    def _draw_blurred(self, offsets: tuple[float, ...]) -> np.ndarray:
-        """Motion blur: the frame drawn at each of ``offsets`` (frames from its time) along
-        every particle's velocity, x + v t with t in simulated time (a frame lasts
-        ``substeps`` steps), each sample with weight 1 / N, so the total light is the
-        unblurred frame's. Untinted, every sample's records go into one screen buffer,
-        rasterised once (:attr:`Renderer.stacks_samples`); tinted, each sample is
-        tinted and rasterised on its own and the images are summed on the host. Colours,
-        fades and the state check are the frame's own at every sample; only the
-        positions drawn move."""
-        s, clock = self.state.buffers, self.state.clock
-        renderer = self._renderer
-        frame_time = self.system.integration.substeps * float(clock.timestep)
-        blurs = []
-        for offset in offsets:
-            t = offset * frame_time
-            if s.stores_velocity:
-                blurs.append((s.particle_motion, 0.0, t))
-            else:  # position Verlet: v = (p - p_prev) / dt_prev
-                blurs.append((s.particle_motion, 1.0, -t / float(clock.dt_prev)))
-        n = len(offsets)
-        if renderer.stacks_samples:
-            # Every sample into one screen buffer, one rasterisation of n times the records.
-            for k, blur in enumerate(blurs):
-                screen = self._project(blur, k)
-            total = renderer.rasterise(screen, self.count * n).image.astype(np.float64)
-        else:
-            total = None
-            for blur in blurs:
-                image = self._draw(blur).astype(np.float64)
-                total = image if total is None else total + image
-        return (total * (1.0 / n)).astype(np.float32)
+    def _judge(self) -> None:
+        """The state check on the last projection's pass (raises if it found it broken)."""
+        verdict.judge(self.state, self.build, *self._renderer.state_flags())
 
     def render_depth(self) -> np.ndarray:
         """(h, w) float32: per pixel the camera depth (scene units along the view) of the
@@ -458,13 +414,6 @@ class SimulationCore:
             return self._renderer.depth(None, 0)
         return self._renderer.depth(self._project(), self.count)
 
-    def _project(self, blur: tuple[cl.Buffer, float, float] | None = None, sample: int = 0
-                 ) -> cl.Buffer:
+    def _project(self) -> cl.Buffer:
         """The projection step over the slots in use (and the state check on its pass)."""
-        s = self.state.buffers
-        renderer = self._renderer
-        screen = renderer.project(s.particle_pos, self.count, s.particle_death,
-                                  self.state.clock.shown_frame, renderer.has_lifetime,
-                                  self.build.limit, blur, sample)
-        verdict.judge(self.state, self.build, *self._renderer.state_flags())
-        return screen
+        return drawing.project(self._renderer, self._drawn(), None, 0, self._judge)

@@ -148,12 +148,16 @@ def tint_reference(system: System, *, colors: np.ndarray | None, ages: np.ndarra
     return np.clip(rgb * fade[:, None], 0.0, 1.0)
 
 
-def tint_defines(system: System, shared: Mapping[str, Define]) -> dict[str, Define]:
+def tint_defines(system: System, shared: Mapping[str, Define], *,
+                 velocity_from_prev: bool | None = None) -> dict[str, Define]:
     """tint.cl's whole structure for ``system``: the scene's ``shared`` defines (the
     precision, who is alive) and the look's; a fade out needs deaths, so a scene whose
-    particles never die has none."""
+    particles never die has none. ``velocity_from_prev``: whether the motion buffer holds
+    the previous position (None: as the scene's integrator stores it; False for frames
+    drawn from a point cache, which stores velocities whatever the integrator)."""
 
-    verlet = INTEGRATORS[system.integration.kernel].motion == "previous"
+    verlet = (INTEGRATORS[system.integration.kernel].motion == "previous"
+              if velocity_from_prev is None else velocity_from_prev)
     defines = dict(shared) | look_of(system).defines(verlet)
     if "HAS_LIFETIME" not in shared:
         defines.pop("FADE_OUT", None)
