@@ -326,6 +326,7 @@ TOOLS = {
     "bench": "reproduce the paper's figure 7 on every OpenCL device, beside NumPy and C",
     "accuracy": "measure what accuracy costs in time across integrators, steps and precisions",
     "curves": "draw every curve of a scene against frames (one panel per animated value)",
+    "render": "render a point cache's frames with a scene's current look, without simulating",
 }
 
 COMMANDS = {"run": _cmd_run, "plan": _cmd_plan, "devices": _cmd_devices}
