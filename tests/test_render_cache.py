@@ -233,7 +233,7 @@ def test_errors_exit_2_naming_the_file_and_write_nothing(cached_run, tmp_path, c
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *a, **k: None if name == "pxr" else real(name, *a, **k))
-    refused(capsys, [str(root / "points.usdc"), scene, *o], "usd")
+    refused(capsys, [str(root / "points.usdc"), scene, *o], "particles[usd]", "points.usdc")
     monkeypatch.undo()
     assert not out.exists()  # nothing half-written: not even the folder
 

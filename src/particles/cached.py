@@ -31,7 +31,6 @@ simulates the scene's first frames.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import time
@@ -54,7 +53,7 @@ from particles.runtime.programs import round_up
 from particles.scene.model import System
 from particles.sinks import DEPTH, FrameOutput, Snapshot
 from particles.sinks.frames import FrameSequenceSink
-from particles.sinks.lock import FolderLocks
+from particles.sinks.lock import FolderLocks, remove_stale
 from particles.sinks.outputs import cache_format_for
 from particles.sinks.usd import PRIM, velocity_scale
 from particles.state import ATTRIBUTES
@@ -96,7 +95,7 @@ class UsdCache(PointCache):
     format = "usd"
 
     def __init__(self, path: Path) -> None:
-        require("pxr", "usd", "rendering a USD point cache")
+        require("pxr", "usd", f"rendering the USD point cache {shown(path)}")
         from pxr import Tf, Usd, UsdGeom
 
         self.path = path
@@ -148,7 +147,7 @@ class PlyCache(PointCache):
     FIELDS = ("x", "y", "z", "vx", "vy", "vz", "age")
 
     def __init__(self, folder: Path) -> None:
-        require("plyfile", "ply", "rendering a PLY point cache")
+        require("plyfile", "ply", f"rendering the PLY point cache {shown(folder)}")
         from particles.sinks.ply import PlyCacheSink
 
         self.path = folder
@@ -394,10 +393,13 @@ def render_cache(cache_path: str | os.PathLike, system: System, out: str | os.Pa
     locks = FolderLocks()
     opened = completed = False
     error: BaseException | None = None
+    started = time.time()
     start = time.perf_counter()
     try:
         locks.acquire(sink.folders())
         sink.check(system, first, last)  # again, now that no run can write there
+        for folder in locks.alone_in():  # what a killed run or render left, as run does
+            remove_stale(folder, [sink.stale], started)
         sink.open(system, first, last)
         opened = True
         for number in numbers:
@@ -444,9 +446,3 @@ def frames_option(text: str) -> tuple[int, int]:
         raise SceneError(f"--frames: got {text!r}; expected 1 <= A <= B.", value=text,
                          expected="1 <= A <= B")
     return first, last
-
-
-def replace_render(system: System, **changes) -> System:
-    """``system`` with its render block changed (a look change, for the API)."""
-    return dataclasses.replace(system, render=dataclasses.replace(system.render, **changes))
-
