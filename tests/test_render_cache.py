@@ -131,6 +131,21 @@ def test_velocities_round_trip_within_tolerance(tmp_path, capsys, kernel, cache,
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=tolerance * theirs.max())
 
 
+def test_a_fade_out_is_drawn_from_a_usd_caches_death_frames(tmp_path, capsys):
+    """A scene whose particles die writes deathFrame into its USD cache, so a fade out
+    (render.fade.out) draws from it as in the run, to float32 round-off."""
+    scene = write_scene(tmp_path / "s.psys", scene_doc(fade={"in": 1, "out": 2}))
+    assert main(["run", str(scene), "-n", str(FRAMES), "-q", "-o", str(tmp_path / "run"),
+                 "--format", "exr", "--cache", str(tmp_path / "c.usda")]) == 0
+    assert "deathFrame" in (tmp_path / "c.usda").read_text()
+    assert main(["render", str(tmp_path / "c.usda"), str(scene), "-o", str(tmp_path / "r"),
+                 "--format", "exr"]) == 0, capsys.readouterr().err
+    for n in range(1, FRAMES + 1):
+        theirs, _ = read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")
+        ours, _ = read_exr(tmp_path / "r" / f"frame_{n:04d}.exr")
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
+
+
 def grey_doc(**render) -> dict:
     """The scene without emitter colours (what a PLY cache can draw)."""
     doc = scene_doc(**render)
@@ -220,9 +235,8 @@ def test_errors_exit_2_naming_the_file_and_write_nothing(cached_run, tmp_path, c
     # A look the cache cannot draw: emitters' colours from a PLY cache, a fade out of
     # mortal particles (the death frame is not stored), a pre-roll's view.
     refused(capsys, [str(root / "ply"), scene, *o], "emitters[0].color", "ply")
-    fade = write_scene(tmp_path / "fade.psys", scene_doc(fade={"out": 2}))
-    refused(capsys, [str(root / "points.usdc"), str(fade), *o], "render.fade",
-            "points.usdc")
+    fade = write_scene(tmp_path / "fade.psys", grey_doc(fade={"out": 2}))
+    refused(capsys, [str(root / "ply"), str(fade), *o], "render.fade", "ply")
     doc = scene_doc()
     del doc["render"]["center"], doc["render"]["width"]
     auto = write_scene(tmp_path / "auto.psys", doc)

@@ -22,6 +22,7 @@ from particles.simulation import Simulation
 from particles.sinks import (
     AGES,
     COLORS,
+    DEATHS,
     ENERGY,
     FIXED,
     IDS,
@@ -110,5 +111,5 @@ def test_sinks_declare_what_they_read(tmp_path):
     assert log.needs == ENERGY == {POSITIONS, VELOCITIES, MASSES, FIXED}
     if HAS_USD:
         (usd,) = build_sinks(None, cache=tmp_path / "points.usdc")
-        assert usd.needs == {POSITIONS, VELOCITIES, IDS, AGES, COLORS}
+        assert usd.needs == {POSITIONS, VELOCITIES, IDS, AGES, COLORS, DEATHS}
     assert snapshot_arrays(frozenset({STATE})) == ARRAYS

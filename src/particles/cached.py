@@ -17,12 +17,15 @@ What is filled from the cache:
   substeps and the stage's fps). The cache stores velocities whatever the integrator,
   so a frame is drawn with the velocity convention (a speed ramp and motion blur read
   the velocity itself) also for position Verlet, whose run reads (p - p_prev) / dt_prev;
-- ``particle_death``: -1 (every cached particle is alive at its frame);
+- ``particle_death``: USD's ``deathFrame`` (the last frame each particle is drawn at,
+  written for scenes whose particles die), else -1 (never: every cached particle is
+  alive at its frame, and only a fade out reads more);
 - ``particle_birth``: frame - age;
 - ``particle_color``: USD's ``displayColor`` where the scene's emitters have colours.
 
 A look that needs what no cache stores is refused before anything is written, naming
-the scene key: a fade out of mortal particles (``render.fade``: the death frame), a
+the scene key: a fade out of mortal particles from a cache without ``deathFrame`` (a
+PLY cache, or a USD cache of a scene whose particles did not die; ``render.fade``), a
 ramp by emitter (``render.color.by``: the emitter index), emitters' colours from a cache
 without them (a PLY cache, ``emitters[i].color``), and a view or exposure chosen by a
 pre-roll (``render.center``/``render.width``, ``render.exposure: "auto"``), which
@@ -55,7 +58,7 @@ from particles.sinks import DEPTH, FrameOutput, Snapshot
 from particles.sinks.frames import FrameSequenceSink
 from particles.sinks.lock import FolderLocks, remove_stale
 from particles.sinks.outputs import cache_format_for
-from particles.sinks.usd import PRIM, velocity_scale
+from particles.sinks.usd import DEATH_PRIMVAR, PRIM, velocity_scale
 from particles.state import ATTRIBUTES
 
 __all__ = ["CachedFrame", "PointCache", "RenderCacheSummary", "open_cache", "render_cache"]
@@ -70,6 +73,7 @@ class CachedFrame:
     velocities: np.ndarray  # (n, 3), scene units per unit of simulated time
     ages: np.ndarray  # (n,) float32, frames since birth
     colors: np.ndarray | None  # (n, 3) linear RGB, or None where the cache has none
+    deaths: np.ndarray | None = None  # (n,) int32 death indices, or None: never
 
 
 class PointCache:
@@ -79,8 +83,9 @@ class PointCache:
     format: str
     path: Path
     frames: tuple[int, ...]
-    #: Whether the cache holds each particle's colour.
+    #: Whether the cache holds each particle's colour, and its death index.
     has_colors: bool
+    has_deaths: bool = False
 
     def frame(self, number: int, system: System) -> CachedFrame:
         raise NotImplementedError
@@ -114,6 +119,7 @@ class UsdCache(PointCache):
         self._points = UsdGeom.Points(prim)
         self._age = UsdGeom.PrimvarsAPI(prim).GetPrimvar("age")
         self._color = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
+        self._death = UsdGeom.PrimvarsAPI(prim).GetPrimvar(DEATH_PRIMVAR)
         if not self._age or not self._points.GetVelocitiesAttr():
             raise self._bad(f"its {PRIM} has no velocities or age primvar")
         self.fps = float(stage.GetTimeCodesPerSecond())
@@ -122,6 +128,7 @@ class UsdCache(PointCache):
             raise self._bad("its points have no time samples, one a whole frame")
         self.frames = tuple(int(t) for t in samples)
         self.has_colors = bool(self._color) and bool(self._color.GetAttr().GetTimeSamples())
+        self.has_deaths = bool(self._death) and bool(self._death.GetAttr().GetTimeSamples())
         self._stage = stage
 
     def frame(self, number: int, system: System) -> CachedFrame:
@@ -135,10 +142,14 @@ class UsdCache(PointCache):
         colors = None
         if self.has_colors:
             colors = _vectors(self._color.Get(t))
+        deaths = None
+        if self.has_deaths:
+            deaths = np.asarray(self._death.Get(t), dtype=np.int32).reshape(-1)
         n = len(positions)
-        if len(velocities) != n or len(ages) != n or (colors is not None and len(colors) != n):
+        if len(velocities) != n or len(ages) != n or any(
+                a is not None and len(a) != n for a in (colors, deaths)):
             raise self._bad(f"frame {number} has arrays of different lengths")
-        return CachedFrame(number, positions, velocities, ages, colors)
+        return CachedFrame(number, positions, velocities, ages, colors, deaths)
 
 
 class PlyCache(PointCache):
@@ -213,10 +224,11 @@ def check_look(system: System, cache: PointCache) -> None:
     """Refuse a look needing what ``cache`` lacks (the module docstring's list)."""
     render = system.render
     look = look_of(system)
-    if look.fade_out > 0 and system.has_mortal_particles:
+    if look.fade_out > 0 and system.has_mortal_particles and not cache.has_deaths:
         raise _refuse(system, cache, "render.fade",
                       "fades particles out over their last frames: that needs each "
-                      "particle's death frame")
+                      "particle's death frame (a USD cache of a scene whose particles "
+                      "die holds it as deathFrame)")
     if look.by == "emitter":
         raise _refuse(system, cache, "render.color.by", "is \"emitter\": that needs each "
                       "particle's emitter")
@@ -274,7 +286,8 @@ class CachedBuffers:
         real = self.real
         arrays = {"particle_pos": _real4(frame.positions, real),
                   "particle_vel": _real4(frame.velocities, real),
-                  "particle_death": np.full(n, -1, np.int32)}
+                  "particle_death": (np.full(n, -1, np.int32) if frame.deaths is None
+                                     else frame.deaths.astype(np.int32))}
         if "particle_birth" in self.attributes:
             arrays["particle_birth"] = (real(frame.frame) - frame.ages.astype(real)).astype(real)
         if "particle_color" in self.attributes:

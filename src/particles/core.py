@@ -312,6 +312,16 @@ class SimulationCore:
         return float(self.frame) - self.state.slots.slot_birth[: self.count][self.alive_mask]
 
     @property
+    def deaths(self) -> np.ndarray | None:
+        """Each live particle's death index (int32): the last frame it is drawn at, -1
+        for one that never dies (what ``render.fade``'s fade out counts down to), in the
+        order of :attr:`positions`; None for a scene whose particles never die. Kept on
+        the host: reading it copies nothing back."""
+        if not self.system.has_mortal_particles:
+            return None
+        return self.state.slots.slot_death[: self.count][self.alive_mask].copy()
+
+    @property
     def emitter_indices(self) -> np.ndarray:
         """Which emitter each live particle came from (its index in ``emitters``; -1 for
         an initial particle), int32."""

@@ -15,6 +15,7 @@ file is written.
 from particles.sinks.base import (
     AGES,
     COLORS,
+    DEATHS,
     DEPTH,
     ENERGY,
     FIXED,
@@ -36,7 +37,7 @@ from particles.sinks.ply import PlyCacheSink
 from particles.sinks.usd import UsdCacheSink
 from particles.sinks.video import VideoSink
 
-__all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEPTH", "ENERGY", "FIXED",
+__all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEATHS", "DEPTH", "ENERGY", "FIXED",
            "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE", "VELOCITIES",
            "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink",
            "Sink", "Snapshot", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",

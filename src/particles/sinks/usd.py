@@ -11,8 +11,10 @@ through Pixar's ``usd-core`` (the ``usd`` extra):
   ``widths`` (every particle ``2 * render.epsilon``, the diameter of its disc, vertex
   interpolation) and ``extent``; the primvars ``age`` (float, vertex: frames since the
   particle's birth) and, for a colour scene, ``displayColor`` (vertex: the particle's
-  own linear RGB colour, :attr:`Simulation.colors`), all from the frame's
-  :class:`~particles.snapshot.Snapshot`;
+  own linear RGB colour, :attr:`Simulation.colors`) and, for a scene whose particles
+  die, ``deathFrame`` (int, vertex: the last frame the particle is drawn at,
+  :attr:`Simulation.deaths`; what ``particles-sim render`` needs for a fade out), all
+  from the frame's :class:`~particles.snapshot.Snapshot`;
 - stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
   ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
   (the renderer's views are y-up: the original's view looks down -z with +y up, and a
@@ -29,7 +31,8 @@ The file is in place only when the run ends well (:mod:`particles.sinks.whole`).
 binary (crate) cache is saved to its temporary file whenever :data:`FLUSH_BYTES` of
 samples have gathered, which usd-core appends to the file and then no longer holds in
 memory; a text (``.usda``) one can only be written whole, so its samples (40 bytes per
-particle per frame, 52 with colours) stay in memory until the end.
+particle per frame, 52 with colours, 4 more with death frames) stay in memory until the
+end.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ import numpy as np
 from particles.errors import ParticlesError
 from particles.messages import shown
 from particles.resources import require
-from particles.sinks.base import AGES, COLORS, IDS, POSITIONS, VELOCITIES, FrameOutput
+from particles.sinks.base import AGES, COLORS, DEATHS, IDS, POSITIONS, VELOCITIES, FrameOutput
 from particles.sinks.whole import WholeFileSink
 
 if TYPE_CHECKING:
@@ -55,6 +58,8 @@ SUFFIXES = (".usd", ".usdc", ".usda")
 PRIM = "/World/particles"
 #: How many metres a scene unit is taken to be (stage metadata ``metersPerUnit``).
 METERS_PER_UNIT = 1.0
+#: The primvar of each particle's death index (scenes whose particles die).
+DEATH_PRIMVAR = "deathFrame"
 #: Samples gathered before a binary cache is saved to its file (bounding the memory).
 FLUSH_BYTES = 64 * 2**20
 
@@ -68,7 +73,7 @@ def velocity_scale(timestep: float, substeps: int, fps: float) -> float:
 class UsdCacheSink(WholeFileSink):
     """Every live particle, each written frame, as time samples of one ``Points`` prim."""
 
-    needs = frozenset({POSITIONS, VELOCITIES, IDS, AGES, COLORS})
+    needs = frozenset({POSITIONS, VELOCITIES, IDS, AGES, COLORS, DEATHS})
     what = "the USD point cache"
     label = "USD point cache"
     option = "--cache"
@@ -82,6 +87,7 @@ class UsdCacheSink(WholeFileSink):
         self._points = None
         self._age = None
         self._color = None
+        self._death = None
         self._width = 0.0
         self._substeps = 1
         self._crate = True
@@ -117,6 +123,10 @@ class UsdCacheSink(WholeFileSink):
         self._age = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
             "age", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
         self._color = None
+        self._death = None
+        if system.has_mortal_particles:
+            self._death = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+                DEATH_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._points = points
         self._width = 2.0 * float(system.render.epsilon)
         self._substeps = system.integration.substeps
@@ -144,7 +154,11 @@ class UsdCacheSink(WholeFileSink):
             if self._color is None:
                 self._color = points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
             self._color.Set(Vt.Vec3fArray.FromNumpy(_f32(colors)), t)
-        self._unsaved += len(positions) * (40 if colors is None else 52)
+        if self._death is not None and snap.deaths is not None:
+            self._death.Set(Vt.IntArray.FromNumpy(
+                np.ascontiguousarray(snap.deaths, dtype=np.int32)), t)
+        self._unsaved += len(positions) * ((40 if colors is None else 52)
+                                           + (4 if self._death is not None else 0))
         if self._crate and self._unsaved >= FLUSH_BYTES:
             self._save()
             self._unsaved = 0
@@ -163,7 +177,7 @@ class UsdCacheSink(WholeFileSink):
 
     def _release(self) -> None:
         # The stage's layer stays registered (by the temporary file's name) while held.
-        self._stage = self._points = self._age = self._color = None
+        self._stage = self._points = self._age = self._color = self._death = None
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
