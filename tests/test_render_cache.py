@@ -146,6 +146,26 @@ def test_a_fade_out_is_drawn_from_a_usd_caches_death_frames(tmp_path, capsys):
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
 
 
+def test_auto_exposure_is_chosen_from_the_caches_sample_frames(tmp_path, capsys):
+    """exposure "auto" is chosen from the light of its sample frames, which the run's
+    pre-roll simulates and the cache holds: the same exposure, the same frames."""
+    scene = write_scene(tmp_path / "s.psys", scene_doc(exposure="auto",
+                                                       exposureFrames=[1, 3]))
+    assert main(["run", str(scene), "-n", str(FRAMES), "-q", "-o", str(tmp_path / "run"),
+                 "--format", "exr", "--cache", str(tmp_path / "c.usdc")]) == 0
+    assert main(["render", str(tmp_path / "c.usdc"), str(scene), "-o", str(tmp_path / "r"),
+                 "--format", "exr"]) == 0, capsys.readouterr().err
+    for n in range(1, FRAMES + 1):
+        theirs, _ = read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")
+        ours, _ = read_exr(tmp_path / "r" / f"frame_{n:04d}.exr")
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
+    # Sample frames past the cache's: refused, naming the key.
+    later = write_scene(tmp_path / "later.psys", scene_doc(exposure="auto",
+                                                           exposureFrames=[1, 9]))
+    refused(capsys, [str(tmp_path / "c.usdc"), str(later), "-o", str(tmp_path / "x")],
+            "render.exposure", "c.usdc")
+
+
 def grey_doc(**render) -> dict:
     """The scene without emitter colours (what a PLY cache can draw)."""
     doc = scene_doc(**render)

@@ -28,12 +28,14 @@ the scene key: a fade out of mortal particles from a cache without ``deathFrame`
 PLY cache, or a USD cache of a scene whose particles did not die; ``render.fade``), a
 ramp by emitter (``render.color.by``: the emitter index), emitters' colours from a cache
 without them (a PLY cache, ``emitters[i].color``), and a view or exposure chosen by a
-pre-roll (``render.center``/``render.width``, ``render.exposure: "auto"``), which
-simulates the scene's first frames.
+pre-roll (``render.center``/``render.width``), which simulates the scene from frame 0.
+``render.exposure: "auto"`` is chosen from the cache's own sample frames, as the run's
+pre-roll chooses it from the same frames simulated (refused where the cache lacks them).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -243,9 +245,14 @@ def check_look(system: System, cache: PointCache) -> None:
                       "that simulates the scene's first frames, frame 0 included): that "
                       "needs the simulation")
     if render.auto_exposure:
-        raise _refuse(system, cache, "render.exposure",
-                      "is \"auto\" (chosen from a pre-roll that simulates the scene): that "
-                      "needs the simulation; give a number")
+        wanted = auto.exposure_samples(render)
+        missing = sorted(set(wanted) - set(cache.frames))
+        if missing:
+            raise _refuse(system, cache, "render.exposure",
+                          f"is \"auto\", chosen from the light of frames "
+                          f"{', '.join(map(str, wanted))}: that needs frames "
+                          f"{', '.join(map(str, missing))}; give a number, or a cache of "
+                          f"those frames")
 
 
 class CachedBuffers:
@@ -299,6 +306,25 @@ class CachedBuffers:
         for name in self.attributes:
             cl.enqueue_copy(queue, getattr(self, name), np.ascontiguousarray(arrays[name]))
         return n
+
+
+def chosen_exposure(cache: PointCache, system: System, runtime: Runtime) -> System:
+    """``system`` with ``exposure: "auto"`` chosen as the run's pre-roll chooses it
+    (:func:`particles.preroll.preroll`), from the same sample frames drawn at exposure
+    1, here from the cache (check_look made sure it holds them)."""
+    render = system.render
+    if not render.auto_exposure:
+        return system
+    probe = dataclasses.replace(system, render=dataclasses.replace(render, exposure=1.0,
+                                                                     auto_view=False))
+    drawer = CacheRenderer(cache, probe, runtime)
+    images = []
+    for number in auto.exposure_samples(render):
+        drawer.load(number)
+        image = drawer.render()
+        images.append(image.max(axis=2) if image.ndim == 3 else image)
+    exposure = auto.within_light(auto.auto_exposure(images, render.tonemap), render)
+    return dataclasses.replace(system, render=render.with_exposure(exposure))
 
 
 def _real4(vectors: np.ndarray, real: type) -> np.ndarray:
@@ -401,6 +427,7 @@ def render_cache(cache_path: str | os.PathLike, system: System, out: str | os.Pa
     first, last = numbers[0], numbers[-1]
     sink.check(system, first, last)
     runtime = runtime or Runtime(device)
+    system = chosen_exposure(cache, system, runtime)
     drawer = CacheRenderer(cache, system, runtime)
     depth = DEPTH in sink.needs
     locks = FolderLocks()
