@@ -9,7 +9,9 @@ The package is layered, and each layer imports only those below it (import-linte
 checks the contract in ``pyproject.toml``, imports inside functions included):
 
 1. ``cli`` and ``tools``: the command line and the benchmarks;
-2. ``simulation``: :class:`Simulation`, the core with its outputs (``run``, checkpoints);
+2. ``simulation``: :class:`Simulation`, the core with its outputs (``run``, checkpoints),
+   and beside it ``cached``: a point cache's frames drawn through the same renderer and
+   frame sinks, with no simulation (``particles-sim render``);
 3. ``frames`` and ``checkpoint``, then ``sinks``, then ``snapshot``: writing a run;
 4. ``core``: :class:`~particles.core.SimulationCore`, one scene running on one device;
 5. ``engine`` (the build, the state, the stepper), ``diagnostics``, ``preroll`` (the
