@@ -128,7 +128,10 @@ def test_blur_keeps_the_total_light(runtime, seed, color):
     total = plain.sum(axis=axes, dtype=np.float64)
     blurred_total = blurred.sum(axis=axes, dtype=np.float64)
     np.testing.assert_allclose(blurred_total, total, rtol=1e-2, err_msg=f"seed={seed}")
-    assert blurred.max() < plain.max()  # the light is spread, not added
+    # The light is spread, not added: the blurred frame is the mean of the frames at the
+    # sample times, whose squared norm is at most the mean of theirs (convexity; their
+    # spread makes it strictly less). The peak alone may rise where moved discs overlap.
+    assert (blurred.astype(np.float64) ** 2).sum() < (plain.astype(np.float64) ** 2).sum()
 
 
 def _lit_columns(image: np.ndarray) -> int:
