@@ -16,8 +16,8 @@
  * record: position Verlet's previous position (pscale 1, vscale -t / dt_prev, so the
  * difference m - p is taken exactly before it is scaled) or the velocity itself
  * (pscale 0, vscale t). The host runs it once per sample, each into its own range of
- * the screen buffer (from screen_offset), and rasterises them together, or rasterises
- * each and sums the images (a tinted scene: the tint pass reads one sample's records).
+ * the screen buffer (from screen_offset), and rasterises them together (a tinted scene's
+ * tint pass runs per sample too, into the matching range of its weights: tint.cl).
  * The state check reads the positions as they are, not the displaced ones.
  *
  * DEPTH_OF_FIELD: each record's disc is widened by the thin lens (camera.h's

@@ -13,6 +13,14 @@
  * fade in, fade out; stops are (position, r, g, b), positions increasing.
  *
  * One slot per work item (a slot whose screen record is not a disc gets weight 0).
+ *
+ * MOTION_BLUR: the screen buffer holds every sample's records (project.cl's
+ * screen_offset), and the host runs this once per sample, from screen_offset in both it
+ * and particle_tint, so that one rasterisation takes all the samples with their weights.
+ * Per sample, not once for all: a depth ramp reads the sample's own record. Slot i of a
+ * sample is particle i (its colour, birth, death and velocity are the frame's own). The
+ * stores are one real4 each, not lanes.h's grouped ones, so an offset of sample * count
+ * records, not a multiple of any group, is safe as it is.
  */
 #include "common.h"
 
@@ -59,8 +67,16 @@ __kernel void tint(__global const real4 *particle_pos,
                    const real now,
                    const real inv_dt_prev,
                    __constant const real *look,
-                   __global real4 *particle_tint)
+                   __global real4 *particle_tint
+#ifdef MOTION_BLUR
+                   , const uint screen_offset
+#endif
+                   )
 {
+#ifdef MOTION_BLUR
+    particle_screen += screen_offset;
+    particle_tint += screen_offset;
+#endif
     const uint i = get_global_id(0);
     if (i >= count)
         return;

@@ -1,7 +1,8 @@
 """render.motionBlur: each particle drawn at N times within the shutter, x + v t.
 
-Untinted scenes rasterise every sample's records at once, tinted ones each sample on
-its own (the images summed on the host): both paths are compared here.
+Every sample's records go into one screen buffer (and, tinted, its weights into the
+matching range of one tint buffer), rasterised at once; that is compared here with the
+sum of the samples drawn one by one, each projected, tinted and rasterised on its own.
 
 Tolerances, and why:
 
@@ -27,6 +28,7 @@ import json
 import numpy as np
 import pytest
 
+from particles.engine import drawing
 from particles.errors import SceneError
 from particles.look import look_of
 from particles.render import Renderer
@@ -102,8 +104,7 @@ RAMP = {"by": "speed", "range": [0, 3], "ramp": [[0, "#ff2000"], [1, "#2040ff"]]
 
 @pytest.mark.parametrize("integrator", ["verlet", "rk4"])
 def test_tinted_blur_sums_its_samples_like_the_untinted(runtime, seed, integrator):
-    # A tinted scene rasterises every sample on its own and sums the images; an untinted
-    # one rasterises all the samples' records at once. White tints weigh 1: the same light.
+    # White tints weigh 1: a tinted blur's light is the untinted one's.
     pos, vel = _random(seed)
     blur = {"shutter": 0.8, "samples": 6}
     _, grey = _frame(runtime, _scene(pos, vel, blur, integrator))
@@ -112,6 +113,46 @@ def test_tinted_blur_sums_its_samples_like_the_untinted(runtime, seed, integrato
     for c in range(3):
         np.testing.assert_allclose(white[..., c], grey, rtol=0, atol=1e-5,
                                    err_msg=f"seed={seed}")
+
+
+DEPTH = {"by": "depth", "range": [-0.4, 0.4], "ramp": [[0, "#ff2000"], [1, "#2040ff"]]}
+
+
+@pytest.mark.parametrize(("color", "method"), [(RAMP, "exact"), (RAMP, "splat"),
+                                               (DEPTH, "exact"), (DEPTH, "splat")])
+def test_one_buffer_tinted_blur_is_the_sum_of_its_samples_drawn_apart(runtime, seed,
+                                                                      color, method):
+    # 41 particles: the samples' ranges start at k * 41 records, not a multiple of any
+    # lane group. A depth ramp tints each sample by its own depth (z moves with it).
+    rng = np.random.default_rng(seed)
+    n = 41
+    pos = np.column_stack([rng.uniform(-1, 1, n), rng.uniform(-0.8, 0.8, n),
+                           rng.uniform(-0.3, 0.3, n)])
+    vel = rng.uniform(-3, 3, (n, 3))
+    blur = MotionBlur(shutter=0.8, samples=6)
+    sim = Simulation(from_dict(_scene(pos, vel, blur.to_json(), color=color, method=method)),
+                     runtime=runtime)
+    sim.step(2)
+    image = sim.render()
+    renderer, state = sim.renderer, sim._drawn()
+    assert renderer.tint_channels and renderer.stacks_samples
+    s = state.buffers
+    total = np.zeros(image.shape, np.float64)
+    for offset in blur.offsets():
+        t = offset * state.frame_time
+        moved = ((s.particle_motion, 0.0, t) if s.stores_velocity
+                 else (s.particle_motion, 1.0, -t / float(state.dt_prev)))
+        # Each sample alone, into the first range of the buffers (sample 0's slots).
+        total += drawing._draw(renderer, state, moved, sim._judge).astype(np.float64)
+    expected = total / blur.samples
+    assert expected.max() > 0.01
+    np.testing.assert_allclose(image, expected, rtol=0, atol=1e-5, err_msg=f"seed={seed}")
+    if color is DEPTH:
+        # And the tint is the sample's own: the frame tinted by the unmoved depth differs.
+        still = Simulation(from_dict(_scene(pos, vel, None, color=color, method=method)),
+                           runtime=runtime)
+        still.step(2)
+        assert np.abs(image - still.render()).max() > 100 * 1e-5
 
 
 @pytest.mark.parametrize("color", [None, RAMP])
@@ -197,7 +238,8 @@ def test_the_plan_and_the_memory_check_count_the_samples(runtime):
     grown = render_footprint(blurred, traits, 4, None, 1000)
     assert grown.device > render_footprint(plain, traits, 4, None, 1000).device
     assert grown.device == render_footprint(plain, traits, 4, None, 8000).device
-    # Tinted: the whole pipeline per sample, the images summed on the host.
+    # Tinted: the projection and the tint per sample, into N-fold buffers, one
+    # rasterisation.
     system = from_dict(_scene([[0, 0, 0]], [[0, 0, 0]], {"shutter": 0.5, "samples": 8},
                               method="splat", epsilon=0.5, color=RAMP))
     look = look_of(system)
@@ -208,12 +250,17 @@ def test_the_plan_and_the_memory_check_count_the_samples(runtime):
     times = {launch.kernel: launch.times for launch in a.launches}
     assert "tint" in times
     assert {launch.kernel: launch.times for launch in b.launches} == {
-        k: 8 * t for k, t in times.items()}
-    assert sum(t.bytes for t in b.transfers) == 8 * sum(t.bytes for t in a.transfers)
-    w, h = blurred.resolution
-    grow = (render_footprint(blurred, traits, 4, look, 1000).host
-            - render_footprint(plain, traits, 4, look, 1000).host)
-    assert grow == w * h * 3 * 8
+        **times, "project": 8 * times["project"], "tint": 8 * times["tint"]}
+    tint = next(p for p in b.programs if p.source == "tint.cl")
+    assert "MOTION_BLUR" in tint.defines
+    assert "MOTION_BLUR" not in next(p for p in a.programs if p.source == "tint.cl").defines
+    # The state check's flags come back per sample; the rasteriser's transfers once.
+    flags = 8
+    assert (sum(t.bytes for t in b.transfers) - 8 * flags
+            == sum(t.bytes for t in a.transfers) - flags)
+    # The screen and tint buffers hold 8 x the records; nothing is summed on the host.
+    grown = render_footprint(blurred, traits, 4, look, 1000)
+    assert grown == render_footprint(plain, traits, 4, look, 8000)
 
 
 def test_the_preview_draws_its_dots_unblurred(runtime, seed):

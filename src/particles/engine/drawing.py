@@ -92,12 +92,19 @@ def _draw(renderer: Renderer, state: DrawnState, blur: tuple[cl.Buffer, float, f
     """One projection, tint and rasterisation (``blur``: the projection's time offset,
     :meth:`Renderer.project`)."""
     screen = project(renderer, state, blur, 0, check)
+    tint = _tint(renderer, state, screen, 0)
+    return renderer.rasterise(screen, state.count, tint).image
+
+
+def _tint(renderer: Renderer, state: DrawnState, screen: cl.Buffer, sample: int
+          ) -> cl.Buffer | None:
+    """The tint pass over ``sample``'s records of ``screen`` (None: an untinted scene)."""
     s = state.buffers
-    tint = renderer.tint(screen, state.count, pos=s.particle_pos, motion=s.particle_motion,
+    return renderer.tint(screen, state.count, pos=s.particle_pos, motion=s.particle_motion,
                          death=s.particle_death, color=s.particle_color,
                          birth=s.particle_birth, now=float(state.frame),
-                         inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(state.dt_prev))
-    return renderer.rasterise(screen, state.count, tint).image
+                         inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(state.dt_prev),
+                         sample=sample)
 
 
 def _draw_blurred(renderer: Renderer, state: DrawnState, offsets: tuple[float, ...],
@@ -105,11 +112,11 @@ def _draw_blurred(renderer: Renderer, state: DrawnState, offsets: tuple[float, .
     """Motion blur: the frame drawn at each of ``offsets`` (frames from its time) along
     every particle's velocity, x + v t with t in simulated time (a frame lasts
     ``substeps`` steps), each sample with weight 1 / N, so the total light is the
-    unblurred frame's. Untinted, every sample's records go into one screen buffer,
-    rasterised once (:attr:`Renderer.stacks_samples`); tinted, each sample is
-    tinted and rasterised on its own and the images are summed on the host. Colours,
-    fades and the state check are the frame's own at every sample; only the
-    positions drawn move."""
+    unblurred frame's. Every sample's records go into one screen buffer and, tinted,
+    its weights into the matching range of one tint buffer (tinted per sample: a depth
+    ramp reads the sample's depth), all rasterised once
+    (:attr:`Renderer.stacks_samples`). Colours, fades and the state check are the
+    frame's own at every sample; only the positions drawn move."""
     s = state.buffers
     blurs = []
     for offset in offsets:
@@ -119,14 +126,10 @@ def _draw_blurred(renderer: Renderer, state: DrawnState, offsets: tuple[float, .
         else:  # position Verlet: v = (p - p_prev) / dt_prev
             blurs.append((s.particle_motion, 1.0, -t / float(state.dt_prev)))
     n = len(offsets)
-    if renderer.stacks_samples:
-        # Every sample into one screen buffer, one rasterisation of n times the records.
-        for k, blur in enumerate(blurs):
-            screen = project(renderer, state, blur, k, check)
-        total = renderer.rasterise(screen, state.count * n).image.astype(np.float64)
-    else:
-        total = None
-        for blur in blurs:
-            image = _draw(renderer, state, blur, check).astype(np.float64)
-            total = image if total is None else total + image
+    # Every sample into one screen buffer, one rasterisation of n times the records.
+    tint = None
+    for k, blur in enumerate(blurs):
+        screen = project(renderer, state, blur, k, check)
+        tint = _tint(renderer, state, screen, k)
+    total = renderer.rasterise(screen, state.count * n, tint).image.astype(np.float64)
     return (total * (1.0 / n)).astype(np.float32)

@@ -128,32 +128,32 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
                     "slots in use (screen position, depth and disc radius of each; the "
                     "state check on the same pass)")
     channels = tint_channels(settings, look)
+    samples = settings.blur_samples
     programs, launches = [project], [launch]
     if channels:
-        programs.append(ProgramBuild("tint.cl", tuned_defines(traits, "tint.cl",
-                                                              dict(tint_defines or {})), when))
+        tint = dict(tint_defines or {})
+        if samples > 1:
+            # Each sample's weights into its own range of the N-fold tint buffer.
+            tint["MOTION_BLUR"] = True
+        programs.append(ProgramBuild("tint.cl", tuned_defines(traits, "tint.cl", tint), when))
         launches.append(Launch("tint", "tint.cl", WRITTEN,
                                f"slots in use ({channels} weight(s) each: colour, ramp, fade)"))
     part = RASTERISERS[method].plan_part(settings, traits, rasteriser_precision(shared),
                                          channels)
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
-    samples = settings.blur_samples
-    if samples > 1 and not channels:
-        # Every sample projected into one screen buffer, rasterised once (N times the
-        # records: the splat's deposit grows, its FFT does not).
+    if samples > 1:
+        # Every sample projected (and tinted) into one screen buffer, rasterised once (N
+        # times the records: the splat's deposit grows, its FFT does not).
         launches, transfers = _per_sample((*launches,), (flags,), samples)
         launches += tuple(dataclasses.replace(x, work_items=x.work_items.replace(
             "slots in use", f"{samples} x the slots in use (every sample's records)"))
             for x in part.launches)
         transfers += tuple(part.transfers)
-        reason += (f"; motion blur: {samples} projections a frame into one screen buffer "
+        passes = "projections and tints" if channels else "projections"
+        reason += (f"; motion blur: {samples} {passes} a frame into one screen buffer "
                    f"of {samples} x the slots, rasterised at once")
     else:
-        launches, transfers = _per_sample((*launches, *part.launches),
-                                          (flags, *part.transfers), samples)
-        if samples > 1:
-            reason += (f"; motion blur: {samples} projections, tints and rasterisations a "
-                       "frame, the images summed on the host")
+        launches, transfers = (*launches, *part.launches), (flags, *part.transfers)
     return RenderPlan(PlanPart((*programs, *part.programs), launches, transfers), method,
                       reason)
 
@@ -168,20 +168,15 @@ def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
     method, _ = choose_method(settings)
     channels = tint_channels(settings, look)
     samples = settings.blur_samples
-    stacked = samples > 1 and not channels
-    # An untinted blur's screen buffer holds every sample's records, all rasterised.
-    records = max(capacity, 1) * (samples if stacked else 1)
+    # A blur's screen buffer (and tint buffer) holds every sample's records, all
+    # rasterised at once.
+    records = max(capacity, 1) * samples
     slots = round_up(records, SCREEN_GRANULE) * 4 * real_bytes
     per_slot = [slots, slots] if channels else [slots]
     rasteriser = RASTERISERS[method]
     part = rasteriser.footprint(settings, traits, real_bytes, channels,
-                                capacity=capacity * samples if stacked else capacity)
+                                capacity=capacity * samples)
     total = Footprint.buffers(*per_slot) + part
-    if samples > 1 and not stacked:
-        # A tinted blur's images are summed on the host, in float64.
-        w, h = settings.resolution
-        total = total + Footprint(host=w * h * (3 if settings.colored or channels == 3 else 1)
-                                  * 8)
     if depth:
         total = total + ExactRasteriser.footprint(settings, traits, real_bytes,
                                                   depth_pass=True, capacity=capacity)
@@ -312,8 +307,8 @@ class Renderer:
         coordinate beyond ``limit`` are counted (:meth:`state_flags`). With motion blur
         ``blur`` is (motion buffer, pscale, vscale): the positions drawn are moved along
         the velocity (project.cl's MOTION_BLUR); None draws them where they are.
-        ``sample``: which of an untinted blur's samples (:attr:`stacks_samples`), written
-        to slots ``sample * count`` on of the one screen buffer all of them share."""
+        ``sample``: which of a blur's samples (:attr:`stacks_samples`), written to slots
+        ``sample * count`` on of the one screen buffer all of them share."""
         kernel = self._project_kernel(lifetime)
         if self.moving_camera and frame + 1 != self._camera_frame:
             # The camera at the frame drawn (state time frame + 1, see Simulation).
@@ -352,23 +347,31 @@ class Renderer:
     @property
     def stacks_samples(self) -> bool:
         """Whether a blurred frame's samples are rasterised together, from one screen
-        buffer of ``samples`` times the slots (untinted scenes: the splat's FFT then
-        runs once a frame instead of once a sample), rather than each on its own and
-        summed on the host (tinted: the tint pass reads one sample's records)."""
-        return self.settings.blur_samples > 1 and not self.tint_channels
+        buffer of ``samples`` times the slots (and, tinted, one tint buffer as long,
+        each sample's weights in its range): the splat's FFT then runs once a frame
+        instead of once a sample. Every blurred frame is, tinted or not; past 2**32 - 1
+        records, more than a rasteriser takes, :meth:`project` refuses it."""
+        return self.settings.blur_samples > 1
 
     def tint(self, screen: cl.Buffer, count: int, *, pos: cl.Buffer, motion: cl.Buffer | None,
              death: cl.Buffer | None, color: cl.Buffer | None, birth: cl.Buffer | None,
-             now: float, inv_dt_prev: float = 0.0) -> cl.Buffer | None:
+             now: float, inv_dt_prev: float = 0.0, sample: int = 0) -> cl.Buffer | None:
         """The tint pass over ``count`` slots (None when the scene has none): each drawn
-        slot's weights per channel (:mod:`particles.look`)."""
+        slot's weights per channel (:mod:`particles.look`). ``sample``: which of a blur's
+        samples, read from and written to slots ``sample * count`` on of the screen and
+        tint buffers (:meth:`project`'s layout)."""
         if not self.tint_channels:
             return None
-        kernel = self.runtime.kernel("tint.cl", self.planned("tint.cl"), "tint")
-        out = self._tint.get(count)
+        defines = self.planned("tint.cl")
+        kernel = self.runtime.kernel("tint.cl", defines, "tint")
+        stacked = self.stacks_samples
+        out = self._tint.get(count * self.settings.blur_samples if stacked else count)
         real = self.real.type
-        self.launcher.launch("tint", kernel, count, pos, motion, death, color, birth, screen,
-                             np.uint32(count), real(now), real(inv_dt_prev), self._look, out)
+        args = [pos, motion, death, color, birth, screen, np.uint32(count), real(now),
+                real(inv_dt_prev), self._look, out]
+        if "MOTION_BLUR" in defines:
+            args.append(np.uint32(sample * count if stacked else 0))
+        self.launcher.launch("tint", kernel, count, *args)
         return out
 
     def state_flags(self) -> tuple[int, int]:
