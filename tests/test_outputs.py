@@ -174,7 +174,11 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
     points = UsdGeom.Points(stage.GetPrimAtPath("/World/particles"))
     assert points
     assert points.GetPointsAttr().GetTimeSamples() == [2.0, 3.0, 4.0, 5.0]
-    assert points.GetWidthsInterpolation() == UsdGeom.Tokens.vertex
+    # One width for the run, written once (not per point per frame).
+    assert points.GetWidthsInterpolation() == UsdGeom.Tokens.constant
+    assert points.GetWidthsAttr().GetTimeSamples() == []
+    np.testing.assert_array_equal(np.asarray(points.GetWidthsAttr().Get()),
+                                  np.array([0.2], np.float32))
     primvars = UsdGeom.PrimvarsAPI(points)
     age, color = primvars.GetPrimvar("age"), points.GetDisplayColorPrimvar()
     scale = 0.01 * 2 * 30  # timestep x substeps x fps
@@ -185,8 +189,6 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
         got = np.asarray(points.GetPointsAttr().Get(frame))
         np.testing.assert_array_equal(got, want["positions"].astype(np.float32))
         np.testing.assert_array_equal(np.asarray(points.GetIdsAttr().Get(frame)), want["ids"])
-        np.testing.assert_array_equal(np.asarray(points.GetWidthsAttr().Get(frame)),
-                                      np.full(n, 0.2, np.float32))
         np.testing.assert_allclose(np.asarray(points.GetVelocitiesAttr().Get(frame)),
                                    want["velocities"] * scale, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(np.asarray(age.Get(frame)), want["ages"], rtol=1e-6)

@@ -8,12 +8,13 @@ through Pixar's ``usd-core`` (the ``usd`` extra):
   frame number) of ``points`` (position, scene units), ``velocities`` (scene units per
   second of playback, see below), ``ids`` (:attr:`Simulation.ids`, int64; the same
   particle keeps its id, so importers can follow particles whose count changes),
-  ``widths`` (every particle ``2 * render.epsilon``, the diameter of its disc, vertex
-  interpolation) and ``extent``; the primvars ``age`` (float, vertex: frames since the
-  particle's birth) and, for a colour scene, ``displayColor`` (vertex: the particle's
-  own linear RGB colour, :attr:`Simulation.colors`) and, for a scene whose particles
-  die, ``deathFrame`` (int, vertex: the last frame the particle is drawn at,
-  :attr:`Simulation.deaths`; what ``particles-sim render`` needs for a fade out), all
+  and ``extent``; ``widths`` once, not time-sampled (``2 * render.epsilon``, the
+  diameter of every particle's disc, constant interpolation); the primvars ``age``
+  (float, vertex: frames since the particle's birth) and, for a colour scene,
+  ``displayColor`` (vertex: the particle's own linear RGB colour,
+  :attr:`Simulation.colors`) and, for a scene whose particles die, ``deathFrame`` (int,
+  vertex: the last frame the particle is drawn at, :attr:`Simulation.deaths`; what
+  ``particles-sim render`` needs for a fade out), all
   from the frame's :class:`~particles.snapshot.Snapshot`;
 - stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
   ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
@@ -30,8 +31,8 @@ as USD defines it.
 The file is in place only when the run ends well (:mod:`particles.sinks.whole`). A
 binary (crate) cache is saved to its temporary file whenever :data:`FLUSH_BYTES` of
 samples have gathered, which usd-core appends to the file and then no longer holds in
-memory; a text (``.usda``) one can only be written whole, so its samples (40 bytes per
-particle per frame, 52 with colours, 4 more with death frames) stay in memory until the
+memory; a text (``.usda``) one can only be written whole, so its samples (36 bytes per
+particle per frame, 48 with colours, 4 more with death frames) stay in memory until the
 end.
 """
 
@@ -98,7 +99,7 @@ class UsdCacheSink(WholeFileSink):
         super().check(system, first, last)
 
     def start(self, system: System, tmp: Path, first: int, last: int) -> None:
-        from pxr import Sdf, Usd, UsdGeom
+        from pxr import Sdf, Usd, UsdGeom, Vt
 
         stage = Usd.Stage.CreateNew(str(tmp))
         self._stage = stage
@@ -117,8 +118,11 @@ class UsdCacheSink(WholeFileSink):
         points.CreatePointsAttr()
         points.CreateVelocitiesAttr()
         points.CreateIdsAttr()
-        points.CreateWidthsAttr()
-        points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+        # One width for every particle of the run (the scene has one disc size): written
+        # once with constant interpolation, not per point per frame.
+        self._width = 2.0 * float(system.render.epsilon)
+        points.CreateWidthsAttr().Set(Vt.FloatArray([self._width]))
+        points.SetWidthsInterpolation(UsdGeom.Tokens.constant)
         points.CreateExtentAttr()
         self._age = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
             "age", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
@@ -128,7 +132,6 @@ class UsdCacheSink(WholeFileSink):
             self._death = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
                 DEATH_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._points = points
-        self._width = 2.0 * float(system.render.epsilon)
         self._substeps = system.integration.substeps
         self._crate = tmp.suffix.lower() != ".usda"
         self._unsaved = 0
@@ -139,15 +142,13 @@ class UsdCacheSink(WholeFileSink):
         snap, t = out.snapshot, float(out.frame)
         points = self._points
         positions = Vt.Vec3fArray.FromNumpy(_f32(snap.positions))
-        widths = Vt.FloatArray.FromNumpy(np.full(len(positions), self._width, np.float32))
         points.GetPointsAttr().Set(positions, t)
         points.GetVelocitiesAttr().Set(
             Vt.Vec3fArray.FromNumpy(_f32(snap.velocities * velocity_scale(
                 snap.timestep, self._substeps, self.fps))), t)
         points.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(
             np.ascontiguousarray(snap.ids, dtype=np.int64)), t)
-        points.GetWidthsAttr().Set(widths, t)
-        points.GetExtentAttr().Set(UsdGeom.Points.ComputeExtent(positions, widths), t)
+        points.GetExtentAttr().Set(_extent(snap.positions, self._width), t)
         self._age.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(snap.ages, np.float32)), t)
         colors = snap.colors
         if colors is not None:
@@ -157,7 +158,7 @@ class UsdCacheSink(WholeFileSink):
         if self._death is not None and snap.deaths is not None:
             self._death.Set(Vt.IntArray.FromNumpy(
                 np.ascontiguousarray(snap.deaths, dtype=np.int32)), t)
-        self._unsaved += len(positions) * ((40 if colors is None else 52)
+        self._unsaved += len(positions) * ((36 if colors is None else 48)
                                            + (4 if self._death is not None else 0))
         if self._crate and self._unsaved >= FLUSH_BYTES:
             self._save()
@@ -182,3 +183,14 @@ class UsdCacheSink(WholeFileSink):
 
 def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(a, dtype=np.float32).reshape(-1, 3))
+
+
+def _extent(positions: np.ndarray, width: float) -> object:
+    """The points' bounds grown by half the width, as UsdGeom computes them."""
+    from pxr import Vt
+
+    p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
+    if not len(p):
+        return Vt.Vec3fArray(0)
+    half = np.float32(width / 2)
+    return Vt.Vec3fArray.FromNumpy(np.stack([p.min(axis=0) - half, p.max(axis=0) + half]))
