@@ -73,7 +73,8 @@ class Recorder:
         snap = out.snapshot
         self.frames[out.frame] = {
             "positions": snap.positions, "velocities": snap.velocities, "ids": snap.ids,
-            "ages": snap.ages, "colors": snap.colors, "image": out.image, "depth": out.depth}
+            "ages": snap.ages, "colors": snap.colors, "emitters": snap.emitter_indices,
+            "image": out.image, "depth": out.depth}
 
 
 class Boom(Recorder):
@@ -181,6 +182,8 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
                                   np.array([0.2], np.float32))
     primvars = UsdGeom.PrimvarsAPI(points)
     age, color = primvars.GetPrimvar("age"), points.GetDisplayColorPrimvar()
+    emitter = primvars.GetPrimvar("emitter")
+    assert emitter.GetInterpolation() == UsdGeom.Tokens.vertex
     scale = 0.01 * 2 * 30  # timestep x substeps x fps
     counts = set()
     for frame, want in record.frames.items():
@@ -189,6 +192,7 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
         got = np.asarray(points.GetPointsAttr().Get(frame))
         np.testing.assert_array_equal(got, want["positions"].astype(np.float32))
         np.testing.assert_array_equal(np.asarray(points.GetIdsAttr().Get(frame)), want["ids"])
+        np.testing.assert_array_equal(np.asarray(emitter.Get(frame)), want["emitters"])
         np.testing.assert_allclose(np.asarray(points.GetVelocitiesAttr().Get(frame)),
                                    want["velocities"] * scale, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(np.asarray(age.Get(frame)), want["ages"], rtol=1e-6)

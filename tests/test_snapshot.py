@@ -23,6 +23,7 @@ from particles.sinks import (
     AGES,
     COLORS,
     DEATHS,
+    EMITTERS,
     ENERGY,
     FIXED,
     IDS,
@@ -111,5 +112,5 @@ def test_sinks_declare_what_they_read(tmp_path):
     assert log.needs == ENERGY == {POSITIONS, VELOCITIES, MASSES, FIXED}
     if HAS_USD:
         (usd,) = build_sinks(None, cache=tmp_path / "points.usdc")
-        assert usd.needs == {POSITIONS, VELOCITIES, IDS, AGES, COLORS, DEATHS}
+        assert usd.needs == {POSITIONS, VELOCITIES, IDS, AGES, COLORS, DEATHS, EMITTERS}
     assert snapshot_arrays(frozenset({STATE})) == ARRAYS

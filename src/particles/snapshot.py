@@ -33,7 +33,9 @@ IDS = "ids"  # (n,) int64, Simulation.ids (kept on the host: no copy from the de
 AGES = "ages"  # (n,) float64, Simulation.ages (host side too)
 COLORS = "colors"  # (n, 3) float64 linear RGB, Simulation.colors; None for a grey scene
 DEATHS = "deaths"  # (n,) int32, Simulation.deaths (host side); None when nothing dies
-ARRAYS = frozenset({POSITIONS, VELOCITIES, MASSES, FIXED, IDS, AGES, COLORS, DEATHS})
+EMITTERS = "emitter_indices"  # (n,) int32, Simulation.emitter_indices (host side; -1: initial)
+ARRAYS = frozenset({POSITIONS, VELOCITIES, MASSES, FIXED, IDS, AGES, COLORS, DEATHS,
+                    EMITTERS})
 #: What energies and angular momentum are computed from.
 ENERGY = frozenset({POSITIONS, VELOCITIES, MASSES, FIXED})
 
@@ -56,6 +58,7 @@ class Snapshot:
     ages: np.ndarray | None = None
     colors: np.ndarray | None = None
     deaths: np.ndarray | None = None
+    emitter_indices: np.ndarray | None = None
 
     def energy_terms(self, system: System) -> dict[str, float]:
         """Kinetic, potential and total energy under ``system``'s forces (needs
@@ -86,7 +89,8 @@ def take_snapshot(sim: Simulation, wanted: frozenset[str]) -> Snapshot:
     with sim.downloads_held():
         # In the order a sink read them before, so that a broken state is reported by
         # the same read (positions before velocities).
-        for name in (POSITIONS, VELOCITIES, MASSES, FIXED, IDS, AGES, COLORS, DEATHS):
+        for name in (POSITIONS, VELOCITIES, MASSES, FIXED, IDS, AGES, COLORS, DEATHS,
+                     EMITTERS):
             if name in wanted:
                 array = diagnostics.fixed_live(sim) if name == FIXED else getattr(sim, name)
                 if array is not None:

@@ -17,6 +17,7 @@ from particles.sinks.base import (
     COLORS,
     DEATHS,
     DEPTH,
+    EMITTERS,
     ENERGY,
     FIXED,
     IDS,
@@ -37,8 +38,8 @@ from particles.sinks.ply import PlyCacheSink
 from particles.sinks.usd import UsdCacheSink
 from particles.sinks.video import VideoSink
 
-__all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEATHS", "DEPTH", "ENERGY", "FIXED",
-           "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE", "VELOCITIES",
-           "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink",
+__all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEATHS", "DEPTH", "EMITTERS",
+           "ENERGY", "FIXED", "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE",
+           "VELOCITIES", "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink",
            "Sink", "Snapshot", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",
            "frame_name", "snapshot_arrays"]

@@ -36,6 +36,7 @@ from particles.snapshot import (
     ARRAYS,
     COLORS,
     DEATHS,
+    EMITTERS,
     ENERGY,
     FIXED,
     IDS,
@@ -48,13 +49,13 @@ from particles.snapshot import (
 if TYPE_CHECKING:
     from particles.scene.model import System
 
-__all__ = ["AGES", "ARRAYS", "COLORS", "DEATHS", "DEPTH", "ENERGY", "FIXED", "IDS", "IMAGE",
-           "MASSES", "POSITIONS", "STATE", "VELOCITIES", "FrameOutput", "Sink", "Snapshot",
+__all__ = ["AGES", "ARRAYS", "COLORS", "DEATHS", "DEPTH", "EMITTERS", "ENERGY", "FIXED", "IDS",
+           "IMAGE", "MASSES", "POSITIONS", "STATE", "VELOCITIES", "FrameOutput", "Sink", "Snapshot",
            "snapshot_arrays"]
 
 #: What a sink can ask the loop for, each frame: the per-particle arrays of
 #: :mod:`particles.snapshot` (POSITIONS, VELOCITIES, MASSES, FIXED, IDS, AGES, COLORS,
-#: DEATHS;
+#: DEATHS, EMITTERS;
 #: ENERGY for what energies are computed from), and
 IMAGE = "image"  # the rendered frame (Simulation.render)
 DEPTH = "depth"  # the per-pixel depth of the nearest particle (Simulation.render_depth)

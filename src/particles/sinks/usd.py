@@ -14,7 +14,8 @@ through Pixar's ``usd-core`` (the ``usd`` extra):
   ``displayColor`` (vertex: the particle's own linear RGB colour,
   :attr:`Simulation.colors`) and, for a scene whose particles die, ``deathFrame`` (int,
   vertex: the last frame the particle is drawn at, :attr:`Simulation.deaths`; what
-  ``particles-sim render`` needs for a fade out), all
+  ``particles-sim render`` needs for a fade out) and, for a scene with emitters,
+  ``emitter`` (int, vertex: the point's emitter index, -1 for an initial particle), all
   from the frame's :class:`~particles.snapshot.Snapshot`;
 - stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
   ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
@@ -46,7 +47,16 @@ import numpy as np
 from particles.errors import ParticlesError
 from particles.messages import shown
 from particles.resources import require
-from particles.sinks.base import AGES, COLORS, DEATHS, IDS, POSITIONS, VELOCITIES, FrameOutput
+from particles.sinks.base import (
+    AGES,
+    COLORS,
+    DEATHS,
+    EMITTERS,
+    IDS,
+    POSITIONS,
+    VELOCITIES,
+    FrameOutput,
+)
 from particles.sinks.whole import WholeFileSink
 
 if TYPE_CHECKING:
@@ -61,6 +71,9 @@ PRIM = "/World/particles"
 METERS_PER_UNIT = 1.0
 #: The primvar of each particle's death index (scenes whose particles die).
 DEATH_PRIMVAR = "deathFrame"
+#: The primvar of each point's emitter (its index in the scene's ``emitters``; -1 for an
+#: initial particle), in scenes with emitters.
+EMITTER_PRIMVAR = "emitter"
 #: Samples gathered before a binary cache is saved to its file (bounding the memory).
 FLUSH_BYTES = 64 * 2**20
 
@@ -74,7 +87,7 @@ def velocity_scale(timestep: float, substeps: int, fps: float) -> float:
 class UsdCacheSink(WholeFileSink):
     """Every live particle, each written frame, as time samples of one ``Points`` prim."""
 
-    needs = frozenset({POSITIONS, VELOCITIES, IDS, AGES, COLORS, DEATHS})
+    needs = frozenset({POSITIONS, VELOCITIES, IDS, AGES, COLORS, DEATHS, EMITTERS})
     what = "the USD point cache"
     label = "USD point cache"
     option = "--cache"
@@ -131,6 +144,10 @@ class UsdCacheSink(WholeFileSink):
         if system.has_mortal_particles:
             self._death = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
                 DEATH_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
+        self._emitter = None
+        if system.emitters:  # which emitter each point came from (-1: an initial particle)
+            self._emitter = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+                EMITTER_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._points = points
         self._substeps = system.integration.substeps
         self._crate = tmp.suffix.lower() != ".usda"
@@ -155,11 +172,15 @@ class UsdCacheSink(WholeFileSink):
             if self._color is None:
                 self._color = points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
             self._color.Set(Vt.Vec3fArray.FromNumpy(_f32(colors)), t)
+        if self._emitter is not None and snap.emitter_indices is not None:
+            self._emitter.Set(Vt.IntArray.FromNumpy(
+                np.ascontiguousarray(snap.emitter_indices, dtype=np.int32)), t)
         if self._death is not None and snap.deaths is not None:
             self._death.Set(Vt.IntArray.FromNumpy(
                 np.ascontiguousarray(snap.deaths, dtype=np.int32)), t)
         self._unsaved += len(positions) * ((36 if colors is None else 48)
-                                           + (4 if self._death is not None else 0))
+                                           + (4 if self._death is not None else 0)
+                                           + (4 if self._emitter is not None else 0))
         if self._crate and self._unsaved >= FLUSH_BYTES:
             self._save()
             self._unsaved = 0
@@ -179,6 +200,7 @@ class UsdCacheSink(WholeFileSink):
     def _release(self) -> None:
         # The stage's layer stays registered (by the temporary file's name) while held.
         self._stage = self._points = self._age = self._color = self._death = None
+        self._emitter = None
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
