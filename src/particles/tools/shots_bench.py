@@ -24,6 +24,7 @@ imported inside the functions.
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import tempfile
@@ -189,6 +190,142 @@ def bench_outputs(runtime, rounds: int, quick: bool, frames: int = 48) -> list[S
     return rows
 
 
+# The look issue's sizes: 100,000 particles at 960 x 540 (--quick: a sixteenth of the
+# particles at half the size, so the test stays fast).
+LOOK_COUNT = 100_000
+LOOK_SIZE = (960, 540)
+LOOK_BLUR = {"shutter": 0.5, "samples": 8}
+AGE_RAMP = {"by": "age", "range": [0.0, 4.0],
+            "ramp": [[0.0, "#ffd080"], [0.5, "#ff6040"], [1.0, "#4020a0"]]}
+# Splat discs of 64 pixels' radius at 960 wide: the size ``auto`` starts splatting at,
+# the rasteriser whose FFT an untinted blur runs once (psys-format.md's motionBlur).
+BLUR_RADIUS_PX = 64.0
+# The lens: a 4-pixel pinhole disc at the focus, f/0.5 focused on the cloud's centre,
+# so that the cloud's near and far faces (depth 2.5 +- 0.5) get blur circles of about
+# 3 to 4 pixels: a visible defocus that roughly doubles the far discs' area.
+LENS_DISTANCE = 2.5
+LENS_RADIUS_PX = 4.0
+LENS = {"fStop": 0.5, "focusDistance": LENS_DISTANCE}
+LOOK_TARGETS = {"blur": 3.0, "lens": 1.5, "cache": 1.2}
+
+
+def _look_system(n: int, size: tuple[int, int], *, blur: dict | None = None,
+                 color: dict | None = None, lens: dict | None = None,
+                 camera: bool = False, radius_px: float = BLUR_RADIUS_PX):
+
+    w, h = size
+    render = {"mode": "smooth", "resolution": [w, h], "exposure": 0.001}
+    if camera:
+        # A unit cube of particles centred LENS_DISTANCE in front of a perspective camera.
+        fov = 40.0
+        focal_px = h / (2 * math.tan(math.radians(fov / 2)))
+        render["camera"] = {"projection": "perspective",
+                            "position": [0.5, 0.5, 0.5 + LENS_DISTANCE],
+                            "lookAt": [0.5, 0.5, 0.5], "fov": fov, **(lens or {})}
+        render["epsilon"] = radius_px * LENS_DISTANCE / focal_px
+        render["method"] = "exact"
+    else:
+        width = 1.6
+        render |= {"center": [0.5, 0.5], "width": width, "method": "splat",
+                   "epsilon": radius_px * width / w}
+    if blur is not None:
+        render["motionBlur"] = blur
+    if color is not None:
+        render["color"] = color
+    return from_dict({"seed": 1, "initialParticles": {"count": n},
+                      "forces": [{"kernel": "vortex", "strength": 0.5, "axis": [0, 0, 1],
+                                  "particle": {"x": 0.5, "y": 0.5, "z": 0.5}}],
+                      "integration": {"kernel": "rk4", "timestep": 0.01},
+                      "render": render})
+
+
+def _ratio_row(table: str, label: str, runtime, n: int, times: dict, base: str, case: str,
+               target: float, base_label: str) -> list[ShotRow]:
+    """The baseline's row and the case's, the case's ratio the median of the rounds'."""
+    ms_base = statistics.median(times[base]) * 1e3
+    ms_case = statistics.median(times[case]) * 1e3
+    ratio = statistics.median(c / b for c, b in zip(times[case], times[base], strict=True))
+    met = "met" if ratio <= target else "not met"
+    return [ShotRow(table, f"{label}: {base_label}", runtime.device_name, n, ms_base,
+                    note="baseline"),
+            ShotRow(table, f"{label}: {case}", runtime.device_name, n, ms_case, ratio,
+                    note=f"target <= {target:g}x: {met}")]
+
+
+def bench_looks(runtime, rounds: int, quick: bool) -> list[ShotRow]:
+    """Motion blur, depth of field and rendering from a point cache, each beside the
+    same frame without it, timed in turns."""
+    n, size, blur_px = LOOK_COUNT, LOOK_SIZE, BLUR_RADIUS_PX
+    if quick:  # the discs shrink with the image, so the quick frames stay cheap
+        n, size, blur_px = n // 16, (size[0] // 2, size[1] // 2), blur_px / 2
+    res = f"{size[0]}x{size[1]}"
+    rows: list[ShotRow] = []
+    target = LOOK_TARGETS["blur"]
+    for tint, color in (("untinted", None), ("tinted by age", AGE_RAMP)):
+        sims = {"1 sample": Simulation(_look_system(n, size, color=color, radius_px=blur_px),
+                                       runtime=runtime),
+                "8 samples": Simulation(_look_system(n, size, color=color, blur=LOOK_BLUR,
+                                                     radius_px=blur_px), runtime=runtime)}
+        for sim in sims.values():
+            sim.step(2)
+        times = _in_turns(sims, rounds)
+        label = f"motion blur, splat {blur_px:g} px, {res}, {tint}"
+        rows += _ratio_row("looks", label, runtime, n, times, "1 sample", "8 samples",
+                           target, "1 sample")
+    sims = {"pinhole": Simulation(_look_system(n, size, camera=True, radius_px=LENS_RADIUS_PX),
+                                  runtime=runtime),
+            f"f/{LENS['fStop']:g} lens": Simulation(
+                _look_system(n, size, camera=True, lens=LENS, radius_px=LENS_RADIUS_PX),
+                runtime=runtime)}
+    for sim in sims.values():
+        sim.step(2)
+    times = _in_turns(sims, rounds)
+    rows += _ratio_row("looks", f"depth of field, exact {LENS_RADIUS_PX:g} px, {res}", runtime,
+                       n, times, "pinhole", f"f/{LENS['fStop']:g} lens", LOOK_TARGETS["lens"],
+                       "pinhole")
+    rows += bench_cache(runtime, rounds, n, size, blur_px)
+    return rows
+
+
+def bench_cache(runtime, rounds: int, n: int, size: tuple[int, int],
+                blur_px: float) -> list[ShotRow]:
+    """A frame drawn from a USD point cache (read from the file, uploaded, drawn:
+    ``particles-sim render``'s work a frame, less the PNG) beside the same frame drawn
+    in the run (``Simulation.render()``)."""
+    import importlib.util
+
+    from particles.cached import CacheRenderer, open_cache
+
+    label = f"USD cache, splat {blur_px:g} px, {size[0]}x{size[1]}"
+    if importlib.util.find_spec("pxr") is None:
+        return [ShotRow("looks", label, runtime.device_name, n, None,
+                        note="skipped: usd-core is not installed (the usd extra)")]
+    system = _look_system(n, size, radius_px=blur_px)
+    frames = 3
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "cache.usdc"
+        sim = Simulation(system, runtime=runtime)
+        sim.run(frames, out=None, cache=str(path))
+        drawer = CacheRenderer(open_cache(path), system, runtime)
+
+        def from_cache():
+            drawer.load(frames)
+            return drawer.render()
+
+        cases = {"in the run": sim.render, "from the cache": from_cache}
+        times: dict[str, list[float]] = {name: [] for name in cases}
+        for _ in range(rounds + 1):  # the first round builds the programs
+            for name, draw in cases.items():
+                runtime.queue.finish()
+                t0 = time.perf_counter()
+                draw()
+                runtime.queue.finish()
+                times[name].append(time.perf_counter() - t0)
+        times = {name: t[1:] for name, t in times.items()}
+    return _ratio_row("looks", label, runtime, n, times, "in the run", "from the cache",
+                      LOOK_TARGETS["cache"], "in the run")
+
+
 def measure(args: argparse.Namespace) -> list[ShotRow]:
     from particles.tools.bench import bench_devices
 
@@ -201,6 +338,7 @@ def measure(args: argparse.Namespace) -> list[ShotRow]:
         rows += bench_colour(runtime, rounds, quick)
         rows += bench_preview(runtime, rounds, quick)
         rows += bench_outputs(runtime, max(1, rounds // 2), quick)
+        rows += bench_looks(runtime, rounds, quick)
     return rows
 
 
@@ -208,7 +346,8 @@ def format_tables(rows: list[ShotRow]) -> str:
     out = []
     heads = {"colour": ("variant", "ms / frame", "x grey"),
              "preview": ("variant", "ms / frame", "x exact"),
-             "outputs": ("output", "ms / frame", "x PNG run")}
+             "outputs": ("output", "ms / frame", "x PNG run"),
+             "looks": ("case", "ms / frame", "x baseline")}
     for device in dict.fromkeys(r.device for r in rows):
         for table, (what, ms, ratio) in heads.items():
             got = [r for r in rows if r.device == device and r.table == table]
