@@ -160,19 +160,28 @@ def test_effects_tables_have_every_variant_against_its_reference(runtime, tmp_pa
         assert table in text
 
 
-def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(
-        runtime, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def shots_quick(runtime, tmp_path_factory):
+    """One ``bench --shots --quick`` run (its CSV rows and printed tables) for the tests
+    of its tables: the run is the slow part."""
+    import contextlib
+    import csv
+    import io
+
+    path = tmp_path_factory.mktemp("shots") / "shots.csv"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert cli_main(["bench", "--shots", "--quick", "--devices", _spec(runtime),
+                         "--csv", str(path)]) == 0
+    return list(csv.DictReader(path.open())), printed.getvalue()
+
+
+def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(shots_quick):
     """``bench --shots --quick``: colour beside grey for both rasterisers, the preview
     beside the exact frame, and each output beside the PNG run, all finite and positive."""
-    import csv
-
-    path = tmp_path / "shots.csv"
-    assert cli_main(["bench", "--shots", "--quick", "--devices", _spec(runtime),
-                     "--csv", str(path)]) == 0
-    text = capsys.readouterr().out
-    rows = list(csv.DictReader(path.open()))
+    rows, text = shots_quick
     tables = {r["table"] for r in rows}
-    assert tables == {"colour", "preview", "outputs"}
+    assert tables == {"colour", "preview", "outputs", "looks"}
     for r in rows:
         if r["ms"]:
             assert float(r["ms"]) > 0, r
@@ -180,8 +189,34 @@ def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(
     assert len(colour) == 2 and all(float(r["ratio"]) > 0 for r in colour)
     assert {r["variant"] for r in rows if r["table"] == "outputs"} == {
         "no output", "PNG frames", "video, no PNG", "PNG frames + video"}
-    for table in ("**colour**", "**preview**", "**outputs**"):
+    for table in ("**colour**", "**preview**", "**outputs**", "**looks**"):
         assert table in text
+
+
+def test_shots_looks_rows_have_their_ratios_and_targets(shots_quick):
+    """``bench --shots --quick``'s looks: motion blur untinted and tinted, depth of field
+    and the USD cache, each case beside its baseline with a positive, finite ratio and
+    its target (the cache row is a note where usd-core is missing). No timing is
+    asserted."""
+    import importlib.util
+
+    looks = [r for r in shots_quick[0] if r["table"] == "looks"]
+    cases = {r["variant"].split(", ")[0]: [] for r in looks}
+    for r in looks:
+        cases[r["variant"].split(", ")[0]].append(r)
+    assert set(cases) == {"motion blur", "depth of field", "USD cache"}
+    blur = [r for r in cases["motion blur"] if r["ratio"]]
+    assert [r["variant"].split(", ")[-1] for r in blur] == [
+        "untinted: 8 samples", "tinted by age: 8 samples"]
+    if importlib.util.find_spec("pxr") is None:
+        assert "usd-core" in cases.pop("USD cache")[0]["note"]
+    for rows in cases.values():
+        for base, case in zip(rows[::2], rows[1::2], strict=True):
+            assert base["note"] == "baseline" and not base["ratio"]
+            assert float(base["ms"]) > 0 and float(case["ms"]) > 0
+            ratio = float(case["ratio"])
+            assert math.isfinite(ratio) and ratio > 0, case
+            assert re.fullmatch(r"target <= [0-9.]+x: (met|not met)", case["note"]), case
 
 
 def test_checkpoint_table_times_save_and_restore_beside_a_frame(runtime, tmp_path, capsys):

@@ -15,6 +15,13 @@ Every number is measured in this run, beside its reference (each device in turn)
   512 x 512) with no output, PNG frames, a video (``--video``, H.264 through
   imageio-ffmpeg) with no PNG, and both; the ratio is to the PNG run. Skipped (and said)
   when the ``video`` extra is not installed.
+- **looks** (100,000 particles at 960 x 540): 8-sample motion blur beside the same
+  scene's single-sample frame, untinted and tinted (an age ramp), splatted discs of 64
+  pixels (goal: at most 3x); depth of field (``camera.fStop``, ``camera.focusDistance``)
+  beside the same perspective camera as a pinhole (goal: at most 1.5x); and a frame
+  drawn from a USD point cache (read, uploaded and drawn, as ``particles-sim render``
+  does less the PNG) beside the same frame drawn in the run (goal: at most 1.2x;
+  a note instead where usd-core is missing). Each row says its target met or not.
 
 Variants are timed in turn, round after round; each figure is the median of its rounds,
 each ratio the median of the rounds' ratios. Import-light: NumPy and pyopencl are
@@ -63,8 +70,10 @@ class ShotRow:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shots", action="store_true",
-                        help="time colour against grey, the preview per particle and video "
-                             "output against PNG (docs/benchmarks.md)")
+                        help="time colour against grey, the preview per particle, video "
+                             "output against PNG, and motion blur, depth of field and "
+                             "rendering from a cache against frames without them "
+                             "(docs/benchmarks.md)")
 
 
 def _system(n: int, resolution: int, radius_px: float, method: str, *, mode: str = "smooth",
@@ -201,8 +210,8 @@ AGE_RAMP = {"by": "age", "range": [0.0, 4.0],
 # the rasteriser whose FFT an untinted blur runs once (psys-format.md's motionBlur).
 BLUR_RADIUS_PX = 64.0
 # The lens: a 4-pixel pinhole disc at the focus, f/0.5 focused on the cloud's centre,
-# so that the cloud's near and far faces (depth 2.5 +- 0.5) get blur circles of about
-# 3 to 4 pixels: a visible defocus that roughly doubles the far discs' area.
+# so that the cloud's near and far faces (depths 2 and 3) get blur circles of 4.2 and
+# 2.8 pixels: a visible defocus that widens the discs by about 17% in area.
 LENS_DISTANCE = 2.5
 LENS_RADIUS_PX = 4.0
 LENS = {"fStop": 0.5, "focusDistance": LENS_DISTANCE}
