@@ -247,41 +247,6 @@ class OrthographicCamera:
     def defines(self) -> dict[str, Define]:
         return self.camera.defines()
 
-    def focal_length(self, resolution: tuple[int, int]) -> float:
-        """The thin lens's focal length in scene units: 0.036 F / w (FILM_WIDTH)."""
-        return FILM_WIDTH * self._focal(resolution) / resolution[0]
-
-    def lens_values(self, resolution: tuple[int, int]) -> np.ndarray:
-        """project.cl's ``lens`` argument (DEPTH_OF_FIELD): the focus distance s and the
-        blur circle's radius in pixels per unit of |z - s| / z, F f / (2 N (s - f))."""
-        from particles.scene.validation import bound, scene_error
-
-        s, n = float(self.focus_distance), float(self.f_stop)
-        f = self.focal_length(resolution)
-        if not s > f:
-            # A curve may pass under f where the loader could not check it.
-            raise scene_error(None, ("render", "camera", "focusDistance"), "the focus is "
-                              f"nearer than the lens's focal length ({bound(f)} scene units)",
-                              value=s, expected=f"a distance > {bound(f)}")
-        return np.array([s, self._focal(resolution) * f / (2.0 * n * (s - f))])
-
-    def defocus(self, depth: np.ndarray, radius: np.ndarray, resolution: tuple[int, int]
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """The drawn radii and light weights of discs of pinhole ``radius`` (pixels) at
-        ``depth`` (float64; see the module docstring): the radius and 1 unchanged
-        without depth of field, or where a disc is not drawn."""
-        radius = np.asarray(radius, np.float64)
-        if not self.depth_of_field:
-            return radius, np.ones_like(radius)
-        s, k = self.lens_values(resolution)
-        drawn = radius > 0
-        z = np.where(drawn, np.asarray(depth, np.float64), 1.0)
-        half = k * np.abs(z - s) / z
-        wide = np.where(drawn, np.sqrt(radius**2 + half**2), radius)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            light = np.where(drawn, (radius / np.where(drawn, wide, 1.0)) ** 2, 1.0)
-        return wide, light
-
     def kernel_values(self, resolution: tuple[int, int], epsilon: float) -> np.ndarray:
         return self.camera.kernel_values(resolution, epsilon)
 
