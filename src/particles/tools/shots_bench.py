@@ -85,6 +85,12 @@ def _system(n: int, resolution: int, radius_px: float, method: str, *, mode: str
               "method": method}
     if color is not None:
         render["color"] = color
+    return _vortex_scene(n, render)
+
+
+def _vortex_scene(n: int, render: dict):
+    """n particles of a unit cube turning in a vortex: every shot's scene, drawn as
+    ``render`` says."""
     return from_dict({"seed": 1, "initialParticles": {"count": n},
                       "forces": [{"kernel": "vortex", "strength": 0.5, "axis": [0, 0, 1],
                                   "particle": {"x": 0.5, "y": 0.5, "z": 0.5}}],
@@ -241,11 +247,7 @@ def _look_system(n: int, size: tuple[int, int], *, blur: dict | None = None,
         render["motionBlur"] = blur
     if color is not None:
         render["color"] = color
-    return from_dict({"seed": 1, "initialParticles": {"count": n},
-                      "forces": [{"kernel": "vortex", "strength": 0.5, "axis": [0, 0, 1],
-                                  "particle": {"x": 0.5, "y": 0.5, "z": 0.5}}],
-                      "integration": {"kernel": "rk4", "timestep": 0.01},
-                      "render": render})
+    return _vortex_scene(n, render)
 
 
 def _ratio_row(table: str, label: str, runtime, n: int, times: dict, base: str, case: str,
