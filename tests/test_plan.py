@@ -153,12 +153,19 @@ def _run_and_compare(runtime, system: System, frames: int) -> None:
         assert sim.count
     sim.launch_counts.clear()
     up0, down0 = sim.bytes_up, sim.bytes_down
+    # Kill colliders copy back the slots they took, 4 B each, beyond the planned count.
+    killed: list[int] = []
+    slots = sim.state.slots
+    kill = slots.kill
+    slots.kill = lambda taken, frame: (killed.append(len(taken)), kill(taken, frame))[1]
     sim.step(frames)
     # spawn is skipped in a frame with no births; these scenes have births every frame.
     assert dict(sim.launch_counts) == {k: v * frames
                                        for k, v in plan.launches_per_frame().items()}
     assert sim.bytes_up - up0 == plan.bytes_per_frame("host->device", writing=False) * frames
-    assert sim.bytes_down == down0  # nothing written, nothing copied back
+    # Nothing written: only what the plan copies back a frame (nothing, or the kills).
+    assert sim.bytes_down - down0 == (plan.bytes_per_frame("device->host", writing=False)
+                                      * frames + 4 * sum(killed))
     # A written frame: the check and the render, exactly as planned (by the plan of the
     # view and exposure a pre-roll chose, where the scene leaves them to one).
     sim.build_output_programs()
