@@ -228,12 +228,18 @@ inline void pstore(__global real4 *a, uint base, pvec p)
 {
 #ifdef LANES_UNALIGNED_STORE
     /* a + base need not be aligned to four records (project.cl's motion-blur samples
-     * start at any record of one screen buffer): vstore16 asks only the element's. */
+     * start at any record of one screen buffer): one real4 store a record, each aligned
+     * as every record is. Shuffles and plain stores, no built-in call (vstore16 is a
+     * call into the kernel library, which a library of the wrong vector ABI breaks). */
 #pragma unroll
-    for (int k = 0; k < LANES / 4; ++k)
-        vstore16(((real16)(LANE_QUAD(p.x, k), LANE_QUAD(p.y, k), LANE_QUAD(p.z, k),
-                           LANE_QUAD(p.w, k))).s048c159d26ae37bf,
-                 0, (__global real *)(a + base + 4 * k));
+    for (int k = 0; k < LANES / 4; ++k) {
+        const real16 q = ((real16)(LANE_QUAD(p.x, k), LANE_QUAD(p.y, k), LANE_QUAD(p.z, k),
+                                   LANE_QUAD(p.w, k))).s048c159d26ae37bf;
+        a[base + 4 * k] = q.s0123;
+        a[base + 4 * k + 1] = q.s4567;
+        a[base + 4 * k + 2] = q.s89ab;
+        a[base + 4 * k + 3] = q.scdef;
+    }
 #else
     __global real16 *chunk = (__global real16 *)(a + base);
 #pragma unroll
