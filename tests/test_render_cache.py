@@ -65,6 +65,19 @@ def read_exr(path: Path) -> np.ndarray:
     return np.stack(light, axis=-1), channels["Z"]
 
 
+def run_then_render(tmp_path: Path, capsys, scene: Path, cache: str, frames: int
+                    ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Run ``scene`` writing EXR frames and ``cache``, render the cache with the same
+    scene, and pair each frame: (from the cache, from the run)."""
+    assert main(["run", str(scene), "-n", str(frames), "-q", "-o", str(tmp_path / "run"),
+                 "--format", "exr", "--cache", str(tmp_path / cache)]) == 0
+    assert main(["render", str(tmp_path / cache), str(scene), "-o", str(tmp_path / "r"),
+                 "--format", "exr"]) == 0, capsys.readouterr().err
+    return [(read_exr(tmp_path / "r" / f"frame_{n:04d}.exr")[0],
+             read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")[0])
+            for n in range(1, frames + 1)]
+
+
 @pytest.mark.parametrize("cache", ["points.usdc", "ply"])
 def test_frames_from_a_cache_are_the_runs_frames(cached_run, tmp_path, cache, capsys):
     """Each frame drawn from the cache is the run's own EXR frame (linear light and
@@ -120,13 +133,7 @@ def test_velocities_round_trip_within_tolerance(tmp_path, capsys, kernel, cache,
     doc = grey_doc(**SPEED) if cache == "c" else scene_doc(**SPEED)
     doc["integration"]["kernel"] = kernel
     scene = write_scene(tmp_path / "s.psys", doc)
-    assert main(["run", str(scene), "-n", "3", "-q", "-o", str(tmp_path / "run"), "--format",
-                 "exr", "--cache", str(tmp_path / cache)]) == 0
-    assert main(["render", str(tmp_path / cache), str(scene), "-o", str(tmp_path / "r"),
-                 "--format", "exr"]) == 0, capsys.readouterr().err
-    for n in range(1, 4):
-        theirs, _ = read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")
-        ours, _ = read_exr(tmp_path / "r" / f"frame_{n:04d}.exr")
+    for ours, theirs in run_then_render(tmp_path, capsys, scene, cache, 3):
         assert theirs.max() > 0
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=tolerance * theirs.max())
 
@@ -135,14 +142,9 @@ def test_a_fade_out_is_drawn_from_a_usd_caches_death_frames(tmp_path, capsys):
     """A scene whose particles die writes deathFrame into its USD cache, so a fade out
     (render.fade.out) draws from it as in the run, to float32 round-off."""
     scene = write_scene(tmp_path / "s.psys", scene_doc(fade={"in": 1, "out": 2}))
-    assert main(["run", str(scene), "-n", str(FRAMES), "-q", "-o", str(tmp_path / "run"),
-                 "--format", "exr", "--cache", str(tmp_path / "c.usda")]) == 0
+    pairs = run_then_render(tmp_path, capsys, scene, "c.usda", FRAMES)
     assert "deathFrame" in (tmp_path / "c.usda").read_text()
-    assert main(["render", str(tmp_path / "c.usda"), str(scene), "-o", str(tmp_path / "r"),
-                 "--format", "exr"]) == 0, capsys.readouterr().err
-    for n in range(1, FRAMES + 1):
-        theirs, _ = read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")
-        ours, _ = read_exr(tmp_path / "r" / f"frame_{n:04d}.exr")
+    for ours, theirs in pairs:
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
 
 
@@ -151,13 +153,7 @@ def test_auto_exposure_is_chosen_from_the_caches_sample_frames(tmp_path, capsys)
     pre-roll simulates and the cache holds: the same exposure, the same frames."""
     scene = write_scene(tmp_path / "s.psys", scene_doc(exposure="auto",
                                                        exposureFrames=[1, 3]))
-    assert main(["run", str(scene), "-n", str(FRAMES), "-q", "-o", str(tmp_path / "run"),
-                 "--format", "exr", "--cache", str(tmp_path / "c.usdc")]) == 0
-    assert main(["render", str(tmp_path / "c.usdc"), str(scene), "-o", str(tmp_path / "r"),
-                 "--format", "exr"]) == 0, capsys.readouterr().err
-    for n in range(1, FRAMES + 1):
-        theirs, _ = read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")
-        ours, _ = read_exr(tmp_path / "r" / f"frame_{n:04d}.exr")
+    for ours, theirs in run_then_render(tmp_path, capsys, scene, "c.usdc", FRAMES):
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
     # Sample frames past the cache's: refused, naming the key.
     later = write_scene(tmp_path / "later.psys", scene_doc(exposure="auto",
