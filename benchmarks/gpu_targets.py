@@ -22,6 +22,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+import pyopencl as cl
 
 from particles import load
 from particles.resources import systems_dir
@@ -68,8 +69,11 @@ def two_forces(runtime: Runtime, counts, repeats: int) -> None:
             sim = Simulation(scene("two-forces.psys", n, precision), runtime=runtime)
             step_bytes = STEP_REALS * real_bytes * n * sim.system.integration.substeps
             copies: list[float] = []
-            fps = run_fps(sim, 200, repeats, None, 3.0,
-                          lambda: copies.append(copy_bandwidth(runtime, step_bytes, 1)[0]))
+
+            def copy_once(copies=copies, step_bytes=step_bytes) -> None:
+                copies.append(copy_bandwidth(runtime, step_bytes, 1)[0])
+
+            fps = run_fps(sim, 200, repeats, None, 3.0, copy_once)
             copy = statistics.median(copies)
             rate = fps * step_bytes
             print(f"| two-forces | {precision} | {n:,} | {fps:,.0f} | {rate / 1e9:,.0f} GB/s "
@@ -101,38 +105,41 @@ def render(runtime: Runtime, n: int, repeats: int) -> None:
           "| image read back |")
     print("|---|---|---|---|---|---|---|")
     for method in ("splat", "exact"):
-        sim = Simulation(scene("two-forces.psys", n, "float32", resolution=(1024, 1024),
-                               method=method), runtime=runtime)
-        sim.step(2)
-        queue = runtime.queue
-        renderer = sim.renderer
-
-        def frame() -> None:
-            sim.render()
-
-        def project() -> None:
-            sim._project()
-            queue.finish()
-
-        screen = sim._project()
-
-        def rasterise() -> None:
-            renderer.rasterise(screen, sim.count)  # the image read back included
-            queue.finish()
-
-        image = np.empty((1024, 1024), np.float32)
-
-        def read_back() -> None:
-            import pyopencl as cl
-
-            buf = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE, image.nbytes)
-            cl.enqueue_copy(queue, image, buf)
-            queue.finish()
-
-        times = [median_time(f, repeats) for f in (frame, project, rasterise, read_back)]
+        times = render_times(runtime, n, method, repeats)
         print(f"| render | {method} | {n:,} | " + " | ".join(f"{t * 1e3:.2f} ms" for t in times)
               + " |")
-        del sim
+
+
+def render_times(runtime: Runtime, n: int, method: str, repeats: int) -> list[float]:
+    """A 1024 x 1024 frame with ``method``: the whole frame, the projection, the
+    rasterisation (its image read back included) and the copy of one frame's image."""
+    sim = Simulation(scene("two-forces.psys", n, "float32", resolution=(1024, 1024),
+                           method=method), runtime=runtime)
+    sim.step(2)
+    queue = runtime.queue
+    renderer = sim.renderer
+    screen = sim._project()
+    image = np.empty((1024, 1024), np.float32)
+    # Allocated once, outside the timing: only the copy of one frame's image is timed.
+    frame_buffer = cl.Buffer(runtime.context, cl.mem_flags.READ_WRITE, image.nbytes)
+    cl.enqueue_fill_buffer(queue, frame_buffer, np.float32(0), 0, image.nbytes)
+
+    def frame() -> None:
+        sim.render()
+
+    def project() -> None:
+        sim._project()
+        queue.finish()
+
+    def rasterise() -> None:
+        renderer.rasterise(screen, sim.count)
+        queue.finish()
+
+    def read_back() -> None:
+        cl.enqueue_copy(queue, image, frame_buffer)
+        queue.finish()
+
+    return [median_time(f, repeats) for f in (frame, project, rasterise, read_back)]
 
 
 def main() -> None:
