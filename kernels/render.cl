@@ -83,7 +83,42 @@
 #endif
 #define ENTRY_LIGHT (2 + ENTRY_R + ENTRY_D)
 #define ENTRY_TINT (2 + ENTRY_R + ENTRY_D + ENTRY_L)
-#define ENTRY_REALS (ENTRY_TINT + TINT_CHANNELS)
+/* OVER (some particles composited "over", particles/look.py): an entry also holds the
+ * particle's alpha (the tint record's w: 0 for an "add" particle), then its depth and
+ * its slot as sort keys (integer bits in the entry's reals, never used as numbers). */
+#ifdef OVER
+#if TINT_CHANNELS == 0
+#error "OVER needs the tint pass's weights (TINT_CHANNELS)"
+#endif
+#define ENTRY_O 3
+#else
+#define ENTRY_O 0
+#endif
+#define ENTRY_ALPHA (ENTRY_TINT + TINT_CHANNELS)
+#define ENTRY_KEY (ENTRY_ALPHA + 1)
+#define ENTRY_REALS (ENTRY_TINT + TINT_CHANNELS + ENTRY_O)
+
+#ifdef OVER
+/* A depth's bits as an unsigned integer in the order of the depths (negative ones
+ * flipped whole, positive ones with the sign bit set: the radix sort's usual map), so
+ * that every value, inf and NaN included, has one place in a total order. */
+#ifdef PRECISION_DOUBLE
+typedef ulong key_t;
+#define AS_KEY(x) as_ulong(x)
+#define KEY_AS_REAL(k) as_double(k)
+#define KEY_SIGN 0x8000000000000000UL
+#else
+typedef uint key_t;
+#define AS_KEY(x) as_uint(x)
+#define KEY_AS_REAL(k) as_float(k)
+#define KEY_SIGN 0x80000000u
+#endif
+inline key_t depth_key(real z)
+{
+    const key_t b = AS_KEY(z);
+    return (b & KEY_SIGN) ? ~b : (b | KEY_SIGN);
+}
+#endif
 #if TINT_CHANNELS == 3
 #define CHANNELS 3
 #else
@@ -204,11 +239,48 @@ __kernel void bin_particles(__global const real4 *particle_screen,
                     e[ENTRY_TINT + 2] = t.z;
 #endif
 #endif
+#ifdef OVER
+                    e[ENTRY_ALPHA] = t.w;
+                    e[ENTRY_KEY] = KEY_AS_REAL(depth_key(sp.z));
+                    e[ENTRY_KEY + 1] = KEY_AS_REAL((key_t)(start + gid));
+#endif
                 }
             }
         }
     }
 }
+
+#ifdef OVER
+/* OVER: each tile's list copied into sorted in front-to-back order (depth, then slot:
+ * a total order, so the order and the image are the same whatever order the fill's
+ * atomics left). A rank sort, one work-group per tile: entry k goes to the number of
+ * entries before it, which needs no barrier and no local memory; its n^2 compares per
+ * tile are of the order of gather's (tile pixels) x n for the lists scenes make. */
+__kernel void sort_tiles(__global const uint *tile_counts,
+                         __global const uint *tile_cursor,
+                         __global const uint *tile_offsets,
+                         __global const real *tile_list,
+                         __global real *sorted)
+{
+    const uint tile = get_group_id(0);
+    const uint n = min(tile_counts[tile], tile_cursor[tile]);
+    __global const real *list = tile_list + ENTRY_REALS * (size_t)tile_offsets[tile];
+    __global real *out = sorted + ENTRY_REALS * (size_t)tile_offsets[tile];
+    for (uint k = get_local_id(0); k < n; k += get_local_size(0)) {
+        __global const real *e = list + ENTRY_REALS * (size_t)k;
+        const key_t depth = AS_KEY(e[ENTRY_KEY]), slot = AS_KEY(e[ENTRY_KEY + 1]);
+        uint rank = 0;
+        for (uint j = 0; j < n; ++j) {
+            __global const real *o = list + ENTRY_REALS * (size_t)j;
+            const key_t d = AS_KEY(o[ENTRY_KEY]);
+            rank += (d < depth) || (d == depth && AS_KEY(o[ENTRY_KEY + 1]) < slot);
+        }
+        __global real *dst = out + ENTRY_REALS * (size_t)rank;
+        for (int r = 0; r < ENTRY_REALS; ++r)
+            dst[r] = e[r];
+    }
+}
+#endif
 
 /* PIXEL_VEC consecutive pixels of a row per work item, as one vector: CPU devices
  * (PoCL) run explicit vectors as SIMD, several times faster than pixel loops they
@@ -277,6 +349,9 @@ void gather(__global const uint *tile_counts,
             const int tiles_x,
 #ifdef DEPTH_PASS
             __global real *depth)
+#elif defined(OVER)
+            const real scale,
+            __global float *image)
 #else
             __global long *accum)
 #endif
@@ -299,6 +374,15 @@ void gather(__global const uint *tile_counts,
 #endif
 #ifdef DEPTH_PASS
     vreal nearest = (vreal)(INFINITY);
+#elif defined(OVER)
+    /* Front to back: each hit adds its light times the transmittance of what is in
+     * front of it, then an "over" hit lets 1 - alpha * profile of the light behind
+     * through (premultiplied alpha; an "add" hit has alpha 0). The list is in one order
+     * (sort_tiles), so this float sum is deterministic. */
+    vreal trans = (vreal)(R(1));
+    vreal light[CHANNELS];
+    for (int c = 0; c < CHANNELS; ++c)
+        light[c] = (vreal)(R(0));
 #else
     vlong sum[CHANNELS];
     for (int c = 0; c < CHANNELS; ++c)
@@ -313,7 +397,7 @@ void gather(__global const uint *tile_counts,
         const real rad = e[2];
         const real rad2 = rad * rad;
 #endif
-#ifndef DEPTH_PASS
+#if !defined(DEPTH_PASS) && !defined(OVER)
 #ifdef DEPTH_OF_FIELD
         const real unit = e[ENTRY_LIGHT] * FIXED_ONE;
 #else
@@ -341,7 +425,16 @@ void gather(__global const uint *tile_counts,
 #else
         const vreal weight = PICK(d2 < (vreal)(rad2), (vreal)(R(1)));
 #endif
-#if TINT_CHANNELS == 0
+#if defined(OVER)
+#ifdef DEPTH_OF_FIELD
+        const vreal lit = weight * trans * e[ENTRY_LIGHT];
+#else
+        const vreal lit = weight * trans;
+#endif
+        for (int c = 0; c < CHANNELS; ++c)
+            light[c] += lit * e[ENTRY_TINT + c];
+        trans *= (vreal)(R(1)) - weight * e[ENTRY_ALPHA];
+#elif TINT_CHANNELS == 0
         sum[0] += convert_vlong(convert_vint_rte(weight * unit));
 #else
         for (int c = 0; c < CHANNELS; ++c)
@@ -361,6 +454,16 @@ void gather(__global const uint *tile_counts,
     for (int j = 0; j < PIXEL_VEC; ++j)
         if (c0 + j < w)
             depth[at + (size_t)(c0 + j)] = fmin(depth[at + (size_t)(c0 + j)], nearest_out[j]);
+#elif defined(OVER)
+    /* One chunk holds every particle (the host's rule for OVER): the image directly,
+     * channels interleaved as finish writes them. */
+    for (int c = 0; c < CHANNELS; ++c) {
+        real out[PIXEL_VEC];
+        STORE_LANES(light[c], out);
+        for (int j = 0; j < PIXEL_VEC; ++j)
+            if (c0 + j < w)
+                image[(at + (size_t)(c0 + j)) * CHANNELS + c] = (float)(out[j] * scale);
+    }
 #else
     const size_t pixels = (size_t)w * (size_t)h;
     for (int c = 0; c < CHANNELS; ++c) {

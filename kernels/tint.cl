@@ -23,13 +23,14 @@
  * records, not a multiple of any group, is safe as it is.
  */
 #include "common.h"
+#include "look.h"
 
 #define LOOK_LO 0
 #define LOOK_INV_SPAN 1
 #define LOOK_STOPS 2
 #define LOOK_FADE_IN 3
 #define LOOK_FADE_OUT 4
-#define LOOK_HEADER 8
+
 
 #if defined(COLOR_BY_AGE) || defined(COLOR_BY_SPEED) || defined(COLOR_BY_DEPTH) || \
     defined(COLOR_BY_EMITTER)
@@ -37,39 +38,43 @@
 #endif
 
 /* The ramp's colour at t in [0, 1]: linear between stops, held past the ends. */
-inline real4 ramp_at(__constant const real *look, real t)
+inline real4 ramp_at(__global const real *look, real t)
 {
     const int n = (int)look[LOOK_STOPS];
-    __constant const real *stop = look + LOOK_HEADER;
+    __global const real *stop = look + LOOK_HEADER;
     if (t <= stop[0])
         return (real4)(stop[1], stop[2], stop[3], R(0));
     for (int k = 1; k < n; ++k) {
-        __constant const real *b = stop + 4 * k;
+        __global const real *b = stop + 4 * k;
         if (t <= b[0]) {
-            __constant const real *a = b - 4;
+            __global const real *a = b - 4;
             const real span = b[0] - a[0];
             const real w = span > R(0) ? (t - a[0]) / span : R(1);
             return (real4)(a[1] + (b[1] - a[1]) * w, a[2] + (b[2] - a[2]) * w,
                            a[3] + (b[3] - a[3]) * w, R(0));
         }
     }
-    __constant const real *last = stop + 4 * (n - 1);
+    __global const real *last = stop + 4 * (n - 1);
     return (real4)(last[1], last[2], last[3], R(0));
 }
+
 
 __kernel void tint(__global const real4 *particle_pos,
                    __global const real4 *particle_motion,
                    __global const int *particle_death,
                    __global const real4 *particle_color,
                    __global const real *particle_birth,
-                   __global const real4 *particle_screen,
+                   __global real4 *particle_screen,
                    const uint count,
                    const real now,
                    const real inv_dt_prev,
-                   __constant const real *look,
+                   __global const real *look,
                    __global real4 *particle_tint
 #ifdef MOTION_BLUR
                    , const uint screen_offset
+#endif
+#ifdef LOOK_DEFOCUS
+                   , const real2 lens
 #endif
                    )
 {
@@ -87,6 +92,39 @@ __kernel void tint(__global const real4 *particle_pos,
         return;
     }
     real4 rgb = (real4)(R(1), R(1), R(1), R(0));
+#ifdef PARTICLE_LOOKS
+    const particle_look_t pl = particle_look(look, particle_color[i], PARTICLE_DEATH(i),
+                                             particle_birth[i], now);
+    rgb = pl.rgb;
+    const real size = pl.size, intensity = pl.intensity;
+    const int over = pl.over;
+#ifdef LIGHTS
+    if (over) {
+        /* Lit: the light that reaches it (light.cl), times its own colour. */
+        const real4 lit = particle_light[i];
+        rgb = (real4)(rgb.x * lit.x, rgb.y * lit.y, rgb.z * lit.z, R(0));
+    }
+#endif
+    real lens_light = R(1);
+#ifdef LOOK_SIZES
+    {
+        /* The disc at its own size, then (LOOK_DEFOCUS) widened by the thin lens as
+         * camera.h's camera_defocus widens a pinhole disc, its light weighed by
+         * (r / r_new)^2 so that it keeps its total. */
+        real r = sp.w * (size * look[LOOK_INV_EPSILON]);
+#ifdef LOOK_DEFOCUS
+        const real blur = lens.y * fabs(sp.z - lens.x) / sp.z;
+        if (blur > R(0)) {
+            const real wide = sqrt(r * r + blur * blur);
+            const real ratio = r / wide;
+            lens_light = ratio * ratio;
+            r = wide;
+        }
+#endif
+        particle_screen[i].w = r;
+    }
+#endif
+#endif
 #ifdef EMITTER_COLORS
     rgb = particle_color[i];
 #endif
@@ -114,6 +152,24 @@ __kernel void tint(__global const real4 *particle_pos,
     rgb = (real4)(rgb.x * ramp.x, rgb.y * ramp.y, rgb.z * ramp.z, R(0));
 #endif
     real fade = R(1);
+#ifdef PARTICLE_LOOKS
+    {
+        const real alpha = pl.opacity * pl.fade;
+        const real sized = look[LOOK_PEAK_SIZED] > R(0)
+                           ? (over ? look[LOOK_INV_EPSILON] : size * look[LOOK_INV_EPSILON])
+                           : R(1);
+        const real k = intensity * alpha * sized * lens_light * look[LOOK_INV_LIGHT];
+#if TINT_CHANNELS == 1
+        const real a = over ? alpha * lens_light : R(0);
+        particle_tint[i] = (real4)(clamp(k, R(0), R(1)), R(0), R(0), a);
+#else
+        const real a = over ? alpha * lens_light : R(0);
+        particle_tint[i] = (real4)(clamp(rgb.x * k, R(0), R(1)), clamp(rgb.y * k, R(0), R(1)),
+                                   clamp(rgb.z * k, R(0), R(1)), a);
+#endif
+    }
+    return;
+#endif
 #ifdef FADE_IN
     fade *= clamp(age / look[LOOK_FADE_IN], R(0), R(1));
 #endif

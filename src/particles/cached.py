@@ -48,7 +48,7 @@ import pyopencl as cl
 from particles.engine.build import EXPLOSION_LIMIT, shared_defines
 from particles.engine.drawing import DrawnState, draw_state, project
 from particles.errors import SceneError, SimulationError
-from particles.look import look_of, look_params, tint_defines
+from particles.look import look_of, look_values, particle_draws, tint_defines
 from particles.messages import shown
 from particles.render import auto
 from particles.render.pipeline import SCREEN_GRANULE, Renderer, render_plan
@@ -60,7 +60,7 @@ from particles.sinks import DEPTH, FrameOutput, Snapshot
 from particles.sinks.frames import FrameSequenceSink
 from particles.sinks.lock import FolderLocks, remove_stale
 from particles.sinks.outputs import cache_format_for
-from particles.sinks.usd import DEATH_PRIMVAR, PRIM, velocity_scale
+from particles.sinks.usd import DEATH_PRIMVAR, EMITTER_PRIMVAR, PRIM, velocity_scale
 from particles.state import ATTRIBUTES
 
 __all__ = ["CachedFrame", "PointCache", "RenderCacheSummary", "open_cache", "render_cache"]
@@ -76,6 +76,8 @@ class CachedFrame:
     ages: np.ndarray  # (n,) float32, frames since birth
     colors: np.ndarray | None  # (n, 3) linear RGB, or None where the cache has none
     deaths: np.ndarray | None = None  # (n,) int32 death indices, or None: never
+    ids: np.ndarray | None = None  # (n,) int64 particle ids (USD), or None
+    emitters: np.ndarray | None = None  # (n,) int32 emitter indices (-1 initial), or None
 
 
 class PointCache:
@@ -88,6 +90,8 @@ class PointCache:
     #: Whether the cache holds each particle's colour, and its death index.
     has_colors: bool
     has_deaths: bool = False
+    #: Whether it holds each particle's emitter and id (what the emitters' looks read).
+    has_emitters: bool = False
 
     def frame(self, number: int, system: System) -> CachedFrame:
         raise NotImplementedError
@@ -122,6 +126,7 @@ class UsdCache(PointCache):
         self._age = UsdGeom.PrimvarsAPI(prim).GetPrimvar("age")
         self._color = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
         self._death = UsdGeom.PrimvarsAPI(prim).GetPrimvar(DEATH_PRIMVAR)
+        self._emitter = UsdGeom.PrimvarsAPI(prim).GetPrimvar(EMITTER_PRIMVAR)
         if not self._age or not self._points.GetVelocitiesAttr():
             raise self._bad(f"its {PRIM} has no velocities or age primvar")
         self.fps = float(stage.GetTimeCodesPerSecond())
@@ -131,6 +136,8 @@ class UsdCache(PointCache):
         self.frames = tuple(int(t) for t in samples)
         self.has_colors = bool(self._color) and bool(self._color.GetAttr().GetTimeSamples())
         self.has_deaths = bool(self._death) and bool(self._death.GetAttr().GetTimeSamples())
+        self.has_emitters = (bool(self._emitter) and bool(self._emitter.GetAttr().GetTimeSamples())
+                             and bool(self._points.GetIdsAttr().GetTimeSamples()))
         self._stage = stage
 
     def frame(self, number: int, system: System) -> CachedFrame:
@@ -144,14 +151,17 @@ class UsdCache(PointCache):
         colors = None
         if self.has_colors:
             colors = _vectors(self._color.Get(t))
-        deaths = None
+        deaths = ids = emitters = None
         if self.has_deaths:
             deaths = np.asarray(self._death.Get(t), dtype=np.int32).reshape(-1)
+        if self.has_emitters:
+            ids = np.asarray(self._points.GetIdsAttr().Get(t), dtype=np.int64).reshape(-1)
+            emitters = np.asarray(self._emitter.Get(t), dtype=np.int32).reshape(-1)
         n = len(positions)
         if len(velocities) != n or len(ages) != n or any(
-                a is not None and len(a) != n for a in (colors, deaths)):
+                a is not None and len(a) != n for a in (colors, deaths, ids, emitters)):
             raise self._bad(f"frame {number} has arrays of different lengths")
-        return CachedFrame(number, positions, velocities, ages, colors, deaths)
+        return CachedFrame(number, positions, velocities, ages, colors, deaths, ids, emitters)
 
 
 class PlyCache(PointCache):
@@ -231,7 +241,12 @@ def check_look(system: System, cache: PointCache) -> None:
                       "fades particles out over their last frames: that needs each "
                       "particle's death frame (a USD cache of a scene whose particles "
                       "die holds it as deathFrame)")
-    if look.by == "emitter":
+    if look.looks and not cache.has_emitters:
+        index = next(i for i, e in enumerate(system.emitters) if e.look is not None)
+        raise _refuse(system, cache, f"emitters[{index}].look",
+                      "draws particles by their emitter's look: that needs each particle's "
+                      "emitter and id (a USD cache of a scene with emitters holds them)")
+    if look.by == "emitter" and not cache.has_emitters:
         raise _refuse(system, cache, "render.color.by", "is \"emitter\": that needs each "
                       "particle's emitter")
     if look.emitter_colors and not cache.has_colors:
@@ -266,6 +281,7 @@ class CachedBuffers:
         self.runtime = runtime
         self.real = np.float64 if system.integration.real_bytes == 8 else np.float32
         look = look_of(system)
+        self.looks, self.seed = look.looks, system.seed
         wanted = {"particle_pos": True, "particle_vel": True,
                   "particle_death": system.has_mortal_particles,
                   "particle_color": look.needs_color_buffer, "particle_birth": look.births}
@@ -301,6 +317,11 @@ class CachedBuffers:
             color = np.zeros((n, 4), real)
             if frame.colors is not None:
                 color[:, :3] = frame.colors
+            if frame.emitters is not None:
+                color[:, 3] = frame.emitters
+            if self.looks and frame.ids is not None:
+                # As a run's births write it: the size draw where the colour was.
+                color[:, 0] = particle_draws(frame.ids, self.seed)
             arrays["particle_color"] = color
         queue = self.runtime.queue
         for name in self.attributes:
@@ -349,7 +370,7 @@ class CacheRenderer:
         part = runtime.settle(lambda traits: render_plan(settings, traits, shared, look,
                                                          tint).part)
         self.renderer = Renderer(runtime, settings, shared, programs=part.programs,
-                                 look=look, look_values=look_params(system))
+                                 look=look, look_values=look_values(system))
         self.buffers = CachedBuffers(runtime, system)
         self.limit = EXPLOSION_LIMIT[system.integration.real_bytes]
         self._state: DrawnState | None = None

@@ -32,7 +32,7 @@ from particles.engine.stepper import Stepper
 from particles.errors import SceneError
 from particles.initial import initial_state
 from particles.integrators import INTEGRATORS
-from particles.look import look_of, look_params
+from particles.look import look_of, look_values
 from particles.messages import shown
 from particles.plan import Footprint, FramePlan
 from particles.preroll import preroll
@@ -377,7 +377,7 @@ class SimulationCore:
         self._renderer = Renderer(self.runtime, self.system.render.static, self.build.shared,
                                   programs=self.build.plan.programs, launcher=self.launcher,
                                   look=look_of(self.system),
-                                  look_values=look_params(self.system))
+                                  look_values=look_values(self.system))
 
     @property
     def renderer(self) -> Renderer:

@@ -24,14 +24,16 @@ numbers of the ramp); :func:`tint_reference` is the same arithmetic in NumPy.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from particles.integrators import INTEGRATORS
 from particles.runtime.defines import Define
-from particles.scene.model import System
+from particles.scene.curves import OverLife, value_at
+from particles.scene.model import Emitter, System
+from particles.scene.modes import MODES
 
 #: Stops a ramp may have (kernels/tint.cl's table).
 MAX_STOPS = 16
@@ -50,17 +52,29 @@ class Look:
     by: str | None  # the ramp's attribute
     fade_in: float
     fade_out: float
+    #: Some emitter has a ``look`` (tint.cl's PARTICLE_LOOKS: the per-emitter table).
+    looks: bool = False
+    #: Discs have sizes of their own (a look's size): the tint pass rescales them.
+    sized: bool = False
+    #: Some particles are composited "over" (the exact rasteriser's OVER).
+    over: bool = False
 
     @property
     def needs_color_buffer(self) -> bool:
-        return self.emitter_colors or self.by == "emitter"
+        return self.emitter_colors or self.by == "emitter" or self.looks
 
     def defines(self, velocity_from_prev: bool) -> dict[str, Define]:
         """tint.cl's structure."""
         out: dict[str, Define] = {"TINT_CHANNELS": self.channels}
         if self.needs_color_buffer:
             out["PARTICLE_COLORS"] = True
-        if self.emitter_colors:
+        if self.looks:
+            # The emitters' colours are in the look table; particle_color.x holds each
+            # particle's size draw instead.
+            out["PARTICLE_LOOKS"] = True
+            if self.sized:
+                out["LOOK_SIZES"] = True
+        elif self.emitter_colors:
             out["EMITTER_COLORS"] = True
         if self.births:
             out["PARTICLE_BIRTHS"] = True
@@ -79,14 +93,163 @@ def look_of(system: System) -> Look:
     render = system.render
     ramp = render.color
     fade = render.fade
+    looks = [k for k in (system.initial_particles.look, *(e.look for e in system.emitters))
+             if k is not None]
     emitter_colors = any(e.color is not None for e in system.emitters)
-    channels = 3 if (emitter_colors or ramp is not None) else 1
+    look_colors = any(k.color is not None or k.color_over_life is not None for k in looks)
+    channels = 3 if (emitter_colors or look_colors or ramp is not None) else 1
     fade_in = fade.fade_in if fade is not None else 0.0
     fade_out = fade.fade_out if fade is not None else 0.0
     by = ramp.by if ramp is not None else None
-    births = by == "age" or fade_in > 0
-    tinted = channels == 3 or fade_in > 0 or fade_out > 0
-    return Look(channels, tinted, emitter_colors, births, by, fade_in, fade_out)
+    look_fades = [k.fade for k in looks if k.fade is not None]
+    births = (by == "age" or fade_in > 0 or bool(looks))
+    tinted = channels == 3 or fade_in > 0 or fade_out > 0 or bool(looks)
+    return Look(channels, tinted, emitter_colors, births, by,
+                max([fade_in, *(f.fade_in for f in look_fades)]),
+                max([fade_out, *(f.fade_out for f in look_fades)]),
+                looks=bool(looks), sized=render.particle_sizes, over=render.over)
+
+
+#: Header slots of the look buffer used by the emitters' looks (tint.cl's names).
+LOOK_INV_LIGHT, LOOK_INV_EPSILON, LOOK_PEAK_SIZED = 5, 6, 7
+#: Where the per-group records start (after the header and the ramp's stops).
+TABLE_START = LOOK_HEADER + 4 * MAX_STOPS
+#: Reals of one group's record (tint.cl's LOOK_RECORD): group 0 is the initial
+#: particles, group k + 1 emitter k's.
+LOOK_RECORD = 16
+(REC_SIZE, REC_OPACITY, REC_INTENSITY, REC_RGB, REC_SIZE_LO, REC_SIZE_HI, REC_FADE_IN,
+ REC_FADE_OUT, REC_OVER, REC_LUT_SIZE, REC_LUT_OPACITY, REC_LUT_INTENSITY,
+ REC_LUT_COLOR) = (0, 1, 2, 3, 6, 7, 8, 9, 10, 11, 12, 13, 14)
+#: Samples of a curve over life, at ages k / (LIFE_SAMPLES - 1); the kernel interpolates
+#: linearly between them (the error this leaves is tested against the curve itself).
+LIFE_SAMPLES = 257
+
+
+def _life_table(value: OverLife, low: float, high: float) -> np.ndarray:
+    """A curve over life sampled at LIFE_SAMPLES ages, held to the number's range."""
+    ages = np.linspace(0.0, 1.0, LIFE_SAMPLES)
+    return np.clip(np.asarray(value(ages), dtype=np.float64), low, high)
+
+
+def _ramp_peak(system: System) -> float:
+    ramp = system.render.color
+    return max([1.0] + [max(c) for _, c in ramp.ramp]) if ramp is not None else 1.0
+
+
+def look_table(system: System, frame: float) -> tuple[np.ndarray, float]:
+    """The emitters' looks at ``frame`` as tint.cl reads them: one record a group
+    (:data:`LOOK_RECORD` reals, from :data:`TABLE_START`), then the curves over life
+    sampled (:data:`LIFE_SAMPLES` each; a colour's three channels interleaved); and the
+    frame's light scale S, the bound of every weight: weights are divided by S (so that
+    the rasterisers' fixed point and the splat's levels hold HDR light) and the image
+    multiplied by it."""
+    render = system.render
+    eps = render.epsilon
+    sized_peak = MODES[render.mode].peak(2.0) != MODES[render.mode].peak(1.0)
+    groups = len(system.emitters) + 1
+    records = np.zeros((groups, LOOK_RECORD))
+    luts: list[np.ndarray] = []
+    base = TABLE_START + groups * LOOK_RECORD
+    bound = 0.0
+    default_fade = render.fade
+
+    def number(rec: np.ndarray, slot: int, lut_slot: int, value, low: float, high: float
+               ) -> float:
+        nonlocal base
+        if isinstance(value, OverLife):
+            table = _life_table(value, low, high)
+            rec[lut_slot] = base
+            luts.append(table)
+            base += table.size
+            rec[slot] = table[0]
+            return float(table.max())
+        rec[lut_slot] = -1.0
+        rec[slot] = float(np.clip(value_at(value, frame), low, high))
+        return float(rec[slot])
+
+    for g in range(groups):
+        emitter: Emitter | None = system.emitters[g - 1] if g else None
+        look = emitter.look if emitter is not None else system.initial_particles.look
+        rec = records[g]
+        size = look.size if look is not None and look.size is not None else eps
+        top_size = number(rec, REC_SIZE, REC_LUT_SIZE, size, 1e-30, np.inf)
+        top_opacity = number(rec, REC_OPACITY, REC_LUT_OPACITY,
+                             look.opacity if look else 1.0, 0.0, 1.0)
+        top_intensity = number(rec, REC_INTENSITY, REC_LUT_INTENSITY,
+                               look.intensity if look else 1.0, 0.0, np.inf)
+        lo, hi = look.size_range if look is not None and look.size_range else (1.0, 1.0)
+        rec[REC_SIZE_LO], rec[REC_SIZE_HI] = lo, hi
+        color = (look.color if look is not None and look.color is not None
+                 else (emitter.color if emitter is not None and emitter.color else None))
+        rec[REC_RGB:REC_RGB + 3] = color if color is not None else (1.0, 1.0, 1.0)
+        rec[REC_LUT_COLOR] = -1.0
+        top_rgb = max(rec[REC_RGB:REC_RGB + 3])
+        if look is not None and look.color_over_life is not None:
+            stops = look.color_over_life
+            ages = np.linspace(0.0, 1.0, LIFE_SAMPLES)
+            t = np.array([x[0] for x in stops])
+            c = np.array([x[1] for x in stops], dtype=np.float64)
+            table = np.stack([np.interp(ages, t, c[:, k]) for k in range(3)], axis=1)
+            rec[REC_LUT_COLOR] = base
+            luts.append(table.ravel())
+            base += table.size
+            top_rgb = float(table.max())
+        fade = look.fade if look is not None and look.fade is not None else default_fade
+        if fade is not None:
+            rec[REC_FADE_IN], rec[REC_FADE_OUT] = fade.fade_in, fade.fade_out
+        over = look is not None and look.blend == "over"
+        rec[REC_OVER] = 1.0 if over else 0.0
+        if over:
+            light = top_intensity * top_opacity * top_rgb / (eps if sized_peak else 1.0)
+        else:
+            light = top_intensity * top_opacity * top_rgb * (
+                top_size * hi / eps if sized_peak else 1.0)
+        bound = max(bound, light)
+    scale = max(1.0, bound * _ramp_peak(system))
+    parts = [records.ravel(), *luts]
+    return np.concatenate(parts), scale
+
+
+def look_params_at(system: System, frame: float) -> tuple[np.ndarray, float]:
+    """tint.cl's whole look buffer at ``frame`` (float64) and the frame's light scale
+    (1 without emitter looks)."""
+    out = look_params(system)
+    if not look_of(system).looks:
+        return out, 1.0
+    table, scale = look_table(system, frame)
+    render = system.render
+    out[LOOK_INV_LIGHT] = 1.0 / scale
+    out[LOOK_INV_EPSILON] = 1.0 / render.epsilon
+    out[LOOK_PEAK_SIZED] = float(MODES[render.mode].peak(2.0) != MODES[render.mode].peak(1.0))
+    return np.concatenate([out, table]), scale
+
+
+def look_values(system: System) -> np.ndarray | Callable[[float], tuple[np.ndarray, float]]:
+    """What a :class:`~particles.render.pipeline.Renderer` takes as its look buffer: the
+    fixed numbers, or with emitter looks the function of the frame giving them and the
+    frame's light scale."""
+    if not look_of(system).looks:
+        return look_params(system)
+    return lambda frame: look_params_at(system, frame)
+
+
+def looks_animated(system: System) -> bool:
+    """Whether the look buffer changes from frame to frame (a look's curve over frames)."""
+    from particles.scene.curves import animated
+
+    return any(e.look is not None and animated(e.look) for e in system.emitters)
+
+
+def particle_draws(ids: np.ndarray, seed: int) -> np.ndarray:
+    """Each particle's size draw in [0, 1) from its id and the scene's seed
+    (splitmix64): the same for a particle all its life, in a run and from a cache."""
+    with np.errstate(over="ignore"):
+        z = (np.asarray(ids, dtype=np.uint64) + np.uint64(seed % 2**64)
+             + np.uint64(0x9E3779B97F4A7C15))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(40)).astype(np.float64) / float(2**24)
 
 
 def ramp_range(system: System) -> tuple[float, float]:
@@ -158,7 +321,80 @@ def tint_defines(system: System, shared: Mapping[str, Define], *,
 
     verlet = (INTEGRATORS[system.integration.kernel].motion == "previous"
               if velocity_from_prev is None else velocity_from_prev)
-    defines = dict(shared) | look_of(system).defines(verlet)
+    look = look_of(system)
+    defines = dict(shared) | look.defines(verlet)
     if "HAS_LIFETIME" not in shared:
         defines.pop("FADE_OUT", None)
+    camera = system.render.camera
+    if look.sized and camera is not None and camera.depth_of_field:
+        defines["LOOK_DEFOCUS"] = True
     return defines
+
+
+def looks_reference(system: System, now: float, *, emitters: np.ndarray, ages: np.ndarray,
+                    deaths: np.ndarray | None, ids: np.ndarray, seed: int | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The emitters' looks per particle in NumPy (kernels/tint.cl's formula, written from
+    the scene rather than from its packed table): the weights (n, channels) before the
+    light scale, the alphas (n,) (0 for "add") and the disc sizes (n,) in scene units.
+    ``deaths``: death indices (-1 never; None: none die); the curves over life are
+    evaluated exactly (the device samples them: :data:`LIFE_SAMPLES`)."""
+    render = system.render
+    eps = render.epsilon
+    sized_peak = MODES[render.mode].peak(2.0) != MODES[render.mode].peak(1.0)
+    n = len(ages)
+    channels = look_of(system).channels
+    births = now - np.asarray(ages, np.float64)
+    life = np.zeros(n)
+    if deaths is not None:
+        span = np.asarray(deaths, np.float64) - births
+        ok = (np.asarray(deaths) >= 0) & (span > 0)
+        life[ok] = np.clip((now - births[ok]) / span[ok], 0.0, 1.0)
+    draws = particle_draws(ids, system.seed if seed is None else seed)
+
+    def at(value, where):
+        if isinstance(value, OverLife):
+            return np.asarray(value(life[where]), np.float64)
+        return np.full(int(where.sum()), float(value_at(value, now)))
+
+    weights = np.zeros((n, 3))
+    alpha = np.zeros(n)
+    size = np.full(n, eps)
+    for g in range(-1, len(system.emitters)):
+        where = np.asarray(emitters) == g
+        if not where.any():
+            continue
+        emitter = system.emitters[g] if g >= 0 else None
+        look = emitter.look if emitter is not None else system.initial_particles.look
+        s = at(look.size, where) if look is not None and look.size is not None else \
+            np.full(int(where.sum()), eps)
+        if look is not None and look.size_range is not None:
+            lo, hi = look.size_range
+            s = s * (lo + (hi - lo) * draws[where])
+        opacity = np.clip(at(look.opacity, where), 0, 1) if look else np.ones(where.sum())
+        intensity = np.maximum(at(look.intensity, where), 0) if look else np.ones(where.sum())
+        if look is not None and look.color_over_life is not None:
+            t = np.array([x[0] for x in look.color_over_life])
+            c = np.array([x[1] for x in look.color_over_life], np.float64)
+            rgb = np.stack([np.interp(life[where], t, c[:, k]) for k in range(3)], axis=1)
+        else:
+            color = (look.color if look is not None and look.color is not None
+                     else (emitter.color if emitter is not None and emitter.color else
+                           (1.0, 1.0, 1.0)))
+            rgb = np.tile(np.asarray(color, np.float64), (int(where.sum()), 1))
+        fade = look.fade if look is not None and look.fade is not None else render.fade
+        f = np.ones(int(where.sum()))
+        if fade is not None and fade.fade_in > 0:
+            f *= np.clip(np.asarray(ages, np.float64)[where] / fade.fade_in, 0, 1)
+        if fade is not None and fade.fade_out > 0 and deaths is not None:
+            d = np.asarray(deaths)[where]
+            f *= np.where(d >= 0, np.clip((d + 1.0 - now) / fade.fade_out, 0, 1), 1.0)
+        over = look is not None and look.blend == "over"
+        a = opacity * f
+        m = (1.0 / eps if over else s / eps) if sized_peak else np.ones_like(s)
+        weights[where] = rgb * (intensity * a * m)[:, None]
+        alpha[where] = a if over else 0.0
+        size[where] = s
+    if channels == 1:
+        weights = weights[:, :1]
+    return weights, alpha, size

@@ -18,6 +18,7 @@ import numpy as np
 import pyopencl as cl
 
 from particles.engine.state import SimState
+from particles.look import look_of, particle_draws
 from particles.reference.physics import in_group
 from particles.runtime import Runtime
 from particles.runtime.launch import Launcher
@@ -79,6 +80,7 @@ class Spawner:
         self._capacity = 0
         self._buffers: tuple[cl.Buffer, cl.Buffer, cl.Buffer] | None = None
         self._extras: dict[str, tuple[int, cl.Buffer]] = {}
+        self.looks = look_of(system).looks
 
     def spawn(self, state: SimState) -> None:
         """The newborns of the frame just stepped (from ``frame - 1`` to ``frame``; at
@@ -114,6 +116,9 @@ class Spawner:
             rgb = np.ones((n, 4), dtype=real)
             rgb[:, :3] = births.color
             rgb[:, 3] = births.emitter
+            if self.looks:
+                # The emitters' looks hold their colours: x is each particle's size draw.
+                rgb[:, 0] = particle_draws(state.slots.slot_id[births.slots], self.seed)
             color = self._extra("color", n, 4 * s.real_bytes)
             self.launcher.upload(color, rgb)
         if s.particle_birth is not None:

@@ -20,6 +20,7 @@ from particles.engine.build import Build
 from particles.engine.grid import NeighbourGrid
 from particles.engine.state import SimState
 from particles.initial import InitialState
+from particles.look import particle_draws
 from particles.params import pack, step_bytes
 from particles.plan import GRID_KERNELS, PAIRS, SPAWN, STAGE, STARTUP, Launch
 from particles.runtime import Runtime
@@ -106,6 +107,8 @@ class Stepper:
         if s.particle_color is not None:  # white, emitter -1: an initial particle
             color = np.ones((n, 4), dtype=real)
             color[:, 3] = -1
+            if self.spawner.looks:  # the looks' size draw, of ids 0 .. n - 1
+                color[:, 0] = particle_draws(np.arange(n), self.seed)
             up(s.particle_color, color)
         if s.particle_birth is not None:
             up(s.particle_birth, np.zeros(n, dtype=real))

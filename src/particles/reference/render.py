@@ -92,3 +92,37 @@ def render_screen_reference(u: np.ndarray, v: np.ndarray, radius: np.ndarray,
         image[r0:r1 + 1, c0:c1 + 1] += value[:, :, None] * wts[i]
     out = image.astype(np.float32)
     return out[:, :, 0] if out.shape[2] == 1 else out
+
+
+def composite_reference(u: np.ndarray, v: np.ndarray, radius: np.ndarray, depth: np.ndarray,
+                        settings: Render, weights: np.ndarray, alpha: np.ndarray
+                        ) -> np.ndarray:
+    """The image of projected particles composited front to back (a look's ``blend:
+    over``), float64 per pixel-particle pair: at each pixel the discs over it in order of
+    depth (nearest first, ties by index), each adding its profile times its weights
+    times the transmittance of those in front of it, T = prod(1 - profile_j * alpha_j);
+    an "add" particle has alpha 0. The profile is the disc's, normalised to 1 at its
+    centre (cloudy 1, smooth 1 - d / radius), times exposure and, for smooth, epsilon
+    (the weights of "over" particles carry 1 / epsilon there: particles.look)."""
+    u, v, radius = (np.asarray(a, np.float64) for a in (u, v, radius))
+    depth = np.asarray(depth, np.float64)
+    n = len(u)
+    wts = np.asarray(weights, np.float64).reshape(n, -1)
+    alpha = np.asarray(alpha, np.float64).reshape(n)
+    w, h = settings.resolution
+    cols, rows = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    order = np.argsort(depth, kind="stable")
+    ok = np.isfinite(u) & np.isfinite(v) & (radius > 0)
+    order = order[ok[order]]
+    trans = np.ones(h * w)
+    image = np.zeros((h * w, wts.shape[1]))
+    cx, cy = cols.ravel(), rows.ravel()
+    peak = settings.epsilon if settings.mode == "smooth" else 1.0
+    for i in order:
+        d = np.hypot(cx - u[i], cy - v[i])
+        inside = d < radius[i]
+        profile = np.where(inside, 1.0 if settings.mode == "cloudy" else 1 - d / radius[i], 0.0)
+        image += (trans * profile)[:, None] * wts[i] * settings.exposure * peak
+        trans *= 1 - profile * alpha[i]
+    out = image.reshape(h, w, -1).astype(np.float32)
+    return out[:, :, 0] if out.shape[2] == 1 else out

@@ -24,6 +24,7 @@ chunked frame is bit for bit the unchunked one.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 
@@ -93,14 +94,19 @@ def choose_layout(settings: Render, traits: DeviceTraits, tile: int | None = Non
 
 
 def per_particle_radius(settings: Render) -> bool:
-    """Whether discs have sizes of their own (a perspective camera's shrink with depth)."""
-    return settings.camera is not None and settings.camera.projection == "perspective"
+    """Whether discs have sizes of their own (a perspective camera's shrink with depth,
+    or the emitters' looks' sizes)."""
+    return settings.particle_sizes or (settings.camera is not None
+                                       and settings.camera.projection == "perspective")
 
 
 def depth_of_field(settings: Render) -> bool:
     """Whether discs are widened by a thin lens (camera.fStop and focusDistance): their
-    hits then carry a light weight (render.cl's DEPTH_OF_FIELD)."""
-    return per_particle_radius(settings) and settings.camera.depth_of_field
+    hits then carry a light weight (render.cl's DEPTH_OF_FIELD). Not with the looks'
+    sizes: the tint pass widens those discs and weighs their light itself (tint.cl's
+    LOOK_DEFOCUS), after giving them their sizes."""
+    return (settings.camera is not None and settings.camera.projection == "perspective"
+            and settings.camera.depth_of_field and not settings.particle_sizes)
 
 
 def image_channels(tint_channels: int) -> int:
@@ -128,13 +134,22 @@ def program_defines(settings: Render, precision: Mapping[str, Define], tile: int
         defines["DEPTH_OF_FIELD"] = True
     if depth_pass:
         defines["DEPTH_PASS"] = True
+    elif composites_over(settings, tint_channels):
+        defines["OVER"] = True
     return defines
+
+
+def composites_over(settings: Render, tint_channels: int) -> bool:
+    """Whether the image is composited front to back (some emitter's look has ``blend:
+    over``): render.cl's OVER, which sorts every tile's list by depth."""
+    return settings.over and tint_channels > 0
 
 
 def entry_reals(settings: Render, tint_channels: int = 0, depth_pass: bool = False) -> int:
     """Reals per tile-list entry (render.cl's ENTRY_REALS)."""
+    over = not depth_pass and composites_over(settings, tint_channels)
     return (2 + per_particle_radius(settings) + depth_pass
-            + (depth_of_field(settings) and not depth_pass) + tint_channels)
+            + (depth_of_field(settings) and not depth_pass) + tint_channels + 3 * over)
 
 
 def fixed_one(settings: Render, tint_channels: int) -> float:
@@ -198,6 +213,12 @@ class ExactRasteriser:
         max_entries = runtime.device.max_mem_alloc_size // self._entry_bytes
         budget_entries = list_budget_bytes // self._entry_bytes
         self.list_capacity = max(min(budget_entries, max_entries, 2**32 - 1), self.tiles)
+        #: Front-to-back compositing: every particle in one chunk (the order is by depth
+        #: over all of them), its lists sorted into a second buffer as long.
+        self.over = not depth_pass and composites_over(settings, self.tint_channels)
+        if self.over:
+            self.list_capacity = max(min(max_entries, 2**32 - 1), self.tiles)
+        self._sorted: cl.Buffer | None = None
         ctx, mf = runtime.context, cl.mem_flags
         if depth_pass:
             self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * self.real.itemsize)
@@ -224,8 +245,9 @@ class ExactRasteriser:
             self.radius_depth = float(self.real.type(camera_at(settings, 0.0).kernel_values(
                 settings.resolution, settings.epsilon)[15]))
         # With depth_pass, gather makes the depth image instead (render.cl, DEPTH_PASS).
-        names = ("bin_particles", "gather") if depth_pass else ("bin_particles", "gather",
-                                                                "finish")
+        names = ("bin_particles", "gather") if depth_pass else (
+            ("bin_particles", "sort_tiles", "gather") if self.over
+            else ("bin_particles", "gather", "finish"))
         self._kernels = {name: runtime.kernel(self.source, self.defines, name)
                          for name in names}
 
@@ -275,6 +297,14 @@ class ExactRasteriser:
                    condition=f"{chunk}; only when a disc is in view"),
             Launch("finish", source, WRITTEN, f"{w * h:,} pixels"),
         )
+        if composites_over(settings, tint_channels):
+            launches = (
+                launches[0],
+                Launch("sort_tiles", source, WRITTEN, f"{tiles} tiles (each list by depth, "
+                       "front to back)", condition="only when a disc is in view"),
+                dataclasses.replace(launches[1], work_items=launches[1].work_items
+                                    + ", composited front to back into the image"),
+            )
         transfers = (
             Transfer(f"tile counts ({tiles + 1} x 4 B)", "device->host", (tiles + 1) * 4,
                      WRITTEN, chunk),
@@ -311,6 +341,8 @@ class ExactRasteriser:
         if capacity is not None:
             budget = min(budget, max(capacity, 1) * tiles * entry)
         lists = max(budget, tiles * entry)
+        if not depth_pass and composites_over(settings, tint):
+            lists *= 2  # the sorted copy
         tables = 3 * (tiles + 1) * _INDEX.itemsize
         if depth_pass:
             return Footprint.buffers(pixels * real_bytes, tables, lists,
@@ -329,11 +361,17 @@ class ExactRasteriser:
         records, when the rasteriser has tint channels), and the non-finite count."""
         if self.tint_channels and tint is None:
             raise ValueError("this rasteriser weighs particles by the tint pass: pass tint")
-        self._bin_and_gather(screen, count, tint)
         st = self.settings
-        scale = st.exposure * MODES[st.mode].peak(st.epsilon) / fixed_one(st, self.tint_channels)
-        self.launcher.launch("finish", self._kernels["finish"], self.pixels, self._accum,
-                             self.real.type(scale), np.uint32(self.pixels), self._image)
+        if self.over:
+            # Composited straight into the image (gather's OVER), in light units.
+            self._over_scale = st.exposure * MODES[st.mode].peak(st.epsilon)
+            self.launcher.fill(self._image, np.float32(0), self.pixels * 4 * self.channels)
+        self._bin_and_gather(screen, count, tint)
+        if not self.over:
+            scale = (st.exposure * MODES[st.mode].peak(st.epsilon)
+                     / fixed_one(st, self.tint_channels))
+            self.launcher.launch("finish", self._kernels["finish"], self.pixels, self._accum,
+                                 self.real.type(scale), np.uint32(self.pixels), self._image)
         image = self.blank()
         self.launcher.download(image, self._image)
         return image, self._nonfinite_last
@@ -378,6 +416,12 @@ class ExactRasteriser:
                             self._counts, None, None, None, None, *lens)
             launcher.download(counts, self._counts)
             total = int(counts[: self.tiles].sum(dtype=np.int64))
+            if self.over and total > self.list_capacity:
+                raise DeviceError(
+                    f'"over" compositing needs every particle\'s tile entries at once: '
+                    f"{total:,} entries of {self._entry_bytes} B are more than "
+                    f"{self.runtime.device_name} allocates in one buffer; use fewer or "
+                    "smaller particles, or a lower resolution")
             if total > self.list_capacity and n > 1:
                 # Too many entries for the budget: retry fewer particles, aiming at 90 %
                 # of the budget (the particles of a chunk need not be spread evenly).
@@ -394,6 +438,16 @@ class ExactRasteriser:
                 launcher.launch("bin_particles", bin_kernel, n, *bin_args, np.int32(1),
                                 self._counts, self._cursor, self._offsets, tile_list, tint,
                                 *lens)
+                if self.over:
+                    tile_list = self._sort(tile_list, total)
+                    launcher.launch_shaped(
+                        "gather", gather, (self.tiles_x * (t // v), self.tiles_y * t),
+                        (t // v, t), self._counts, self._cursor, self._offsets, tile_list,
+                        real(radius_px), real(1.0 / radius_px), np.int32(self.width),
+                        np.int32(self.height), np.int32(self.tiles_x),
+                        real(self._over_scale), self._image)
+                    start += n
+                    continue
                 launcher.launch_shaped(
                     "gather_depth" if self.depth_pass else "gather", gather,
                     (self.tiles_x * (t // v), self.tiles_y * t), (t // v, t),
@@ -407,6 +461,18 @@ class ExactRasteriser:
                 chunk = min(2 * chunk, count)
         self._chunk_hint = chunk if chunk < count else None
         self._nonfinite_last = nonfinite
+
+    def _sort(self, tile_list: cl.Buffer, entries: int) -> cl.Buffer:
+        """Every tile's list in front-to-back order (render.cl's sort_tiles), in a
+        second buffer as long as the first."""
+        if self._sorted is None or self._sorted.size < self._list.size:
+            self._sorted = cl.Buffer(self.runtime.context, cl.mem_flags.READ_WRITE,
+                                     self._list.size)
+        group = min(64, self.runtime.traits.max_work_group)
+        self.launcher.launch_shaped("sort_tiles", self._kernels["sort_tiles"],
+                                    (self.tiles * group,), (group,), self._counts,
+                                    self._cursor, self._offsets, tile_list, self._sorted)
+        return self._sorted
 
     def _ensure_list(self, entries: int) -> cl.Buffer:
         """The tile-list buffer with room for ``entries``, grown geometrically."""

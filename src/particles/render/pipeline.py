@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +92,9 @@ def projection_defines(settings: Render, shared: Mapping[str, Define]) -> dict[s
     """project.cl's defines: the scene's shared ones and the camera's projection (and
     MOTION_BLUR, the time offset along the velocity, for a blurred frame)."""
     defines = dict(shared) | camera_at(settings, 0.0).defines()
+    if settings.particle_sizes:
+        # The tint pass sizes the discs, then widens them (tint.cl's LOOK_DEFOCUS).
+        defines.pop("DEPTH_OF_FIELD", None)
     if settings.blur_samples > 1:
         defines["MOTION_BLUR"] = True
     return defines
@@ -221,7 +224,8 @@ class Renderer:
                  defines: Mapping[str, Define] | None = None, *,
                  programs: Iterable[ProgramBuild] | None = None,
                  launcher: Launcher | None = None, look: Look | None = None,
-                 look_values: np.ndarray | None = None,
+                 look_values: np.ndarray | Callable[[float], tuple[np.ndarray, float]]
+                 | None = None,
                  tint_defines: Mapping[str, Define] | None = None, **tuning) -> None:
         self.runtime = runtime
         self.settings = settings
@@ -254,6 +258,15 @@ class Renderer:
                                      self._precision, defines=self.planned(rasteriser.source),
                                      tint_channels=self.tint_channels, **tuning)
         self.channels = self.rasteriser.channels
+        # The look buffer: fixed numbers, or (the emitters' looks) a function of the frame
+        # giving them and the frame's light scale (particles.look.look_params_at).
+        self._look_at = look_values if callable(look_values) else None
+        self._look_frame: float | None = None
+        #: The light scale of the frame last tinted: the image is multiplied by it.
+        self.light_scale = 1.0
+        if self._look_at is not None:
+            look_values, self.light_scale = self._look_at(0.0)
+            self._look_frame = 0.0
         if look_values is None:
             look_values = np.zeros(16)
         self._look = cl.Buffer(runtime.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
@@ -364,6 +377,11 @@ class Renderer:
             return None
         defines = self.planned("tint.cl")
         kernel = self.runtime.kernel("tint.cl", defines, "tint")
+        if self._look_at is not None and now != self._look_frame:
+            values, self.light_scale = self._look_at(now)
+            self.launcher.upload(self._look, np.ascontiguousarray(values, dtype=self.real),
+                                 blocking=True)
+            self._look_frame = now
         stacked = self.stacks_samples
         out = self._tint.get(count * self.settings.blur_samples if stacked else count)
         real = self.real.type
@@ -371,6 +389,8 @@ class Renderer:
                 real(inv_dt_prev), self._look, out]
         if "MOTION_BLUR" in defines:
             args.append(np.uint32(sample * count if stacked else 0))
+        if "LOOK_DEFOCUS" in defines:
+            args.append(self.camera.lens_values(self.settings.resolution).astype(self.real))
         self.launcher.launch("tint", kernel, count, *args)
         return out
 
@@ -388,6 +408,9 @@ class Renderer:
         if count <= 0:
             return RenderResult(self.rasteriser.blank(), 0)
         image, nonfinite = self.rasteriser.rasterise(screen, count, tint)
+        if tint is not None and self.light_scale != 1.0:
+            # The tint pass divided every weight by the frame's light scale (HDR looks).
+            image *= np.float32(self.light_scale)
         return RenderResult(image, nonfinite)
 
     def depth(self, screen: cl.Buffer, count: int) -> np.ndarray:

@@ -96,6 +96,11 @@ def choose_splat(settings: Render) -> tuple[str, str]:
     if settings.camera is not None and settings.camera.projection == "perspective":
         return "exact", f"render.method is {settings.method}: a perspective camera's discs " \
                         "have many sizes, the splat draws one"
+    if settings.particle_sizes or settings.over:
+        which = "discs of their own sizes" if settings.particle_sizes else \
+            '"over" compositing'
+        return "exact", f"render.method is {settings.method}: the emitters' looks need " \
+                        f"{which}, the splat draws one disc size, additively"
     method, reason = _choose(settings)
     if method == "splat" and (why := unfit_reason(settings)):
         return "exact", f"{reason}, but {why}"

@@ -409,7 +409,7 @@ def curves_in(obj: Any, path: tuple[str | int, ...] = ()) -> list[tuple[tuple, C
     return [found for name in fields_ for found in curves_in(getattr(obj, name), (*path, name))]
 
 
-__all__ = ["INTERPOLATIONS", "Curve", "CurveKey", "animated", "curves_in", "evaluated",
+__all__ = ["INTERPOLATIONS", "Curve", "CurveKey", "OverLife", "animated", "curves_in", "evaluated",
            "is_curve", "smooth_slopes", "value_at"]
 
 
@@ -423,9 +423,32 @@ class CurveJson(dict):
     curve: Curve
 
 
+@dataclass(frozen=True)
+class OverLife:
+    """A number over each particle's life (a look's ``{"overLife": curve}``): ``curve``
+    maps the particle's normalised age, 0 at its birth and 1 at its last drawn frame,
+    to the number. Not an animation over frames (:func:`animated` is False for it): the
+    renderer evaluates it per particle (:mod:`particles.look` tabulates it)."""
+
+    curve: Curve
+
+    def __call__(self, age: Any) -> Any:
+        return self.curve(age)
+
+    @property
+    def value_range(self) -> tuple[float, float]:
+        return self.curve.value_range
+
+    def to_json(self) -> dict[str, Any]:
+        return {"overLife": self.curve.to_json()}
+
+
 def number_from_json(value: Any, at: tuple[str | int, ...] = ()) -> Any:
-    """A number's file form as a scene value: a float, or a :class:`Curve` for an object
-    (whose own errors are placed at ``at``, the value's path in its object)."""
+    """A number's file form as a scene value: a float, a :class:`Curve` for an object
+    (whose own errors are placed at ``at``, the value's path in its object), or an
+    :class:`OverLife` for ``{"overLife": curve}`` (a look's numbers)."""
+    if isinstance(value, Mapping) and "overLife" in value:
+        return OverLife(number_from_json(value["overLife"], (*at, "overLife")))
     if isinstance(value, Mapping):
         try:
             return Curve.from_json(value, source=getattr(value, "source", None))
@@ -441,6 +464,8 @@ def number_to_json(value: Any) -> Any:
         out = CurveJson(value.to_json())
         out.curve = value
         return out
+    if isinstance(value, OverLife):
+        return value.to_json()
     if isinstance(value, (tuple, list)):
         return [number_to_json(x) for x in value]
     return value

@@ -38,6 +38,7 @@ from particles.scene.model import (
     InitialParticles,
     Integration,
     MotionBlur,
+    ParticleLook,
     Render,
     System,
 )
@@ -395,9 +396,11 @@ def _build_initial(block: Mapping[str, Any], source: str, document: Any = None
             for p in block["particles"]
         )
         count = int(block["count"]) if "count" in block else 0
+        look = _initial_look(source, base, block, document)
         return _built(source, base,
-                      lambda: InitialParticles(count=count, particles=particles), document)
-    kwargs: dict[str, Any] = {}
+                      lambda: InitialParticles(count=count, particles=particles, look=look),
+                      document)
+    kwargs: dict[str, Any] = {"look": _initial_look(source, base, block, document)}
     if "count" in block:
         kwargs["count"] = int(block["count"])
     if "box" in block:
@@ -406,6 +409,13 @@ def _build_initial(block: Mapping[str, Any], source: str, document: Any = None
     if "massRange" in block:
         kwargs["mass_range"] = tuple(float(v) for v in block["massRange"])
     return _built(source, base, lambda: InitialParticles(**kwargs), document)
+
+
+def _initial_look(source, base, block, document) -> ParticleLook | None:
+    if "look" not in block:
+        return None
+    return _built(source, (*base, "look"), lambda: ParticleLook.from_json(block["look"]),
+                  document)
 
 
 #: Frames an animated position is sampled at, between its first and last key, for framing.

@@ -26,6 +26,7 @@ from typing import Any
 from particles.errors import SceneError
 from particles.scene.curves import (
     Curve,
+    OverLife,
     animated,
     number_from_json,
     number_to_json,
@@ -395,6 +396,102 @@ EMITTER_SHAPE_KEYS = shape_keys()
 #: The shape keys' values when absent.
 EMITTER_SHAPE_DEFAULTS = shape_defaults()
 
+#: How a particle's light meets the image: ``add`` (emission: light adds up, the
+#: paper's renderer) or ``over`` (premultiplied-alpha compositing, back to front in
+#: depth: it hides what is behind it by its opacity).
+BLENDS = ("add", "over")
+#: A look's number: a number, a curve over frames, or an :class:`OverLife` curve.
+LookNumber = float | Curve | OverLife
+#: File key -> attribute of a look's numbers.
+LOOK_NUMBERS = {"size": "size", "opacity": "opacity", "intensity": "intensity"}
+
+
+@dataclass(frozen=True)
+class ParticleLook:
+    """An emitter's ``look``: how its particles are drawn (:mod:`particles.look` has
+    the formulas). ``size`` is the disc radius in scene units (None: ``render.epsilon``),
+    ``size_range`` (lo, hi) multiplies it by a factor drawn once per particle;
+    ``opacity`` in [0, 1]; ``intensity`` >= 0 scales the light (HDR past 1); ``color``
+    replaces the emitter's colour, or ``color_over_life`` (stops (age, colour), linear
+    between them) follows its life; ``fade`` replaces ``render.fade``; ``blend`` is one of
+    :data:`BLENDS`. Numbers may be curves over frames or :class:`OverLife` curves."""
+
+    size: LookNumber | None = None
+    size_range: tuple[float, float] | None = None
+    opacity: LookNumber = 1.0
+    intensity: LookNumber = 1.0
+    color: Color | None = None
+    color_over_life: tuple[tuple[float, Color], ...] | None = None
+    fade: Fade | None = None
+    blend: str = "add"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.size_range, list):
+            object.__setattr__(self, "size_range", tuple(self.size_range))
+        if isinstance(self.color, (str, list)):
+            try:
+                object.__setattr__(self, "color", parse_color(self.color))
+            except (ValueError, IndexError, TypeError):
+                pass  # left for the schema to name
+        _check(self, "look")
+        if self.color is not None and self.color_over_life is not None:
+            raise _problem(("color",), "a colour and a colour over life together",
+                           None, "one colour, or one list of stops over life")
+        if self.size_range is not None and self.size_range[0] > self.size_range[1]:
+            raise _problem(("sizeRange", 0), "sizeRange low end is greater than its high "
+                           f"end ({_bound(self.size_range[1])})", self.size_range[0],
+                           f"a number <= {_bound(self.size_range[1])}")
+        stops = self.color_over_life or ()
+        for i in range(1, len(stops)):
+            if stops[i][0] < stops[i - 1][0]:
+                raise _problem(("color", "overLife", i, 0), "stops not in increasing order",
+                               stops[i][0], f"an age >= {_bound(stops[i - 1][0])} (the "
+                               "previous stop's)")
+
+    @property
+    def over_life(self) -> bool:
+        """Whether anything of the look follows each particle's life."""
+        return self.color_over_life is not None or any(
+            isinstance(getattr(self, a), OverLife) for a in LOOK_NUMBERS.values())
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> ParticleLook:
+        kwargs: dict[str, Any] = {attr: number_from_json(block[key], (key,))
+                                  for key, attr in LOOK_NUMBERS.items() if key in block}
+        if "sizeRange" in block:
+            kwargs["size_range"] = (float(block["sizeRange"][0]), float(block["sizeRange"][1]))
+        color = block.get("color")
+        if isinstance(color, Mapping):
+            kwargs["color_over_life"] = tuple((float(t), parse_color(c))
+                                              for t, c in color["overLife"])
+        elif color is not None:
+            kwargs["color"] = parse_color(color)
+        if "fade" in block:
+            kwargs["fade"] = Fade.from_json(block["fade"])
+        if "blend" in block:
+            kwargs["blend"] = block["blend"]
+        return cls(**kwargs)
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, attr in LOOK_NUMBERS.items():
+            value = getattr(self, attr)
+            if value is not None:
+                out[key] = number_to_json(value)
+        if self.size_range is not None:
+            out["sizeRange"] = list(self.size_range) if isinstance(self.size_range, tuple) \
+                else self.size_range
+        if self.color is not None:
+            out["color"] = (color_to_json(self.color) if isinstance(self.color, tuple)
+                            else self.color)
+        if self.color_over_life is not None:
+            out["color"] = {"overLife": [[t, color_to_json(c) if isinstance(c, tuple) else c]
+                                         for t, c in self.color_over_life]}
+        if self.fade is not None:
+            out["fade"] = self.fade.to_json() if isinstance(self.fade, Fade) else self.fade
+        out["blend"] = self.blend
+        return out
+
 
 @dataclass(frozen=True)
 class Emitter:
@@ -437,6 +534,7 @@ class Emitter:
     bursts: tuple[tuple[int, int], ...] = ()
     name: str | None = None
     color: Color | None = None
+    look: ParticleLook | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -508,6 +606,13 @@ class Emitter:
                 kwargs[key] = block[key]
         if "color" in block:
             kwargs["color"] = parse_color(block["color"])
+        if "look" in block:
+            from particles.scene.validation import relocate
+
+            try:
+                kwargs["look"] = ParticleLook.from_json(block["look"])
+            except SceneError as exc:
+                raise relocate(exc, None, ("look",)) from None
         if "bursts" in block:
             kwargs["bursts"] = tuple((int(b["frame"]), int(b["count"])) for b in block["bursts"])
         point = block.get("particle") or {}
@@ -539,6 +644,9 @@ class Emitter:
         if self.color is not None:
             out["color"] = (color_to_json(self.color) if isinstance(self.color, tuple)
                             else self.color)
+        if self.look is not None:
+            out["look"] = self.look.to_json() if isinstance(self.look, ParticleLook) \
+                else self.look
         out["bursts"] = [{"frame": b[0], "count": b[1]} if isinstance(b, tuple) and len(b) == 2
                          else b for b in self.bursts] if isinstance(self.bursts, tuple) else \
             self.bursts
@@ -691,6 +799,9 @@ class InitialParticles:
     box_max: Vec3 = (1.0, 1.0, 1.0)
     mass_range: tuple[float, float] = (0.0, 5e7)
     particles: tuple[ExplicitParticle, ...] = ()
+    #: How they are drawn (an emitter's ``look``; curves over life have no use here:
+    #: initial particles never die by age).
+    look: ParticleLook | None = None
 
     def __post_init__(self) -> None:
         if self.particles:
@@ -718,9 +829,13 @@ class InitialParticles:
 
     def to_json(self) -> dict[str, Any]:
         """The file form, particles left out (each explicit particle checks itself)."""
-        return {"count": self.count,
-                "box": {"min": list(self.box_min), "max": list(self.box_max)},
-                "massRange": list(self.mass_range)}
+        out = {"count": self.count,
+               "box": {"min": list(self.box_min), "max": list(self.box_max)},
+               "massRange": list(self.mass_range)}
+        if self.look is not None:
+            out["look"] = self.look.to_json() if isinstance(self.look, ParticleLook) \
+                else self.look
+        return out
 
 
 # --------------------------------------------------------------------------- time
@@ -1000,6 +1115,10 @@ class Render:
     fade: Fade | None = None
     motion_blur: MotionBlur | None = None
     auto_view: bool = field(default=False, compare=False)
+    #: Not file keys: what the emitters' looks ask of the renderer, set by
+    #: :class:`System` (a disc size of their own; "over" compositing).
+    particle_sizes: bool = False
+    over: bool = False
 
     def __post_init__(self) -> None:
         _check(self, "render")
@@ -1155,9 +1274,45 @@ class System:
             raise _problem(("seed",), "out of range", self.seed, "an integer from 0 to 2**63 - 1")
         self._check_force_groups()
         self._check_emitter_groups()
+        self._derive_look_needs()
         from particles.scene.limits import check_system
 
         check_system(self)
+
+    def _derive_look_needs(self) -> None:
+        """The render settings learn what the emitters' looks need (discs of their own
+        sizes, "over" compositing); the checks that need both the looks and the render
+        block are made here."""
+        from dataclasses import replace
+
+        looks = [(i, e.look) for i, e in enumerate(self.emitters) if e.look is not None]
+        initial = self.initial_particles.look
+        if initial is not None and initial.over_life:
+            raise _problem(("initialParticles", "look"), "a curve over life on the initial "
+                           "particles (they never die by age)", None,
+                           "numbers, or curves over frames")
+        every = [k for _, k in looks] + ([initial] if initial is not None else [])
+        sized = any(k.size is not None or k.size_range is not None for k in every)
+        over = any(k.blend == "over" for k in every)
+        render = self.render
+        for i, look in looks:
+            if look.over_life and not self.emitters[i].mortal:
+                key = next(k for k in ("size", "opacity", "intensity", "color")
+                           if isinstance(getattr(look, k if k != "color" else
+                                                 "color_over_life"), (OverLife, tuple)))
+                raise _problem(("emitters", i, "look", key), "a curve over life on "
+                               "particles that never die", None, 'a "lifetime" >= 0 on the '
+                               "emitter, or a number or a curve over frames")
+        if render.mode == "preview":
+            return  # the preview's dots have no look
+        if (sized or over) and render.method == "splat":
+            which = "discs of their own sizes" if sized else '"over" compositing'
+            raise _problem(("render", "method"), f"the splat draws one disc size, additive "
+                           f"only; this scene's looks need {which}", render.method,
+                           '"exact" or "auto"')
+        if (sized, over) != (render.particle_sizes, render.over):
+            object.__setattr__(self, "render", replace(render, particle_sizes=sized,
+                                                        over=over))
 
     def _check_force_groups(self) -> None:
         """Rules among the forces of one kind (one n-body softening, one boids radius)."""
@@ -1253,6 +1408,8 @@ class System:
         initial = self.initial_particles.to_json()
         if self.initial_particles.particles:
             initial = {"particles": [p.to_json() for p in self.initial_particles.particles]}
+            if self.initial_particles.look is not None:
+                initial["look"] = self.initial_particles.look.to_json()
         return {"initialParticles": initial,
                 "forces": [f.to_json() for f in self.forces],
                 "emitters": [e.to_json() for e in self.emitters],

@@ -7,8 +7,9 @@ definition per kind with exactly that kind's keys, chosen by ``kernel``. So a ne
 kind, integrator or render mode changes the schema without touching this file.
 
 A number marked ``"x-animatable": true`` (and every plain number key of a force kind)
-may be a curve instead (:mod:`particles.scene.curves`): :func:`_animate` turns it into
-"a curve if it is an object, else the number", the curve's key values held to the
+may be a curve instead (with ``"x-over-life": true`` also ``{"overLife": curve}``, a
+look's number over each particle's life) (:mod:`particles.scene.curves`):
+:func:`_animate` turns it into "a curve if it is an object, else the number", the curve's key values held to the
 number's own rules, so a bad key value is reported at its place
 (``emitters[0].birthRate.keys[2][1]``).
 """
@@ -65,6 +66,7 @@ ENUM_SOURCES: dict[str, Callable[[], tuple[str, ...]]] = {
     "EMITTER_SHAPES": _model("EMITTER_SHAPES"),
     "COLOR_ATTRIBUTES": _model("COLOR_ATTRIBUTES"),
     "CAMERA_PROJECTIONS": _model("CAMERA_PROJECTIONS"),
+    "BLENDS": _model("BLENDS"),
     "TONEMAPS": lambda: __import__("particles.render.tonemap", fromlist=["TONEMAPS"]).TONEMAPS,
     "INTERPOLATIONS": lambda: __import__("particles.scene.curves",
                                          fromlist=["INTERPOLATIONS"]).INTERPOLATIONS,
@@ -114,11 +116,20 @@ def _animate(node: Any) -> Any:
     if not isinstance(node, dict):
         return node
     node = {key: _animate(value) for key, value in node.items()}
+    over_life = node.pop("x-over-life", False)
     if not node.pop("x-animatable", False):
         return node
     outer = {k: node.pop(k) for k in ("description", "default") if k in node}
     number = {**node, "x-or-curve": True}
-    return {**outer, "if": {"type": "object"}, "then": curve_schema(node), "else": number}
+    animated = {"if": {"type": "object"}, "then": curve_schema(node), "else": number}
+    if not over_life:
+        return {**outer, **animated}
+    # A look's number may also follow each particle's life: {"overLife": curve}.
+    life = {"type": "object", "additionalProperties": False, "required": ["overLife"],
+            "properties": {"overLife": curve_schema(node)},
+            "x-expected": '{"overLife": a curve over the normalised age}'}
+    return {**outer, "if": {"type": "object", "required": ["overLife"]}, "then": life,
+            "else": animated}
 
 
 def _inject(node: Any) -> None:

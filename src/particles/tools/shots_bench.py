@@ -21,7 +21,9 @@ Every number is measured in this run, beside its reference (each device in turn)
   beside the same perspective camera as a pinhole (goal: at most 1.5x); and a frame
   drawn from a USD point cache (read, uploaded and drawn, as ``particles-sim render``
   does less the PNG) beside the same frame drawn in the run (goal: at most 1.2x;
-  a note instead where usd-core is missing). Each row says its target met or not.
+  a note instead where usd-core is missing); "over" compositing (half-opaque discs
+  sorted front to back per tile) beside the same discs added (goal: at most 3x). Each
+  row says its target met or not.
 
 Variants are timed in turn, round after round; each figure is the median of its rounds,
 each ratio the median of the rounds' ratios. Import-light: NumPy and pyopencl are
@@ -88,10 +90,11 @@ def _system(n: int, resolution: int, radius_px: float, method: str, *, mode: str
     return _vortex_scene(n, render)
 
 
-def _vortex_scene(n: int, render: dict):
+def _vortex_scene(n: int, render: dict, look: dict | None = None):
     """n particles of a unit cube turning in a vortex: every shot's scene, drawn as
-    ``render`` says."""
-    return from_dict({"seed": 1, "initialParticles": {"count": n},
+    ``render`` says (and ``look``, the particles' own)."""
+    initial = {"count": n} | ({"look": look} if look is not None else {})
+    return from_dict({"seed": 1, "initialParticles": initial,
                       "forces": [{"kernel": "vortex", "strength": 0.5, "axis": [0, 0, 1],
                                   "particle": {"x": 0.5, "y": 0.5, "z": 0.5}}],
                       "integration": {"kernel": "rk4", "timestep": 0.01},
@@ -221,12 +224,17 @@ BLUR_RADIUS_PX = 64.0
 LENS_DISTANCE = 2.5
 LENS_RADIUS_PX = 4.0
 LENS = {"fStop": 0.5, "focusDistance": LENS_DISTANCE}
-LOOK_TARGETS = {"blur": 3.0, "lens": 1.5, "cache": 1.2}
+LOOK_TARGETS = {"blur": 3.0, "lens": 1.5, "cache": 1.2, "over": 3.0}
+#: "over" compositing: every particle a half-opaque grey disc of 4 pixels (exact, the
+#: only rasteriser that composites), beside the same discs added.
+OVER_RADIUS_PX = 4.0
+OVER_LOOK = {"blend": "over", "opacity": 0.5, "color": "#c0c8d0"}
 
 
 def _look_system(n: int, size: tuple[int, int], *, blur: dict | None = None,
                  color: dict | None = None, lens: dict | None = None,
-                 camera: bool = False, radius_px: float = BLUR_RADIUS_PX):
+                 camera: bool = False, radius_px: float = BLUR_RADIUS_PX,
+                 method: str = "splat", look: dict | None = None):
 
     w, h = size
     render = {"mode": "smooth", "resolution": [w, h], "exposure": 0.001}
@@ -241,13 +249,13 @@ def _look_system(n: int, size: tuple[int, int], *, blur: dict | None = None,
         render["method"] = "exact"
     else:
         width = 1.6
-        render |= {"center": [0.5, 0.5], "width": width, "method": "splat",
+        render |= {"center": [0.5, 0.5], "width": width, "method": method,
                    "epsilon": radius_px * width / w}
     if blur is not None:
         render["motionBlur"] = blur
     if color is not None:
         render["color"] = color
-    return _vortex_scene(n, render)
+    return _vortex_scene(n, render, look)
 
 
 def _ratio_row(table: str, label: str, runtime, n: int, times: dict, base: str, case: str,
@@ -294,6 +302,16 @@ def bench_looks(runtime, rounds: int, quick: bool) -> list[ShotRow]:
     rows += _ratio_row("looks", f"depth of field, exact {LENS_RADIUS_PX:g} px, {res}", runtime,
                        n, times, "pinhole", f"f/{LENS['fStop']:g} lens", LOOK_TARGETS["lens"],
                        "pinhole")
+    sims = {"add": Simulation(_look_system(n, size, radius_px=OVER_RADIUS_PX, method="exact"),
+                              runtime=runtime),
+            "over, sorted": Simulation(_look_system(n, size, radius_px=OVER_RADIUS_PX,
+                                                    method="exact", look=OVER_LOOK),
+                                       runtime=runtime)}
+    for sim in sims.values():
+        sim.step(2)
+    times = _in_turns(sims, rounds)
+    rows += _ratio_row("looks", f"\"over\" compositing, exact {OVER_RADIUS_PX:g} px, {res}",
+                       runtime, n, times, "add", "over, sorted", LOOK_TARGETS["over"], "add")
     rows += bench_cache(runtime, rounds, n, size, blur_px)
     return rows
 

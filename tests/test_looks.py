@@ -1,0 +1,252 @@
+"""The emitters' looks: per-particle size, opacity, HDR intensity, colour over life,
+fades and "over" compositing, against NumPy.
+
+Every frame is compared with a brute-force evaluation on fresh random scenes (the seed
+is in every failure message): the looks written out from the scene
+(:func:`particles.look.looks_reference`, which evaluates curves over life exactly) and
+the image summed (``add``) or composited front to back per pixel (``over``) over every
+pixel-particle pair in float64 (:mod:`particles.reference.render`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from particles.errors import SceneError
+from particles.look import LIFE_SAMPLES, _life_table, look_of, looks_reference
+from particles.reference.render import composite_reference, render_screen_reference
+from particles.scene.camera import camera_at
+from particles.scene.curves import Curve, OverLife
+from particles.scene.loader import from_dict
+from particles.simulation import Simulation
+
+#: The device samples a curve over life at LIFE_SAMPLES ages and interpolates: a
+#: particle's size, opacity or intensity is then off by at most h^2 / 8 times the
+#: curve's second derivative, h = 1 / 256 of a life (tested below), and the exact rasteriser's
+#: fixed point and float32 projection add ~1e-5 of the image's peak. Relative to the
+#: image's largest value.
+RTOL = 2e-4
+#: "over" sums in float32 front to back (not fixed point): ~1e-6 per step, over the
+#: few hundred discs a pixel here sees.
+RTOL_OVER = 5e-4
+
+
+def scene(seed: int, looks: list[dict | None], render: dict | None = None,
+          resolution=(80, 60)) -> dict:
+    rng = np.random.default_rng(seed)
+    emitters = []
+    for k, look in enumerate(looks):
+        e = {"name": f"e{k}", "particle": {"x": float(rng.uniform(-0.5, 0.5)),
+                                            "y": float(rng.uniform(-0.3, 0.3)),
+                                            "z": float(rng.uniform(-0.2, 0.2))},
+             "birthRate": float(rng.integers(20, 50)), "lifetime": float(rng.integers(8, 16)),
+             "lifetimeNoise": 3.0, "initialVelocity": float(rng.uniform(0.5, 1.5)),
+             "initialVelocityNoise": 0.4, "emissionAngleStart": 0, "emissionAngleEnd": 6.283}
+        if k == 1:
+            e["color"] = "#40a0ff"
+        if look is not None:
+            e["look"] = look
+        emitters.append(e)
+    return {"seed": seed, "integration": {"kernel": "verlet", "timestep": 0.02},
+            "forces": [{"kernel": "wind", "strength": 1.0,
+                        "particle": {"x": 0.2, "y": -1, "z": 0.1}}],
+            "emitters": emitters,
+            "render": {"resolution": list(resolution), "epsilon": 0.05, "exposure": 0.5,
+                       "center": [0.0, 0.0], "width": 2.6, "method": "auto",
+                       **(render or {})}}
+
+
+def reference_frame(sim: Simulation) -> np.ndarray:
+    system = sim.system
+    st = system.render
+    cam = camera_at(st, float(sim.frame))
+    weights, alpha, size = looks_reference(system, float(sim.frame),
+                                           emitters=sim.emitter_indices, ages=sim.ages,
+                                           deaths=sim.deaths, ids=sim.ids)
+    u, v, z, rad = cam.project(sim.positions.astype(np.float32), st.resolution, st.epsilon)
+    rad, light = cam.defocus(z, rad * (size / st.epsilon), st.resolution)
+    weights = weights * light[:, None]
+    alpha = alpha * light
+    if st.over:
+        return composite_reference(u, v, rad, z, st, weights, alpha)
+    return render_screen_reference(u, v, rad, st, weights)
+
+
+def assert_close(image, ref, seed, rtol):
+    err = np.abs(image.astype(np.float64) - ref)
+    tol = rtol * max(float(np.abs(ref).max()), 1e-30)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() <= tol, (f"seed={seed}: at {worst} {image[worst]!r} vs {ref[worst]!r} "
+                              f"(tolerance {tol:.3g})")
+
+
+LIFE = {"keys": [[0, 0.02], [0.4, 0.08], [1, 0.03]], "interpolation": "smooth"}
+LOOKS = {
+    "sizes": [{"size": 0.03}, {"size": 0.09, "sizeRange": [0.5, 1.5]}, None],
+    "size over life": [{"size": {"overLife": LIFE}}, {"size": 0.04}],
+    "hdr": [{"intensity": 6.0, "color": "#ffc080"}, {"intensity": 0.5}],
+    "opacity and fade": [{"opacity": {"overLife": {"keys": [[0, 1], [1, 0]]}},
+                          "fade": {"in": 2, "out": 3}}, None],
+    "colour over life": [{"color": {"overLife": [[0, "#ffffff"], [0.5, "#ffaa33"],
+                                                 [1, "#ff2200"]]},
+                          "intensity": {"keys": [[0, 1], [20, 3]]}}, {"size": 0.06}],
+    "over": [{"blend": "over", "opacity": 0.5, "size": 0.08, "color": "#808890"},
+             {"intensity": 3.0, "size": 0.03}],
+    "over only": [{"blend": "over", "opacity": {"overLife": {"keys": [[0, 0.9], [1, 0.1]]}},
+                   "size": {"overLife": LIFE}}, {"blend": "over", "opacity": 1.0}],
+}
+
+
+@pytest.mark.parametrize("mode", ["smooth", "cloudy"])
+@pytest.mark.parametrize("looks", list(LOOKS.values()), ids=list(LOOKS))
+def test_a_frame_is_the_brute_force_image_of_its_looks(runtime, seed, looks, mode):
+    sim = Simulation(from_dict(scene(seed % 2**31, looks, {"mode": mode})), runtime=runtime)
+    sim.step(12)
+    image = sim.render()
+    over = any(k is not None and k.get("blend") == "over" for k in looks)
+    assert sim.renderer.method == "exact"
+    assert_close(image, reference_frame(sim), seed, RTOL_OVER if over else RTOL)
+
+
+def test_a_perspective_camera_still_shrinks_sized_discs(runtime, seed):
+    camera = {"camera": {"projection": "perspective", "position": [0.3, 0.4, 3.0],
+                         "lookAt": [0, 0, 0], "fov": 45}}
+    doc = scene(seed % 2**31, LOOKS["sizes"], camera)
+    del doc["render"]["center"], doc["render"]["width"]
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(10)
+    assert_close(sim.render(), reference_frame(sim), seed, RTOL)
+
+
+@pytest.mark.parametrize("looks", [LOOKS["sizes"], LOOKS["over"]], ids=["add", "over"])
+def test_depth_of_field_widens_sized_discs_and_keeps_their_light(runtime, seed, looks):
+    camera = {"camera": {"projection": "perspective", "position": [0.3, 0.4, 3.0],
+                         "lookAt": [0, 0, 0], "fov": 45, "fStop": 0.8,
+                         "focusDistance": 2.6}}
+    doc = scene(seed % 2**31, looks, camera)
+    del doc["render"]["center"], doc["render"]["width"]
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(10)
+    over = looks is LOOKS["over"]
+    assert_close(sim.render(), reference_frame(sim), seed, RTOL_OVER if over else RTOL)
+
+
+def test_the_initial_particles_take_a_look_too(runtime, seed):
+    doc = scene(seed % 2**31, [None])
+    doc["initialParticles"] = {"count": 300, "box": {"min": [-1, -0.7, -0.5],
+                                                      "max": [1, 0.7, 0.5]},
+                               "look": {"blend": "over", "size": 0.05, "sizeRange": [0.4, 2],
+                                        "opacity": 0.6, "color": "#a0b0c0"}}
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(6)
+    assert_close(sim.render(), reference_frame(sim), seed, RTOL_OVER)
+
+
+def test_over_hides_what_is_behind_an_opaque_particle(runtime):
+    """Two discs on one axis: an opaque "over" one in front hides an emitting one
+    behind; swapped in depth, the emitter's light shows through none of it."""
+    def frame(front_z: float) -> np.ndarray:
+        doc = {"initialParticles": {"particles": []},
+               "emitters": [
+                   {"name": "wall", "bursts": [{"frame": 0, "count": 1}], "lifetime": 50,
+                    "particle": {"x": 0, "y": 0, "z": front_z},
+                    "look": {"blend": "over", "opacity": 1.0, "size": 0.5,
+                             "color": [0.1, 0.1, 0.1]}},
+                   {"name": "light", "bursts": [{"frame": 0, "count": 1}], "lifetime": 50,
+                    "particle": {"x": 0, "y": 0, "z": 0},
+                    "look": {"intensity": 5.0, "size": 0.3}}],
+               "render": {"mode": "cloudy", "resolution": [32, 32], "center": [0, 0],
+                          "width": 2, "exposure": 1.0}}
+        sim = Simulation(from_dict(doc), runtime=runtime)
+        sim.step(1)
+        return sim.render()
+
+    # The original view looks down -z: larger z is nearer the camera.
+    hidden, shown = frame(0.5), frame(-0.5)
+    centre = (16, 16)
+    # Hidden: the wall's own colour alone. Shown: the light, then the wall behind it.
+    assert np.allclose(hidden[centre], 0.1, rtol=1e-6), hidden[centre]
+    assert np.allclose(shown[centre], 5.1, rtol=1e-6), shown[centre]
+
+
+def test_hdr_light_passes_one_and_keeps_its_ratio(runtime, seed):
+    looks = [{"intensity": 40.0, "size": 0.04}, {"intensity": 1.0, "size": 0.04}]
+    doc = scene(seed % 2**31, looks, {"mode": "cloudy", "exposure": 1.0})
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(8)
+    image = sim.render()
+    assert image.max() > 39.0  # past 1: HDR, nothing clipped
+    assert_close(image, reference_frame(sim), seed, RTOL)
+
+
+def test_life_tables_hold_the_curve_within_the_stated_error(seed):
+    rng = np.random.default_rng(seed)
+    keys = sorted(rng.uniform(0, 1, 5))
+    curve = OverLife(Curve([(0.0, 1.0), *((k, float(rng.uniform(0, 3))) for k in keys),
+                            (1.0, 0.5)], "smooth"))
+    table = _life_table(curve, 0.0, np.inf)
+    ages = rng.uniform(0, 1, 10_000)
+    x = ages * (LIFE_SAMPLES - 1)
+    k = np.minimum(x.astype(int), LIFE_SAMPLES - 2)
+    got = table[k] + (table[k + 1] - table[k]) * (x - k)
+    # Linear interpolation between samples h apart is off by at most h^2 / 8 times the
+    # curve's largest second derivative (taken here on a grid 64 times finer); a curve
+    # with a kink (a key) between two samples adds at most h times its slope jump.
+    h = 1.0 / (LIFE_SAMPLES - 1)
+    fine = np.linspace(0, 1, 64 * (LIFE_SAMPLES - 1) + 1)
+    # Held to the number's range, as the table is (an overshoot below 0 is clamped).
+    values = np.maximum(curve(fine), 0.0)
+    step = fine[1] - fine[0]
+    second = np.abs(np.diff(values, 2)).max() / step**2
+    slope_jump = np.abs(np.diff(np.diff(values) / step)).max()
+    bound = h * h / 8 * second + h * slope_jump / 4 + 1e-9
+    assert np.abs(got - np.maximum(curve(ages), 0.0)).max() <= bound, f"seed={seed}"
+
+
+def test_looks_need_the_exact_rasteriser_and_say_why():
+    doc = scene(1, LOOKS["sizes"], {"method": "splat"})
+    with pytest.raises(SceneError, match=r"render\.method.*own sizes"):
+        from_dict(doc)
+    doc = scene(1, LOOKS["sizes"])
+    system = from_dict(doc)
+    assert system.render.particle_sizes and not system.render.over
+    assert look_of(system).sized
+
+
+def test_a_curve_over_life_needs_particles_that_die():
+    doc = scene(1, [{"size": {"overLife": LIFE}}])
+    doc["emitters"][0]["lifetime"] = -1
+    doc["emitters"][0]["lifetimeNoise"] = 0
+    with pytest.raises(SceneError, match=r"emitters\[0\]\.look\.size.*never die"):
+        from_dict(doc)
+
+
+@pytest.mark.parametrize("look, where", [
+    ({"opacity": 1.5}, "emitters[0].look.opacity"),
+    ({"size": {"overLife": {"keys": [[0, -1]]}}}, "emitters[0].look.size.overLife.keys[0][1]"),
+    ({"sizeRange": [2, 1]}, "emitters[0].look.sizeRange[0]"),
+    ({"blend": "multiply"}, "emitters[0].look.blend"),
+    ({"color": {"overLife": [[0.5, "#fff"]]}}, "emitters[0].look.color"),
+])
+def test_a_bad_look_is_named_at_its_path(look, where):
+    with pytest.raises(SceneError) as err:
+        from_dict(scene(1, [look]))
+    assert where in str(err.value)
+
+
+def test_looks_round_trip_through_json():
+    system = from_dict(scene(3, [*list(LOOKS["colour over life"]), LOOKS["over"][0]]))
+    again = from_dict(system.to_json())
+    assert again.emitters == system.emitters
+    assert again.render.over and again.render.particle_sizes
+
+
+def test_the_same_look_gives_the_same_bytes(runtime):
+    doc = scene(5, LOOKS["over"])
+    images = []
+    for _ in range(2):
+        sim = Simulation(from_dict(doc), runtime=runtime)
+        sim.step(10)
+        images.append(sim.render().tobytes())
+    assert images[0] == images[1]
