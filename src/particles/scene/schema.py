@@ -9,8 +9,8 @@ kind, integrator or render mode changes the schema without touching this file.
 A number marked ``"x-animatable": true`` (and every plain number key of a force kind)
 may be a curve instead (with ``"x-over-life": true`` also ``{"overLife": curve}``, a
 look's number over each particle's life) (:mod:`particles.scene.curves`):
-:func:`_animate` turns it into "a curve if it is an object, else the number", the curve's key values held to the
-number's own rules, so a bad key value is reported at its place
+:func:`_animate` turns it into "a curve if it is an object, else the number", the
+curve's key values held to the number's own rules, so a bad key value is reported at its place
 (``emitters[0].birthRate.keys[2][1]``).
 """
 
