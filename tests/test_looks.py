@@ -16,6 +16,7 @@ import pytest
 from particles.errors import SceneError
 from particles.look import LIFE_SAMPLES, _life_table, look_of, looks_reference
 from particles.reference.render import composite_reference, render_screen_reference
+from particles.render.lights import lights_reference
 from particles.scene.camera import camera_at
 from particles.scene.curves import Curve, OverLife
 from particles.scene.loader import from_dict
@@ -65,12 +66,36 @@ def reference_frame(sim: Simulation) -> np.ndarray:
                                            emitters=sim.emitter_indices, ages=sim.ages,
                                            deaths=sim.deaths, ids=sim.ids)
     u, v, z, rad = cam.project(sim.positions.astype(np.float32), st.resolution, st.epsilon)
+    if st.lights:
+        # Lit "over" particles: their colour times the light reaching them.
+        positions = sim.positions.astype(np.float32).astype(np.float64)
+        lit = lights_reference(st, float(sim.frame), positions, size,
+                               looks_alpha(sim), looks_over(sim))
+        weights = np.where(looks_over(sim)[:, None], weights * lit[:, :weights.shape[1]],
+                           weights)
     rad, light = cam.defocus(z, rad * (size / st.epsilon), st.resolution)
     weights = weights * light[:, None]
     alpha = alpha * light
     if st.over:
         return composite_reference(u, v, rad, z, st, weights, alpha)
     return render_screen_reference(u, v, rad, st, weights)
+
+
+def _look_arrays(sim: Simulation):
+    return looks_reference(sim.system, float(sim.frame), emitters=sim.emitter_indices,
+                           ages=sim.ages, deaths=sim.deaths, ids=sim.ids)
+
+
+def looks_alpha(sim: Simulation) -> np.ndarray:
+    """Every particle's opacity times fade, "over" or not (what shadows: the over ones)."""
+    return _look_arrays(sim)[1]
+
+
+def looks_over(sim: Simulation) -> np.ndarray:
+    system = sim.system
+    looks = [system.initial_particles.look, *(e.look for e in system.emitters)]
+    over = np.array([k is not None and k.blend == "over" for k in looks])
+    return over[np.asarray(sim.emitter_indices) + 1]
 
 
 def assert_close(image, ref, seed, rtol):
@@ -141,6 +166,40 @@ def test_the_initial_particles_take_a_look_too(runtime, seed):
     sim = Simulation(from_dict(doc), runtime=runtime)
     sim.step(6)
     assert_close(sim.render(), reference_frame(sim), seed, RTOL_OVER)
+
+
+LIGHTS = [{"direction": [0.3, -1.0, -0.2], "color": "#fff0d0", "intensity": 1.5},
+          {"direction": [-1.0, 0.1, 0.4], "color": [0.2, 0.3, 0.9], "intensity": 0.7}]
+
+
+@pytest.mark.parametrize("mode", ["smooth", "cloudy"])
+def test_lit_smoke_is_shadowed_by_the_optical_depth_towards_each_light(runtime, seed, mode):
+    looks = [{"blend": "over", "opacity": 0.35, "size": 0.12, "color": "#d0d0d0",
+              "sizeRange": [0.5, 1.5]},
+             {"intensity": 2.0, "size": 0.03}]
+    render = {"mode": mode, "lights": LIGHTS, "ambient": [0.05, 0.05, 0.08]}
+    sim = Simulation(from_dict(scene(seed % 2**31, looks, render)), runtime=runtime)
+    sim.step(12)
+    assert_close(sim.render(), reference_frame(sim), seed, RTOL_OVER)
+
+
+def test_a_particle_behind_smoke_gets_less_light(runtime):
+    """Three opaque-ish discs in a column under a light from above: each lower one is
+    darker, by exactly (1 - alpha) per disc above it (cloudy discs, centres aligned)."""
+    doc = {"initialParticles": {"particles": [{"position": [0.0, y, 0.0]}
+                                              for y in (0.6, 0.0, -0.6)],
+                                "look": {"blend": "over", "opacity": 0.5, "size": 0.25}},
+           "render": {"mode": "cloudy", "resolution": [40, 40], "center": [0, 0],
+                      "width": 2.2, "exposure": 1.0,
+                      "lights": [{"direction": [0, -1, 0]}]}}
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.step(1)
+    image = sim.render()
+    cam = camera_at(sim.system.render, 1.0)
+    u, v, _, _ = cam.project(sim.positions, sim.system.render.resolution, 0.1)
+    got = [image[round(v[k]), round(u[k])][0] for k in range(3)]  # r of white
+    # Each disc is drawn at alpha 0.5 over black: 0.5 x its light (1, 0.5, 0.25).
+    assert np.allclose(got, [0.5, 0.25, 0.125], rtol=1e-5), got
 
 
 def test_over_hides_what_is_behind_an_opaque_particle(runtime):

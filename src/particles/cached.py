@@ -40,6 +40,7 @@ import math
 import os
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,7 @@ import pyopencl as cl
 from particles.engine.build import EXPLOSION_LIMIT, shared_defines
 from particles.engine.drawing import DrawnState, draw_state, project
 from particles.errors import SceneError, SimulationError
-from particles.look import look_of, look_values, particle_draws, tint_defines
+from particles.look import look_of, look_values, over_size_bound, particle_draws, tint_defines
 from particles.messages import shown
 from particles.render import auto
 from particles.render.pipeline import SCREEN_GRANULE, Renderer, render_plan
@@ -370,7 +371,8 @@ class CacheRenderer:
         part = runtime.settle(lambda traits: render_plan(settings, traits, shared, look,
                                                          tint).part)
         self.renderer = Renderer(runtime, settings, shared, programs=part.programs,
-                                 look=look, look_values=look_values(system))
+                                 look=look, look_values=look_values(system),
+                                 over_size=partial(over_size_bound, system))
         self.buffers = CachedBuffers(runtime, system)
         self.limit = EXPLOSION_LIMIT[system.integration.real_bytes]
         self._state: DrawnState | None = None

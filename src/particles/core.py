@@ -17,6 +17,7 @@ import dataclasses
 import os
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from functools import partial
 
 import numpy as np
 import pyopencl as cl
@@ -32,7 +33,7 @@ from particles.engine.stepper import Stepper
 from particles.errors import SceneError
 from particles.initial import initial_state
 from particles.integrators import INTEGRATORS
-from particles.look import look_of, look_values
+from particles.look import look_of, look_values, over_size_bound
 from particles.messages import shown
 from particles.plan import Footprint, FramePlan
 from particles.preroll import preroll
@@ -377,7 +378,8 @@ class SimulationCore:
         self._renderer = Renderer(self.runtime, self.system.render.static, self.build.shared,
                                   programs=self.build.plan.programs, launcher=self.launcher,
                                   look=look_of(self.system),
-                                  look_values=look_values(self.system))
+                                  look_values=look_values(self.system),
+                                  over_size=partial(over_size_bound, self.system))
 
     @property
     def renderer(self) -> Renderer:

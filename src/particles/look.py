@@ -97,7 +97,8 @@ def look_of(system: System) -> Look:
              if k is not None]
     emitter_colors = any(e.color is not None for e in system.emitters)
     look_colors = any(k.color is not None or k.color_over_life is not None for k in looks)
-    channels = 3 if (emitter_colors or look_colors or ramp is not None) else 1
+    lit = bool(render.lights) and any(k.blend == "over" for k in looks)
+    channels = 3 if (emitter_colors or look_colors or lit or ramp is not None) else 1
     fade_in = fade.fade_in if fade is not None else 0.0
     fade_out = fade.fade_out if fade is not None else 0.0
     by = ramp.by if ramp is not None else None
@@ -152,6 +153,8 @@ def look_table(system: System, frame: float) -> tuple[np.ndarray, float]:
     base = TABLE_START + groups * LOOK_RECORD
     bound = 0.0
     default_fade = render.fade
+    # Lit "over" particles: their colour times the light reaching them (render.lights).
+    lit = light_bound(render)
 
     def number(rec: np.ndarray, slot: int, lut_slot: int, value, low: float, high: float
                ) -> float:
@@ -200,7 +203,8 @@ def look_table(system: System, frame: float) -> tuple[np.ndarray, float]:
         over = look is not None and look.blend == "over"
         rec[REC_OVER] = 1.0 if over else 0.0
         if over:
-            light = top_intensity * top_opacity * top_rgb / (eps if sized_peak else 1.0)
+            light = (top_intensity * top_opacity * top_rgb * lit
+                     / (eps if sized_peak else 1.0))
         else:
             light = top_intensity * top_opacity * top_rgb * (
                 top_size * hi / eps if sized_peak else 1.0)
@@ -208,6 +212,31 @@ def look_table(system: System, frame: float) -> tuple[np.ndarray, float]:
     scale = max(1.0, bound * _ramp_peak(system))
     parts = [records.ravel(), *luts]
     return np.concatenate(parts), scale
+
+
+def light_bound(render) -> float:
+    """The most light an "over" particle can get (the ambient and every light
+    unshadowed, the largest channel; 1 without lights: unlit colours are as given)."""
+    from particles.scene.model import most
+
+    if not render.lights:
+        return 1.0
+    return max(render.ambient) + sum(max(x.color) * most(x.intensity) for x in render.lights)
+
+
+def over_size_bound(system: System, frame: float) -> float:
+    """The largest disc radius (scene units) an "over" particle can have at ``frame``:
+    the lights bin them in cells twice as wide (:mod:`particles.render.lights`)."""
+    eps = system.render.epsilon
+    out = 0.0
+    for look in (system.initial_particles.look, *(e.look for e in system.emitters)):
+        if look is None or look.blend != "over":
+            continue
+        size = look.size if look.size is not None else eps
+        top = (float(_life_table(size, 1e-30, np.inf).max()) if isinstance(size, OverLife)
+               else float(value_at(size, frame)))
+        out = max(out, top * (look.size_range[1] if look.size_range else 1.0))
+    return out
 
 
 def look_params_at(system: System, frame: float) -> tuple[np.ndarray, float]:
@@ -328,6 +357,8 @@ def tint_defines(system: System, shared: Mapping[str, Define], *,
     camera = system.render.camera
     if look.sized and camera is not None and camera.depth_of_field:
         defines["LOOK_DEFOCUS"] = True
+    if look.over and system.render.lights:
+        defines["LIGHTS"] = True  # the "over" particles' colours are lit (light.cl)
     return defines
 
 

@@ -104,7 +104,7 @@ def _tint(renderer: Renderer, state: DrawnState, screen: cl.Buffer, sample: int
                          death=s.particle_death, color=s.particle_color,
                          birth=s.particle_birth, now=float(state.frame),
                          inv_dt_prev=0.0 if s.stores_velocity else 1.0 / float(state.dt_prev),
-                         sample=sample)
+                         sample=sample, shown_frame=state.shown_frame)
 
 
 def _draw_blurred(renderer: Renderer, state: DrawnState, offsets: tuple[float, ...],

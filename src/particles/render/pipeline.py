@@ -32,6 +32,7 @@ from particles.errors import SceneError
 from particles.look import Look
 from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.exact import ExactRasteriser
+from particles.render.lights import LightPass, light_defines
 from particles.render.preview import PreviewRasteriser
 from particles.render.splat import SplatRasteriser, choose_splat
 from particles.runtime.defines import Define
@@ -139,6 +140,18 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
             # Each sample's weights into its own range of the N-fold tint buffer.
             tint["MOTION_BLUR"] = True
         programs.append(ProgramBuild("tint.cl", tuned_defines(traits, "tint.cl", tint), when))
+        if "LIGHTS" in tint:
+            lights = len(settings.lights)
+            programs.append(ProgramBuild("light.cl", tuned_defines(
+                traits, "light.cl", light_defines(tint, settings)), when))
+            launches += [
+                Launch("light_bin", "light.cl", WRITTEN, "slots in use (count, then fill: "
+                       "the \"over\" particles binned on the light's plane)",
+                       times=2 * lights, condition="per light"),
+                Launch("light_gather", "light.cl", WRITTEN, "slots in use (each \"over\" "
+                       "particle's optical depth towards the light)", times=lights,
+                       condition="per light"),
+            ]
         launches.append(Launch("tint", "tint.cl", WRITTEN,
                                f"slots in use ({channels} weight(s) each: colour, ramp, fade)"))
     part = RASTERISERS[method].plan_part(settings, traits, rasteriser_precision(shared),
@@ -179,6 +192,14 @@ def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
     rasteriser = RASTERISERS[method]
     part = rasteriser.footprint(settings, traits, real_bytes, channels,
                                 capacity=capacity * samples)
+    if channels and look is not None and look.over and settings.lights:
+        # The lights' pass: each slot's light, its hash tables and at most 4 entries a
+        # slot (a disc touches at most 2 x 2 cells).
+        from particles.render.lights import LIGHT_ENTRY, MAX_BUCKETS
+
+        slots_ = max(capacity, 1)
+        per_slot += [slots_ * 4 * real_bytes, 3 * 4 * min(MAX_BUCKETS, 2 * slots_ + 1024),
+                     4 * slots_ * LIGHT_ENTRY * real_bytes]
     total = Footprint.buffers(*per_slot) + part
     if depth:
         total = total + ExactRasteriser.footprint(settings, traits, real_bytes,
@@ -226,7 +247,8 @@ class Renderer:
                  launcher: Launcher | None = None, look: Look | None = None,
                  look_values: np.ndarray | Callable[[float], tuple[np.ndarray, float]]
                  | None = None,
-                 tint_defines: Mapping[str, Define] | None = None, **tuning) -> None:
+                 tint_defines: Mapping[str, Define] | None = None,
+                 over_size: Callable[[float], float] | None = None, **tuning) -> None:
         self.runtime = runtime
         self.settings = settings
         self.defines: dict[str, Define] = {k: v for k, v in (defines or {}).items()
@@ -272,6 +294,15 @@ class Renderer:
         self._look = cl.Buffer(runtime.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                                hostbuf=np.ascontiguousarray(look_values, dtype=self.real))
         self._tint = GrowingBuffer(runtime.context, 4 * self.real.itemsize, SCREEN_GRANULE)
+        #: The lights' pass (render.lights on "over" looks), and the frame it last lit.
+        self._lights: LightPass | None = None
+        self._lit: tuple[float, int, cl.Buffer] | None = None
+        #: How large an "over" disc can be at a frame (the lights' cells are twice it:
+        #: particles.look.over_size_bound); None: epsilon.
+        self._over_size = over_size
+        if self.tint_channels and "LIGHTS" in self.programs.get("tint.cl", {}):
+            self._lights = LightPass(runtime, self.launcher, settings, self.planned("light.cl"),
+                                     self.real)
         self._depth_rasteriser: ExactRasteriser | None = None
         self._last_screen: tuple[cl.Buffer, int] | None = None
         self._camera_values = self.camera.kernel_values(settings.resolution,
@@ -368,7 +399,8 @@ class Renderer:
 
     def tint(self, screen: cl.Buffer, count: int, *, pos: cl.Buffer, motion: cl.Buffer | None,
              death: cl.Buffer | None, color: cl.Buffer | None, birth: cl.Buffer | None,
-             now: float, inv_dt_prev: float = 0.0, sample: int = 0) -> cl.Buffer | None:
+             now: float, inv_dt_prev: float = 0.0, sample: int = 0, shown_frame: int = 0
+             ) -> cl.Buffer | None:
         """The tint pass over ``count`` slots (None when the scene has none): each drawn
         slot's weights per channel (:mod:`particles.look`). ``sample``: which of a blur's
         samples, read from and written to slots ``sample * count`` on of the screen and
@@ -391,6 +423,15 @@ class Renderer:
             args.append(np.uint32(sample * count if stacked else 0))
         if "LOOK_DEFOCUS" in defines:
             args.append(self.camera.lens_values(self.settings.resolution).astype(self.real))
+        if self._lights is not None:
+            # Once a frame: every motion-blur sample is lit as the frame's particles are.
+            if self._lit is None or self._lit[:2] != (now, count):
+                size = self._over_size(now) if self._over_size else self.settings.epsilon
+                lit = self._lights.run(pos=pos, death=death, color=color, birth=birth,
+                                       look=self._look, count=count, shown_frame=shown_frame,
+                                       now=now, cell=2.0 * max(size, 1e-30))
+                self._lit = (now, count, lit)
+            args.append(self._lit[2])
         self.launcher.launch("tint", kernel, count, *args)
         return out
 

@@ -37,6 +37,7 @@ from particles.scene.model import (
     Force,
     InitialParticles,
     Integration,
+    Light,
     MotionBlur,
     ParticleLook,
     Render,
@@ -476,6 +477,12 @@ def _build_render(block: Mapping[str, Any], points: Sequence[tuple[float, float]
         if key in block:
             kwargs[field_name] = _built(source, ("render", key),
                                         lambda b=block[key], c=cls: c.from_json(b))
+    if isinstance(block.get("lights"), list):
+        kwargs["lights"] = tuple(
+            _built(source, ("render", "lights", i), lambda b=b: Light.from_json(b))
+            if isinstance(b, dict) else b for i, b in enumerate(block["lights"]))
+    if "ambient" in block:
+        kwargs["ambient"] = block["ambient"]
     if "camera" in block:
         for key in ("center", "width"):
             if key in block:

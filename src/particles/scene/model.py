@@ -1086,6 +1086,53 @@ class MotionBlur:
         return {"shutter": self.shutter, "samples": self.samples}
 
 
+#: The most lights a scene may have (render.lights).
+MAX_LIGHTS = 4
+
+
+@dataclass(frozen=True)
+class Light:
+    """One of ``render.lights``: a directional light whose parallel rays travel along
+    ``direction``, of ``color`` times ``intensity``. It lights the particles composited
+    "over", each through the opacity of the "over" particles between it and the light
+    (:mod:`particles.render.lights`)."""
+
+    direction: Vec3 = (0.0, -1.0, 0.0)
+    color: Color = (1.0, 1.0, 1.0)
+    intensity: Number = 1.0
+    kind: str = "directional"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.direction, list):
+            object.__setattr__(self, "direction", _vec3(self.direction))
+        if isinstance(self.color, (str, list)):
+            try:
+                object.__setattr__(self, "color", parse_color(self.color))
+            except (ValueError, IndexError, TypeError):
+                pass
+        _check(self, "light")
+        if all(_static(x) for x in self.direction) and not any(self.direction):
+            raise _problem(("direction",), "a zero direction", list(self.direction),
+                           "a nonzero vector [x, y, z]")
+
+    @classmethod
+    def from_json(cls, block: Mapping[str, Any]) -> Light:
+        kwargs: dict[str, Any] = {"direction": tuple(
+            number_from_json(x, ("direction", i)) for i, x in enumerate(block["direction"]))}
+        if "color" in block:
+            kwargs["color"] = parse_color(block["color"])
+        if "intensity" in block:
+            kwargs["intensity"] = number_from_json(block["intensity"], ("intensity",))
+        if "kind" in block:
+            kwargs["kind"] = block["kind"]
+        return cls(**kwargs)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, "direction": number_to_json(self.direction),
+                "color": color_to_json(self.color) if isinstance(self.color, tuple)
+                else self.color, "intensity": number_to_json(self.intensity)}
+
+
 @dataclass(frozen=True)
 class Render:
     """How frames are rendered: the paper's section 3.5 renderer.
@@ -1114,6 +1161,8 @@ class Render:
     color: ColorRamp | None = None
     fade: Fade | None = None
     motion_blur: MotionBlur | None = None
+    lights: tuple[Light, ...] = ()
+    ambient: Color = (0.0, 0.0, 0.0)
     auto_view: bool = field(default=False, compare=False)
     #: Not file keys: what the emitters' looks ask of the renderer, set by
     #: :class:`System` (a disc size of their own; "over" compositing).
@@ -1121,6 +1170,13 @@ class Render:
     over: bool = False
 
     def __post_init__(self) -> None:
+        if isinstance(self.lights, list):
+            object.__setattr__(self, "lights", tuple(self.lights))
+        if isinstance(self.ambient, (str, list)):
+            try:
+                object.__setattr__(self, "ambient", parse_color(self.ambient))
+            except (ValueError, IndexError, TypeError):
+                pass
         _check(self, "render")
         if self.exposure_frames is not None:
             self._check_exposure_frames()
@@ -1226,6 +1282,11 @@ class Render:
             out["fade"] = self.fade.to_json()
         if self.motion_blur is not None:
             out["motionBlur"] = self.motion_blur.to_json()
+        if self.lights:
+            out["lights"] = [x.to_json() if isinstance(x, Light) else x for x in self.lights] \
+                if isinstance(self.lights, tuple) else self.lights
+            out["ambient"] = (color_to_json(self.ambient) if isinstance(self.ambient, tuple)
+                              else self.ambient)
         return out
 
 
@@ -1394,8 +1455,13 @@ class System:
 
     @property
     def colored(self) -> bool:
-        """Whether frames have three channels: an emitter's colour, a ramp, the preview."""
-        return self.render.colored or any(e.color is not None for e in self.emitters)
+        """Whether frames have three channels: an emitter's colour, a ramp, the preview,
+        a look's colour, or lights on "over" looks (particles.look.look_of agrees)."""
+        looks = [k for k in (self.initial_particles.look, *(e.look for e in self.emitters))
+                 if k is not None]
+        return (self.render.colored or any(e.color is not None for e in self.emitters)
+                or any(k.color is not None or k.color_over_life is not None for k in looks)
+                or (bool(self.render.lights) and any(k.blend == "over" for k in looks)))
 
     @property
     def has_mortal_particles(self) -> bool:
