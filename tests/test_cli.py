@@ -212,7 +212,11 @@ def test_overwrite_replaces_only_the_names_this_run_writes(tmp_path):
     scene = str(SYSTEMS / "figure-2.psys")
     assert cli("run", scene, "--frames", "12", "-o", str(out), "-q").returncode == 0
     (out / "notes.txt").write_text("mine")
-    earlier = (out / "frame_0003.png").read_bytes()
+    # The scene's exposure is "auto", measured over the whole shot: frame 3 of a 5-frame
+    # run is a 5-frame run's (the 12-frame run's measured a longer shot).
+    five = tmp_path / "five"
+    assert cli("run", scene, "--frames", "5", "-o", str(five), "-q").returncode == 0
+    earlier = (five / "frame_0003.png").read_bytes()
     (out / "frame_0003.png").write_bytes(b"stale")
     result = cli("run", scene, "--frames", "5", "-o", str(out), "-q", "--overwrite")
     assert result.returncode == 0, result.stderr

@@ -155,6 +155,11 @@ def test_auto_exposure_is_chosen_from_the_caches_sample_frames(tmp_path, capsys)
                                                        exposureFrames=[1, 3]))
     for ours, theirs in run_then_render(tmp_path, capsys, scene, "c.usdc", FRAMES):
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
+    # By default the whole shot's frames, which a cache of the run holds: 1 to its last.
+    whole = write_scene(tmp_path / "whole.psys", scene_doc(exposure="auto"))
+    (tmp_path / "whole").mkdir()
+    for ours, theirs in run_then_render(tmp_path / "whole", capsys, whole, "c.usdc", FRAMES):
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
     # Sample frames past the cache's: refused, naming the key.
     later = write_scene(tmp_path / "later.psys", scene_doc(exposure="auto",
                                                            exposureFrames=[1, 9]))

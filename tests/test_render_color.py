@@ -485,7 +485,7 @@ def _growing(render: dict) -> dict:
 def test_auto_exposure_over_a_range_keeps_its_last_frame_within_the_percentile(runtime):
     from particles.render.auto import EXPOSURE_PERCENTILE, EXPOSURE_TARGET
 
-    def last_frame(render: dict) -> tuple[float, np.ndarray]:
+    def last_frame(render: dict) -> tuple[float, np.ndarray, np.ndarray]:
         sim = Simulation(from_dict(_growing(render)), runtime=runtime)
         sim.step(12)
         early = sim.render()
@@ -496,29 +496,76 @@ def test_auto_exposure_over_a_range_keeps_its_last_frame_within_the_percentile(r
         return chosen, early, image[image > 0]
 
     target = EXPOSURE_TARGET["clip"]
-    first_frames, _, lit = last_frame({})
-    # The first frames' exposure (the default) clips the grown light of frame 60.
+    first_frames, _, lit = last_frame({"exposureFrames": [1, 24]})
+    # The first frames' exposure (the default before) clips the grown light of frame 60.
     assert np.percentile(lit, EXPOSURE_PERCENTILE) > 1.5 * target
     assert (lit > 1).mean() > 0.05
     chosen, early, lit = last_frame({"exposureFrames": [1, 60]})
     assert chosen < first_frames
     assert np.percentile(lit, EXPOSURE_PERCENTILE) <= target * (1 + 1e-5)
     assert np.percentile(early[early > 0], EXPOSURE_PERCENTILE) > 0.1 * target  # still lit
+    # Stepped by hand, a simulation measures the CLI's default shot (frames 1-120),
+    # which holds frame 60 within the target as well.
+    by_hand, _, lit = last_frame({})
+    assert by_hand <= chosen
+    assert np.percentile(lit, EXPOSURE_PERCENTILE) <= target * (1 + 1e-5)
+
+
+def test_auto_exposure_of_a_run_is_measured_over_its_whole_shot(runtime, tmp_path):
+    """A shot whose light grows steadily: by default the exposure is chosen from frames
+    spread over the whole run, its last included, by the 99.5th-percentile rule (checked
+    here in NumPy on the sample frames rendered at exposure 1 by a run of their own),
+    so the late frames decide and the shot does not drift into white."""
+    from particles.render.auto import (
+        EXPOSURE_PERCENTILE,
+        EXPOSURE_SAMPLES,
+        EXPOSURE_TARGET,
+        exposure_samples,
+    )
+
+    frames = 72
+    sim = Simulation(from_dict(_growing({})), runtime=runtime)
+    sim.run(frames, out=tmp_path / "frames")
+    chosen = sim.system.render.exposure
+    assert sim.shot_length == frames
+    samples = exposure_samples(from_dict(_growing({})).render, frames)
+    assert len(samples) == EXPOSURE_SAMPLES and samples[0] == 1 and samples[-1] == frames
+    # The rule, in NumPy, on the sample frames drawn at exposure 1.
+    probe = Simulation(from_dict(_growing({"exposure": 1.0})), runtime=runtime)
+    levels = []
+    for number in samples:
+        probe.step(number - probe.frame)
+        image = probe.render()
+        brightest = image.max(axis=2) if image.ndim == 3 else image
+        levels.append(float(np.percentile(brightest[brightest > 0], EXPOSURE_PERCENTILE)))
+    target = EXPOSURE_TARGET["clip"]
+    assert chosen == pytest.approx(target / max(levels), rel=1e-6)
+    # The light grows: a late frame decides, and the first 24 frames' rule (the old
+    # default) would have chosen an exposure that clips the end of the shot.
+    assert int(np.argmax(levels)) >= len(levels) - 2
+    early = target / max(v for v, n in zip(levels, samples, strict=True) if n <= 24)
+    assert early > 1.5 * chosen
+    assert levels[-1] * chosen <= target * (1 + 1e-6)  # the last frame within the target
 
 
 def test_exposure_samples_are_bounded_and_spread_over_the_range():
     from particles.render.auto import (
-        EXPOSURE_FRAMES,
         EXPOSURE_SAMPLES,
+        PREROLL_FRAMES,
         exposure_samples,
         preroll_frames,
     )
 
     render = from_dict({"render": {"exposure": "auto"}}).render
-    assert exposure_samples(render) == [1, 4, 8, 12, 16, 20, 24]  # the first frames
-    assert exposure_samples(render)[-1] == EXPOSURE_FRAMES
+    # By default the whole shot: frames 1 to the run's length, its last included.
+    whole = exposure_samples(render, 300)
+    assert len(whole) == EXPOSURE_SAMPLES and whole[0] == 1 and whole[-1] == 300
+    assert np.ptp(np.diff(whole)) <= 1  # evenly spread
+    assert exposure_samples(render)[-1] == PREROLL_FRAMES  # a shot of unknown length
+    assert exposure_samples(render, 5) == [1, 2, 3, 4, 5]
+    assert exposure_samples(render, 1) == [1]
     wide = replace(render, exposure_frames=(10, 1000))
-    samples = exposure_samples(wide)
+    samples = exposure_samples(wide, 50)  # a range given is the range measured
     assert len(samples) == EXPOSURE_SAMPLES and samples[0] == 10 and samples[-1] == 1000
     assert np.ptp(np.diff(samples)) <= 1  # evenly spread
     assert exposure_samples(replace(render, exposure_frames=(5, 7))) == [5, 6, 7]
@@ -526,6 +573,11 @@ def test_exposure_samples_are_bounded_and_spread_over_the_range():
     system = from_dict({"render": {"exposure": "auto", "exposureFrames": [1, 300],
                                    "center": [0, 0], "width": 2}})
     assert preroll_frames(system) == 300
+    given = from_dict({"render": {"exposure": "auto", "center": [0, 0], "width": 2}})
+    assert preroll_frames(given, 500) == 500  # simulated up to the shot's last frame
+    # The default view's probe runs beside the exposure's.
+    assert preroll_frames(from_dict({"render": {"exposure": "auto"}}), 40) \
+        == PREROLL_FRAMES + 40
 
 
 def test_auto_exposure_is_set_by_the_brightest_sample():

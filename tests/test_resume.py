@@ -63,9 +63,11 @@ def frames_of(folder: Path) -> dict[str, str]:
 
 def run_killed_after(system, frames: int, out: Path, monkeypatch, *,
                      folder_is_cache: bool = False, **kw) -> None:
-    """A run that dies after frame ``frames`` with its last checkpoint at the last
-    multiple of EVERY (the checkpoints after it, and the one at the end, never made);
-    ``out`` is its frame folder (or, ``folder_is_cache``, its PLY cache's)."""
+    """A run of FRAMES frames that dies after frame ``frames`` with its last checkpoint
+    at the last multiple of EVERY (the checkpoints after it, and the one at the end,
+    never made); ``out`` is its frame folder (or, ``folder_is_cache``, its PLY cache's).
+    It runs ``frames`` frames, its pre-roll that of the FRAMES-frame shot (an exposure
+    "auto" is measured over the whole shot)."""
     real = Checkpointer._write
     last = frames - frames % EVERY
 
@@ -76,7 +78,10 @@ def run_killed_after(system, frames: int, out: Path, monkeypatch, *,
     with monkeypatch.context() as m:
         m.setattr(Checkpointer, "_write", write)
         where = {"out": None, "cache": out} if folder_is_cache else {"out": out}
-        Simulation(system).run(frames, checkpoint_every=EVERY, **where, **kw)
+        sim = Simulation(system)
+        sim.shot_length = FRAMES
+        sim.choose_view()
+        sim.run(frames, checkpoint_every=EVERY, **where, **kw)
     assert checkpoints.read(out / CHECKPOINT_NAME, arrays=False).frame == last
 
 

@@ -245,7 +245,7 @@ def check_look(system: System, cache: PointCache) -> None:
                       "that simulates the scene's first frames, frame 0 included): that "
                       "needs the simulation")
     if render.auto_exposure:
-        wanted = auto.exposure_samples(render)
+        wanted = auto.exposure_samples(render, shot_length(cache))
         missing = sorted(set(wanted) - set(cache.frames))
         if missing:
             raise _refuse(system, cache, "render.exposure",
@@ -308,10 +308,17 @@ class CachedBuffers:
         return n
 
 
+def shot_length(cache: PointCache) -> int:
+    """The length of the shot that wrote ``cache`` (its last frame): exposure "auto" is
+    measured over it, as that run's pre-roll measured it (particles.render.auto)."""
+    return max(int(cache.frames[-1]), 1) if len(cache.frames) else 1
+
+
 def chosen_exposure(cache: PointCache, system: System, runtime: Runtime) -> System:
     """``system`` with ``exposure: "auto"`` chosen as the run's pre-roll chooses it
     (:func:`particles.preroll.preroll`), from the same sample frames drawn at exposure
-    1, here from the cache (check_look made sure it holds them)."""
+    1, here from the cache (check_look made sure it holds them): by default frames over
+    the whole shot, 1 to the cache's last."""
     render = system.render
     if not render.auto_exposure:
         return system
@@ -319,7 +326,7 @@ def chosen_exposure(cache: PointCache, system: System, runtime: Runtime) -> Syst
                                                                      auto_view=False))
     drawer = CacheRenderer(cache, probe, runtime)
     images = []
-    for number in auto.exposure_samples(render):
+    for number in auto.exposure_samples(render, shot_length(cache)):
         drawer.load(number)
         image = drawer.render()
         images.append(image.max(axis=2) if image.ndim == 3 else image)

@@ -89,6 +89,10 @@ class SimulationCore:
         #: every memory check from then on (None: it has not rendered).
         self._rendering: tuple[bool, bool] | None = None
         self._renderer: Renderer | None = None
+        #: The shot's length in frames, which exposure "auto" is measured over (its
+        #: pre-roll samples frames 1 to this: particles.render.auto); a run sets it to
+        #: its own before its first frame is drawn.
+        self.shot_length: int = auto.PREROLL_FRAMES
         total = system.initial_particles.total
         # Checked before anything is allocated, on the device or on the host.
         capacity = EmitterManager.initial_capacity(system.emitters, total)
@@ -356,16 +360,17 @@ class SimulationCore:
 
     def choose_view(self) -> None:
         """The pre-roll: the default view and exposure "auto", chosen from the run's own
-        first frames simulated once on their own (:mod:`particles.render.auto`), then
-        the renderer for them. Runs once, before the first frame is drawn (the frame
-        loop and the first :meth:`render` call it); a scene with its view and exposure
-        given runs no pre-roll."""
+        frames simulated once on their own (:mod:`particles.render.auto`: the view from
+        the first, the exposure from frames over the whole shot of :attr:`shot_length`
+        frames), then the renderer for them. Runs once, before the first frame is drawn
+        (the frame loop and the first :meth:`render` call it); a scene with its view and
+        exposure given runs no pre-roll."""
         if self._renderer is not None:
             return
         self.preflight_render()  # before the pre-roll (which renders too)
-        if auto.preroll_frames(self.system):
+        if auto.preroll_frames(self.system, self.shot_length):
             resolved = preroll(self.system, lambda scene: SimulationCore(
-                scene, runtime=self.runtime, seed=self.seed))
+                scene, runtime=self.runtime, seed=self.seed), self.shot_length)
             self.system = dataclasses.replace(
                 self.system, render=dataclasses.replace(resolved, auto_view=False))
             # The chosen view can change what rendering runs (auto's method).

@@ -1,6 +1,7 @@
 """The pre-roll: the default view and exposure "auto", chosen from a run's own frames
-(its first, or for the exposure those ``render.exposureFrames`` names) simulated once
-on their own (:mod:`particles.render.auto` has the rules).
+(its first for the view; for the exposure, frames spread over the whole shot, or over
+those ``render.exposureFrames`` names) simulated once on their own
+(:mod:`particles.render.auto` has the rules and says what they cost).
 
 It runs before the first frame is drawn (:meth:`particles.core.SimulationCore.
 choose_view`), on probe runs of the same scene, device and seed, so that the chosen
@@ -31,12 +32,20 @@ class Probe(Protocol):
     def render(self) -> np.ndarray: ...
 
 
-def preroll(system: System, probe: Callable[[System], Probe]) -> Render:
+def preroll(system: System, probe: Callable[[System], Probe],
+            length: int = auto.PREROLL_FRAMES) -> Render:
     """``system``'s render settings with the pre-roll's view and exposure chosen (the
-    settings themselves when neither is asked for); ``probe(scene)`` starts a run of
-    ``scene`` on the run's own device and seed."""
+    settings themselves when neither is asked for) for a shot of ``length`` frames;
+    ``probe(scene)`` starts a run of ``scene`` on the run's own device and seed.
+
+    Its cost: :data:`~particles.render.auto.PREROLL_FRAMES` frames simulated for the
+    default view, then, for exposure "auto", a second probe simulated up to the last
+    sample frame (the shot's last, unless ``render.exposureFrames`` says otherwise:
+    as many frames as the run simulates) and at most
+    :data:`~particles.render.auto.EXPOSURE_SAMPLES` frames rendered; nothing is written,
+    and each probe's state is freed when it is done."""
     render = system.render
-    frames = auto.preroll_frames(system)
+    frames = auto.preroll_frames(system, length)
     if not frames:
         return render
     xs: list[np.ndarray] = []
@@ -72,7 +81,7 @@ def preroll(system: System, probe: Callable[[System], Probe]) -> Render:
         settings = dataclasses.replace(render, exposure=1.0, auto_view=False)
         probe_run = probe(dataclasses.replace(system, render=settings))
         frame = 0
-        for sample in auto.exposure_samples(render):
+        for sample in auto.exposure_samples(render, length):
             probe_run.step(sample - frame)
             frame = sample
             image = probe_run.render()

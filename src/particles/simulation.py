@@ -88,6 +88,7 @@ class Simulation(SimulationCore):
         frame ``frames`` (with ``resume``: from the checkpoint's frame) and hand every
         frame to ``sinks``."""
         if not resume:
+            self._measure_shot(self.frame + frames)  # the frames it runs to
             return run_frames(self, frames, sinks, progress=progress,
                               checkpointer=checkpointer)
         if self.frame != 0:
@@ -99,6 +100,11 @@ class Simulation(SimulationCore):
         # A look first, so that a checkpoint of another run is refused before anything
         # is locked; the frame loop reads it again, whole, under the folder's lock.
         start = keeper.look(self, sinks)
+        # The shot runs to frame `frames` (by default, particles-sim run --resume passes
+        # the interrupted run's own last frame): exposure "auto" is measured over it as
+        # that run measured it. A resume asked to run further measures the longer shot,
+        # so an auto exposure can differ from the frames already written.
+        self._measure_shot(frames)
         if start > frames:
             raise SceneError(
                 f"{shown(keeper.path)}: the checkpoint is of frame {start}, past the "
@@ -111,6 +117,12 @@ class Simulation(SimulationCore):
                              checkpointer=keeper)
         return dataclasses.replace(summary, outputs=(f"resumed from frame {start}",
                                                      *summary.outputs))
+
+    def _measure_shot(self, frames: int) -> None:
+        """Measure exposure "auto" over the run's whole shot, frames 1 to ``frames``
+        (particles.render.auto), unless a frame was drawn already (its exposure holds)."""
+        if self._renderer is None:
+            self.shot_length = max(int(frames), 1)
 
     def save_checkpoint(self, path: str | os.PathLike) -> int:
         """Save the whole state now (:mod:`particles.checkpoint`) to ``path``, atomically;

@@ -34,7 +34,7 @@ from particles.plan import (
     ProgramBuild,
     Transfer,
 )
-from particles.render.auto import needs_view, preroll_frames
+from particles.render.auto import PREROLL_FRAMES, needs_view, preroll_frames
 from particles.render.pipeline import render_plan
 from particles.runtime import Runtime
 from particles.runtime.defines import Define
@@ -121,6 +121,10 @@ def _preroll_lines(system: System) -> tuple[str, ...]:
     why = " and ".join(w for w, on in (
         ("the default view (no render.center, width or camera)", needs_view(system)),
         ('exposure "auto"', system.render.auto_exposure)) if on)
+    if system.render.auto_exposure and system.render.exposure_frames is None:
+        # The exposure's samples span the run's length, which the scene does not give.
+        why += (f" (of a {PREROLL_FRAMES}-frame run: the exposure samples the whole "
+                f"shot, so a run of N frames simulates N for it)")
     return (f"pre-roll: {frames} frames simulated once before the first written frame, "
             f"for {why} (particles.preroll)",)
 

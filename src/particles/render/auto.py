@@ -11,20 +11,29 @@ rendered for the view, nothing written), and
   particles' x and y over those frames (so that a few strays do not shrink the
   picture), with the loader's margin (:data:`particles.scene.camera.FRAME_MARGIN`);
 - ``exposure: "auto"`` renders sample frames at exposure 1 (:func:`exposure_samples`:
-  by default frame 1 and every :data:`EXPOSURE_EVERY` th of the first
-  :data:`EXPOSURE_FRAMES`; with ``render.exposureFrames: [first, last]``, at most
-  :data:`EXPOSURE_SAMPLES` frames spread evenly from first to last, both included) and
-  chooses the one exposure that puts the 99.5th percentile of each sample's lit pixels
-  (brightest channel) at or under :data:`EXPOSURE_TARGET` of the tonemap (just under
-  white for ``clip``): the brightest sample's percentile decides, so that in a shot
-  whose light grows no sampled frame (the last of the range included) has more than
-  0.5 % of its lit pixels past the target. One value for the whole sequence, so nothing
-  flickers. A shot that brightens over its length names its range (say
-  ``[1, 120]`` for 120 frames): the pre-roll cannot know the run's length.
+  at most :data:`EXPOSURE_SAMPLES` frames spread evenly over the whole shot, frames 1
+  to N of a run of N frames, both included; with ``render.exposureFrames: [first,
+  last]``, over that range instead) and chooses the one exposure that puts the 99.5th
+  percentile of each sample's lit pixels (brightest channel) at or under
+  :data:`EXPOSURE_TARGET` of the tonemap (just under white for ``clip``): the brightest
+  sample's percentile decides, so that in a shot whose light grows no sampled frame (the
+  shot's last included) has more than 0.5 % of its lit pixels past the target. One value
+  for the whole sequence, so nothing flickers, and none that drifts: the late frames are
+  measured too. A run knows its length N (:meth:`particles.simulation.Simulation.run`,
+  ``particles-sim run --frames``; a resumed run, the interrupted run's); a simulation
+  driven frame by frame (``step()`` and ``render()``) assumes :data:`PREROLL_FRAMES`,
+  the CLI's default length; a render from a cache, the cache's last frame (the run that
+  wrote it).
 
-The pre-roll costs those frames once (``plan`` says so); a scene with all-pairs forces
-over :data:`PREROLL_PAIR_LIMIT` particles skips it for the view and keeps the loader's
-framing. Deterministic: the pre-roll is the run's own first frames.
+What it costs: the pre-roll simulates up to its last sample frame, the shot's last by
+default, so ``exposure: "auto"`` simulates a shot twice (the pre-roll, then the run),
+and renders :data:`EXPOSURE_SAMPLES` frames more, however long the shot; the default
+view adds :data:`PREROLL_FRAMES` frames simulated on a probe of its own (the exposure's
+samples are drawn in the view it chose). ``plan`` says how many frames. A scene whose
+simulation is too dear for that gives an exposure, or names a shorter
+``exposureFrames`` range (its light measured there only). A scene with all-pairs
+forces over :data:`PREROLL_PAIR_LIMIT` particles skips the view's pre-roll and keeps the
+loader's framing. Deterministic: the pre-roll is the run's own frames.
 """
 
 from __future__ import annotations
@@ -36,13 +45,12 @@ from particles.scene.limits import light_range
 from particles.scene.model import Render, System
 from particles.scene.modes import MODES
 
-#: Frames simulated to frame the default view (the CLI's default length).
+#: Frames simulated to frame the default view (the CLI's default length); also the
+#: length of a shot that is not told its own (a simulation stepped by hand).
 PREROLL_FRAMES = 120
-#: Frames sampled for ``exposure: "auto"``, and the step between samples.
-EXPOSURE_FRAMES = 24
-EXPOSURE_EVERY = 4
-#: The most frames rendered for ``render.exposureFrames`` (its cost stays bounded
-#: however long the range: the pre-roll simulates up to its last frame, renders these).
+#: The most frames rendered for ``exposure: "auto"`` (its cost stays bounded however long
+#: the shot or ``render.exposureFrames``' range: the pre-roll simulates up to the last
+#: sample frame, renders these).
 EXPOSURE_SAMPLES = 12
 #: The percentile of lit pixels that auto exposure places, and where (linear light).
 EXPOSURE_PERCENTILE = 99.5
@@ -63,19 +71,23 @@ def needs_view(system: System) -> bool:
     return not (pairs and system.initial_particles.total > PREROLL_PAIR_LIMIT)
 
 
-def preroll_frames(system: System) -> int:
-    """Frames the pre-roll simulates (0: none)."""
+def preroll_frames(system: System, length: int = PREROLL_FRAMES) -> int:
+    """Frames the pre-roll of a shot of ``length`` frames simulates (0: none): the view's
+    and the exposure's, each on a probe of its own."""
     frames = PREROLL_FRAMES if needs_view(system) else 0
     if system.render.auto_exposure:
-        frames = max(frames, exposure_samples(system.render)[-1])
+        frames += exposure_samples(system.render, length)[-1]
     return frames
 
 
-def exposure_samples(render: Render) -> list[int]:
-    """The frames (ascending, from 1) whose light ``exposure: "auto"`` is chosen from."""
+def exposure_samples(render: Render, length: int = PREROLL_FRAMES) -> list[int]:
+    """The frames (ascending, from 1) whose light ``exposure: "auto"`` is chosen from:
+    at most :data:`EXPOSURE_SAMPLES` spread evenly over ``render.exposure_frames``, or
+    without it over the whole shot, frames 1 to ``length`` (the run's length)."""
     if render.exposure_frames is None:
-        return [f for f in range(1, EXPOSURE_FRAMES + 1) if f == 1 or f % EXPOSURE_EVERY == 0]
-    first, last = (int(f) for f in render.exposure_frames)
+        first, last = 1, max(int(length), 1)
+    else:
+        first, last = (int(f) for f in render.exposure_frames)
     count = min(EXPOSURE_SAMPLES, last - first + 1)
     return sorted({int(f) for f in np.round(np.linspace(first, last, count))})
 
