@@ -184,6 +184,10 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
     age, color = primvars.GetPrimvar("age"), points.GetDisplayColorPrimvar()
     emitter = primvars.GetPrimvar("emitter")
     assert emitter.GetInterpolation() == UsdGeom.Tokens.vertex
+    # The ids again as the primvar Blender's importer reads (it skips the schema's).
+    blender_id = primvars.GetPrimvar("id")
+    assert blender_id.GetInterpolation() == UsdGeom.Tokens.vertex
+    assert blender_id.GetTypeName() == "int[]"
     scale = 0.01 * 2 * 30  # timestep x substeps x fps
     counts = set()
     for frame, want in record.frames.items():
@@ -193,6 +197,8 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
         np.testing.assert_array_equal(got, want["positions"].astype(np.float32))
         np.testing.assert_array_equal(np.asarray(points.GetIdsAttr().Get(frame)), want["ids"])
         np.testing.assert_array_equal(np.asarray(emitter.Get(frame)), want["emitters"])
+        np.testing.assert_array_equal(np.asarray(blender_id.Get(frame)),
+                                      want["ids"].astype(np.int32))
         np.testing.assert_allclose(np.asarray(points.GetVelocitiesAttr().Get(frame)),
                                    want["velocities"] * scale, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(np.asarray(age.Get(frame)), want["ages"], rtol=1e-6)

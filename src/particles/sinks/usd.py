@@ -15,13 +15,26 @@ through Pixar's ``usd-core`` (the ``usd`` extra):
   :attr:`Simulation.colors`) and, for a scene whose particles die, ``deathFrame`` (int,
   vertex: the last frame the particle is drawn at, :attr:`Simulation.deaths`; what
   ``particles-sim render`` needs for a fade out) and, for a scene with emitters,
-  ``emitter`` (int, vertex: the point's emitter index, -1 for an initial particle), all
-  from the frame's :class:`~particles.snapshot.Snapshot`;
+  ``emitter`` (int, vertex: the point's emitter index, -1 for an initial particle), and
+  :data:`ID_PRIMVAR` (int, vertex: ``ids`` again, as 32-bit integers), all from the
+  frame's :class:`~particles.snapshot.Snapshot`;
 - stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
   ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
   (the renderer's views are y-up: the original's view looks down -z with +y up, and a
   camera's default ``up`` is +y), ``metersPerUnit`` = 1 (a scene unit is taken as one
   metre; scenes have no physical unit).
+
+Blender (its USD importer, 5.0; ``scripts/blender_usd_check.py`` checks what it makes of
+a cache) reads the prim as a point cloud animated by a Mesh Sequence Cache modifier:
+``points`` as ``position``, ``widths`` as ``radius`` (half of them, the constant one
+given to every point), ``velocities`` as ``velocity``, every primvar as an attribute of
+its name (``displayColor`` a colour attribute), the stage's Y up as a rotation of the
+object. It does not read the Points schema's ``ids``; Blender's own point identity is
+an ``id`` integer attribute (what Geometry Nodes' *ID* input and *Random Value* read, so
+that a particle keeps its random values while others are born and die), hence the
+``id`` primvar (``ids`` wrapped to 32 bits past 2**31 - 1 births, Blender's integer; 4
+bytes per point per frame). Blender keeps its scene's frame rate: set it to ``fps``
+(Output properties) for playback and motion blur from ``velocities`` to be right.
 
 Velocities: the simulation's are scene units per unit of *simulated* time; one frame is
 ``timestep * substeps`` of it and lasts ``1 / fps`` seconds of playback, so the stored
@@ -32,9 +45,9 @@ as USD defines it.
 The file is in place only when the run ends well (:mod:`particles.sinks.whole`). A
 binary (crate) cache is saved to its temporary file whenever :data:`FLUSH_BYTES` of
 samples have gathered, which usd-core appends to the file and then no longer holds in
-memory; a text (``.usda``) one can only be written whole, so its samples (36 bytes per
-particle per frame, 48 with colours, 4 more with death frames) stay in memory until the
-end.
+memory; a text (``.usda``) one can only be written whole, so its samples (40 bytes per
+particle per frame, 12 more with colours, 4 more with emitters, 4 more with death
+frames) stay in memory until the end.
 """
 
 from __future__ import annotations
@@ -74,6 +87,9 @@ DEATH_PRIMVAR = "deathFrame"
 #: The primvar of each point's emitter (its index in the scene's ``emitters``; -1 for an
 #: initial particle), in scenes with emitters.
 EMITTER_PRIMVAR = "emitter"
+#: The primvar of each point's id as Blender reads it (its point cloud's ``id``
+#: attribute; Blender's importer skips the Points schema's ``ids``).
+ID_PRIMVAR = "id"
 #: Samples gathered before a binary cache is saved to its file (bounding the memory).
 FLUSH_BYTES = 64 * 2**20
 
@@ -102,6 +118,8 @@ class UsdCacheSink(WholeFileSink):
         self._age = None
         self._color = None
         self._death = None
+        self._id = None
+        self._emitter = None
         self._width = 0.0
         self._substeps = 1
         self._crate = True
@@ -144,6 +162,8 @@ class UsdCacheSink(WholeFileSink):
         if system.has_mortal_particles:
             self._death = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
                 DEATH_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
+        self._id = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+            ID_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._emitter = None
         if system.emitters:  # which emitter each point came from (-1: an initial particle)
             self._emitter = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
@@ -163,8 +183,10 @@ class UsdCacheSink(WholeFileSink):
         points.GetVelocitiesAttr().Set(
             Vt.Vec3fArray.FromNumpy(_f32(snap.velocities * velocity_scale(
                 snap.timestep, self._substeps, self.fps))), t)
-        points.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(
-            np.ascontiguousarray(snap.ids, dtype=np.int64)), t)
+        ids = np.ascontiguousarray(snap.ids, dtype=np.int64)
+        points.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(ids), t)
+        # Wrapped to 32 bits (numpy's cast is modular): still distinct for 2**32 births.
+        self._id.Set(Vt.IntArray.FromNumpy(ids.astype(np.int32)), t)
         points.GetExtentAttr().Set(_extent(snap.positions, self._width), t)
         self._age.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(snap.ages, np.float32)), t)
         colors = snap.colors
@@ -178,7 +200,7 @@ class UsdCacheSink(WholeFileSink):
         if self._death is not None and snap.deaths is not None:
             self._death.Set(Vt.IntArray.FromNumpy(
                 np.ascontiguousarray(snap.deaths, dtype=np.int32)), t)
-        self._unsaved += len(positions) * ((36 if colors is None else 48)
+        self._unsaved += len(positions) * ((40 if colors is None else 52)
                                            + (4 if self._death is not None else 0)
                                            + (4 if self._emitter is not None else 0))
         if self._crate and self._unsaved >= FLUSH_BYTES:
@@ -200,7 +222,7 @@ class UsdCacheSink(WholeFileSink):
     def _release(self) -> None:
         # The stage's layer stays registered (by the temporary file's name) while held.
         self._stage = self._points = self._age = self._color = self._death = None
-        self._emitter = None
+        self._emitter = self._id = None
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
