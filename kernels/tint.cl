@@ -76,6 +76,9 @@ __kernel void tint(__global const real4 *particle_pos,
 #ifdef LOOK_DEFOCUS
                    , const real2 lens
 #endif
+#ifdef LIGHTS
+                   , __global const real4 *particle_light
+#endif
                    )
 {
 #ifdef MOTION_BLUR
