@@ -251,33 +251,61 @@ __kernel void bin_particles(__global const real4 *particle_screen,
 }
 
 #ifdef OVER
-/* OVER: each tile's list copied into sorted in front-to-back order (depth, then slot:
- * a total order, so the order and the image are the same whatever order the fill's
- * atomics left). A rank sort, one work-group per tile: entry k goes to the number of
- * entries before it, which needs no barrier and no local memory; its n^2 compares per
- * tile are of the order of gather's (tile pixels) x n for the lists scenes make. */
+/* The (depth, slot) key of an entry precedes another's: a total order (slots differ). */
+inline int entry_before(__global const real *a, __global const real *b)
+{
+    const key_t da = AS_KEY(a[ENTRY_KEY]), db = AS_KEY(b[ENTRY_KEY]);
+    return da < db || (da == db && AS_KEY(a[ENTRY_KEY + 1]) < AS_KEY(b[ENTRY_KEY + 1]));
+}
+
+/* OVER: each tile's list into sorted in front-to-back order (depth, then slot: a total
+ * order, so the order, and the image, are the same whatever order the fill's atomics
+ * left). One work-group per tile runs a bottom-up merge sort between the two buffers:
+ * at run width w, each entry moves to its place in the merged pair of runs, its index in
+ * its own run plus the number of the sibling run's entries before it (a binary search),
+ * so no two entries land in one place and a pass needs no local memory; log2(n) passes
+ * of n log(w) reads, where comparing every pair (a rank sort) cost n^2 and measured too
+ * slow for the lists of wide smoke discs. The list ends in sorted whatever the number of
+ * passes (a last copy where it ended in tile_list). tile_list is scratch afterwards. */
 __kernel void sort_tiles(__global const uint *tile_counts,
                          __global const uint *tile_cursor,
                          __global const uint *tile_offsets,
-                         __global const real *tile_list,
+                         __global real *tile_list,
                          __global real *sorted)
 {
     const uint tile = get_group_id(0);
     const uint n = min(tile_counts[tile], tile_cursor[tile]);
-    __global const real *list = tile_list + ENTRY_REALS * (size_t)tile_offsets[tile];
-    __global real *out = sorted + ENTRY_REALS * (size_t)tile_offsets[tile];
-    for (uint k = get_local_id(0); k < n; k += get_local_size(0)) {
-        __global const real *e = list + ENTRY_REALS * (size_t)k;
-        const key_t depth = AS_KEY(e[ENTRY_KEY]), slot = AS_KEY(e[ENTRY_KEY + 1]);
-        uint rank = 0;
-        for (uint j = 0; j < n; ++j) {
-            __global const real *o = list + ENTRY_REALS * (size_t)j;
-            const key_t d = AS_KEY(o[ENTRY_KEY]);
-            rank += (d < depth) || (d == depth && AS_KEY(o[ENTRY_KEY + 1]) < slot);
+    const uint lid = get_local_id(0), step = get_local_size(0);
+    __global real *src = tile_list + ENTRY_REALS * (size_t)tile_offsets[tile];
+    __global real *dst = sorted + ENTRY_REALS * (size_t)tile_offsets[tile];
+    __global real *const target = dst;
+    for (uint w = 1; w < n; w *= 2) {
+        for (uint k = lid; k < n; k += step) {
+            __global const real *e = src + ENTRY_REALS * (size_t)k;
+            const uint run = k / w, first = run * w;
+            const uint other = (run ^ 1u) * w;
+            /* Entries of the sibling run [other, other + len) that precede e. */
+            uint lo = 0, hi = other < n ? min(w, n - other) : 0;
+            while (lo < hi) {
+                const uint mid = (lo + hi) / 2;
+                if (entry_before(src + ENTRY_REALS * (size_t)(other + mid), e))
+                    lo = mid + 1;
+                else
+                    hi = mid;
+            }
+            __global real *out = dst + ENTRY_REALS * (size_t)(min(first, other) + (k - first) + lo);
+            for (int r = 0; r < ENTRY_REALS; ++r)
+                out[r] = e[r];
         }
-        __global real *dst = out + ENTRY_REALS * (size_t)rank;
-        for (int r = 0; r < ENTRY_REALS; ++r)
-            dst[r] = e[r];
+        barrier(CLK_GLOBAL_MEM_FENCE);
+        __global real *t = src;
+        src = dst;
+        dst = t;
+    }
+    if (src != target) {
+        /* The last pass ended in tile_list (or there was none): copy to sorted. */
+        for (uint k = lid; k < n * ENTRY_REALS; k += step)
+            target[k] = src[k];
     }
 }
 #endif

@@ -1142,9 +1142,10 @@ class Render:
     the file did not give: the loader framed it from the scene's places, and a
     simulation frames it from a pre-roll of the run (:mod:`particles.render.auto`);
     ``exposure`` may be ``"auto"`` likewise, chosen from the pre-roll's frames
-    ``exposure_frames`` (``[first, last]``, file key ``exposureFrames``; None: the run's
-    first frames). ``color`` (a :class:`ColorRamp`) and the
+    ``exposure_frames`` (``[first, last]``, file key ``exposureFrames``; None: frames
+    spread over the whole shot). ``color`` (a :class:`ColorRamp`) and the
     emitters' colours make a colour scene; ``fade`` fades particles in and out;
+    ``lights`` (:class:`Light`) and ``ambient`` light the particles composited "over";
     ``motion_blur`` (a :class:`MotionBlur`) streaks them along their velocity.
     """
 
