@@ -20,8 +20,8 @@
  * / dt_prev, for position Verlet (VELOCITY_FROM_PREV), else the velocities themselves.
  *
  * Three ways to lay the same sum out, chosen per device by particles.tuning (same
- * signature, same launch: one work item per slot, any work-group size, gid >= count
- * guarded; dead slots contribute nothing; results differ only by rounding):
+ * signature, same launch: one work item per slot, any work-group size, slots past
+ * count guarded; dead slots contribute nothing; results differ only by rounding):
  *   PAIR_VARIANT 0  one work item per particle, j read straight from global memory
  *                   (the plain version: the reference for the other two).
  *   PAIR_VARIANT 1  CPU: PAIR_VW particles i in the lanes of one vector (PAIR_I such
@@ -31,9 +31,13 @@
  *                   local_size / (PAIR_VW * PAIR_I) work items do the work and the
  *                   rest return at once (cheap on a CPU device), so the launch is the
  *                   same as every other kernel's.
- *   PAIR_VARIANT 2  GPU: one particle per work item; the work-group stages PAIR_TILE
- *                   j particles (position and mass) in local memory, then every work
- *                   item sweeps the tile from there.
+ *   PAIR_VARIANT 2  GPU: PAIR_I_PER_ITEM particles i per work item (1 by default);
+ *                   the work-group stages PAIR_TILE j particles (position and mass) in
+ *                   local memory, then every work item sweeps the tile from there, each
+ *                   j read once for its PAIR_I_PER_ITEM i's. With more than one i an
+ *                   item, a work-group covers PAIR_I_PER_ITEM * local_size slots, so
+ *                   only the first 1 / PAIR_I_PER_ITEM of the launch's work-groups have
+ *                   slots; the others return whole, at once (see the kernel).
  * Both fast variants evaluate the paper's law with one square root and one division
  *     q = 1 / (d (d + 1)),   a_i += (r_ij q) (q d m_j)   (q = 0 at d = 0)
  * (r q is dir / (d + 1) and q d m is m / (d + 1): each factor stays in range wherever
@@ -394,9 +398,20 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 #ifndef PAIR_UNROLL
 #define PAIR_UNROLL 8
 #endif
+#ifndef PAIR_I_PER_ITEM
+#define PAIR_I_PER_ITEM 1
+#endif
 #define PAIR_STR(x) #x
 #define PAIR_UNROLL_BY(n) _Pragma(PAIR_STR(unroll n))
+#define PAIR_UNROLL_ALL _Pragma("unroll")
+#define PAIR_IPI PAIR_I_PER_ITEM
 
+/* Work-group g covers the PAIR_IPI * ls slots from g * PAIR_IPI * ls; work item lid
+ * takes slots lid, lid + ls, ... of them (neighbouring work items read neighbouring
+ * slots). The launch is every other kernel's (ceil(count / ls) groups of ls), so only
+ * the first ceil(count / (PAIR_IPI * ls)) groups have slots: the rest return before
+ * their first barrier, every work item of the group alike. PAIR_IPI = 1 is the plain
+ * tiled layout: every group has slots and each item sums its one i in the same order. */
 __kernel void pair_forces(PAIR_FORCES_ARGS)
 {
     /* x, y, z, mass; dead slots and the slots past count as (0, 0, 0, 0), which
@@ -406,15 +421,28 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
     __local real4 tile_v[PAIR_TILE]; /* velocity; w: 1 for a live particle, else 0 */
 #endif
     PAIR_PROLOGUE
-    const uint gid = get_global_id(0);
     const uint lid = get_local_id(0);
     const uint ls = get_local_size(0);
-    const real4 pi = gid < count ? particle_pos[gid] : (real4)(R(0));
-    real ax = R(0), ay = R(0), az = R(0);
+    const uint group_lo = (uint)get_group_id(0) * ls * PAIR_IPI; /* uniform in the group */
+    if (group_lo >= count)
+        return; /* the whole group: no slots left for it */
+    real pix[PAIR_IPI], piy[PAIR_IPI], piz[PAIR_IPI];
+    real ax[PAIR_IPI], ay[PAIR_IPI], az[PAIR_IPI];
 #ifdef HAS_BOIDS
-    real4 sum_p = (real4)(R(0)), sum_v = (real4)(R(0)), push = (real4)(R(0));
+    real4 push[PAIR_IPI];
+    real4 sum_p = (real4)(R(0)), sum_v = (real4)(R(0));
     int alive_j = 0;
 #endif
+    PAIR_UNROLL_ALL
+    for (int k = 0; k < PAIR_IPI; ++k) {
+        const uint i = group_lo + lid + (uint)k * ls;
+        const real4 p = i < count ? particle_pos[i] : (real4)(R(0));
+        pix[k] = p.x; piy[k] = p.y; piz[k] = p.z;
+        ax[k] = ay[k] = az[k] = R(0);
+#ifdef HAS_BOIDS
+        push[k] = (real4)(R(0));
+#endif
+    }
     for (uint base = 0; base < count; base += PAIR_TILE) {
         for (uint t = lid; t < PAIR_TILE; t += ls) {
             const uint j = base + t;
@@ -446,33 +474,44 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
         PAIR_UNROLL_BY(PAIR_UNROLL)
         for (uint t = 0; t < PAIR_TILE; ++t) {
             const real4 e = tile[t];
-            const real rx = e.x - pi.x, ry = e.y - pi.y, rz = e.z - pi.z;
-            const real d2 = rx * rx + ry * ry + rz * rz;
-#ifdef HAS_NBODY
-            NBODY_PAIR(real, sqrt, rx, ry, rz, d2, e.w, ax, ay, az);
-#endif
 #ifdef HAS_BOIDS
             const real4 v = tile_v[t];
             sum_p += (real4)(e.x, e.y, e.z, R(0));
             sum_v += (real4)(v.x, v.y, v.z, R(0));
             alive_j += v.w > R(0) ? 1 : 0;
-            if (v.w > R(0) && d2 < rr)
-                push -= (real4)(rx, ry, rz, R(0));
 #endif
+            PAIR_UNROLL_ALL
+            for (int k = 0; k < PAIR_IPI; ++k) {
+                const real rx = e.x - pix[k], ry = e.y - piy[k], rz = e.z - piz[k];
+                const real d2 = rx * rx + ry * ry + rz * rz;
+#ifdef HAS_NBODY
+                NBODY_PAIR(real, sqrt, rx, ry, rz, d2, e.w, ax[k], ay[k], az[k]);
+#endif
+#ifdef HAS_BOIDS
+                if (v.w > R(0) && d2 < rr)
+                    push[k] -= (real4)(rx, ry, rz, R(0));
+#endif
+            }
         }
         barrier(CLK_LOCAL_MEM_FENCE);
     }
-    if (gid >= count)
-        return;
-    const real4 a_grav = (real4)(ax, ay, az, R(0));
+    PAIR_UNROLL_ALL
+    for (int k = 0; k < PAIR_IPI; ++k) {
+        const uint i = group_lo + lid + (uint)k * ls;
+        if (i < count) {
+            const real4 pi = (real4)(pix[k], piy[k], piz[k], R(0));
+            const real4 a_grav = (real4)(ax[k], ay[k], az[k], R(0));
 #ifdef HAS_BOIDS
-    const int i_alive = PARTICLE_ALIVE(particle_death, gid, frame) ? 1 : 0;
-    particle_pair_accel[gid] = pair_result(PAIR_WEIGHTS, pi, a_grav, sum_p, sum_v, push,
-                                           VELOCITY(gid, pi), alive_j, i_alive);
+            const int i_alive = PARTICLE_ALIVE(particle_death, i, frame) ? 1 : 0;
+            const real4 pw = particle_pos[i];
+            particle_pair_accel[i] = pair_result(PAIR_WEIGHTS, pi, a_grav, sum_p, sum_v,
+                                                 push[k], VELOCITY(i, pw), alive_j, i_alive);
 #else
-    const real4 z = (real4)(R(0));
-    particle_pair_accel[gid] = pair_result(PAIR_WEIGHTS, pi, a_grav, z, z, z, z, 0, 0);
+            const real4 z = (real4)(R(0));
+            particle_pair_accel[i] = pair_result(PAIR_WEIGHTS, pi, a_grav, z, z, z, z, 0, 0);
 #endif
+        }
+    }
 }
 
 #endif

@@ -1,9 +1,10 @@
 """Every layout of kernels/pairwise.cl against the NumPy reference, on random inputs.
 
-The layouts (PAIR_VARIANT 0, 1, 2; see the top of pairwise.cl and particles.runtime.tuning)
-must compute the same sums up to rounding, at counts around work-group and vector
-sizes, with dead slots skipped, for every law: the paper's, Plummer, Newtonian, boids
-and n-body plus boids. Tolerances are relative to the largest acceleration: float64
+The layouts (PAIR_VARIANT 0, 1, 2, the last with 1, 2 or 4 particles i per work item; see
+the top of pairwise.cl and particles.runtime.tuning) must compute the same sums up to
+rounding, at counts around work-group, vector and items-per-work-group sizes, with dead
+slots skipped, for every law: the paper's, Plummer, Newtonian, boids and n-body plus
+boids. Tolerances are relative to the largest acceleration: float64
 1e-12 (summation order only), float32 1e-4 (a few thousand float32 terms).
 
 Boids' separation is discontinuous at its radius: a neighbour whose distance lies within
@@ -47,6 +48,10 @@ LAYOUTS = {
     "lanes-4x2": {"PAIR_VARIANT": 1, "PAIR_VW": 4, "PAIR_I": 2},
     "tiled-128": {"PAIR_VARIANT": 2, "PAIR_TILE": 128, "PAIR_UNROLL": 8},
     "tiled-96": {"PAIR_VARIANT": 2, "PAIR_TILE": 96, "PAIR_UNROLL": 4},
+    "tiled-128-i2": {"PAIR_VARIANT": 2, "PAIR_TILE": 128, "PAIR_UNROLL": 8, "PAIR_I_PER_ITEM": 2},
+    "tiled-96-i4": {"PAIR_VARIANT": 2, "PAIR_TILE": 96, "PAIR_UNROLL": 4, "PAIR_I_PER_ITEM": 4},
+    "tiled-256-i2": {"PAIR_VARIANT": 2, "PAIR_TILE": 256, "PAIR_UNROLL": 16,
+                     "PAIR_I_PER_ITEM": 2},
 }
 
 
@@ -153,34 +158,71 @@ def check(runtime, layout, law, precision, counts, seed, lifetime=True, local_si
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("law", sorted(LAWS))
-@pytest.mark.parametrize("layout", ["plain", "lanes-16x1", "tiled-128"])
+@pytest.mark.parametrize("layout", ["plain", "lanes-16x1", "tiled-128", "tiled-128-i2"])
 def test_layouts_match_numpy(runtime, seed, layout, law, precision):
     check(runtime, LAYOUTS[layout], law, precision, COUNTS, seed)
 
 
-@pytest.mark.parametrize("layout", ["lanes-4x2", "lanes-8x2", "tiled-96"])
+@pytest.mark.parametrize("layout", ["lanes-4x2", "lanes-8x2", "tiled-96", "tiled-96-i4"])
 def test_other_layout_parameters(runtime, seed, layout):
     check(runtime, LAYOUTS[layout], "nbody+boids", "float32", COUNTS, seed)
 
 
-@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128"])
+@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-256-i2", "tiled-96-i4"])
 def test_native_arithmetic_layouts(runtime, seed, layout):
     check(runtime, LAYOUTS[layout] | {"PAIR_NATIVE": True}, "paper", "float32", COUNTS, seed)
 
 
 @pytest.mark.parametrize("native", [False, True])
 @pytest.mark.parametrize("scale", [1e13, 1e-13])
-@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128"])
+@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-128-i2"])
 def test_far_and_near_scales_keep_float32_precision(runtime, seed, layout, scale, native):
     """The fast forms keep every factor in range where the plain one does."""
     layout = LAYOUTS[layout] | ({"PAIR_NATIVE": True} if native else {})
     check(runtime, layout, "paper", "float32", (65, 1000), seed, spread=scale)
 
 
-@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128"])
+@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-96-i4"])
 def test_immortal_scenes_and_other_work_group_sizes(runtime, seed, layout):
     check(runtime, LAYOUTS[layout], "nbody+boids", "float32", (1, 65, 1000), seed,
           lifetime=False, local_size=32)
+
+
+@pytest.mark.parametrize("local_size", [None, 32])
+@pytest.mark.parametrize("items", [2, 4])
+def test_items_per_work_item_at_their_group_edges(runtime, seed, items, local_size):
+    """Several i per work item: a work-group covers items * local_size slots, so counts
+    just around multiples of that (and of the tile) must leave no slot unwritten and
+    write none past the count; the groups without slots return whole."""
+    ls = local_size or runtime.work_group_size
+    edge = items * ls
+    counts = (edge - 1, edge, edge + 1, 2 * edge + 1, 3 * edge - 1)
+    layout = {"PAIR_VARIANT": 2, "PAIR_TILE": 96, "PAIR_UNROLL": 4, "PAIR_I_PER_ITEM": items}
+    check(runtime, layout, "nbody+boids", "float32", counts, seed, local_size=local_size)
+    check(runtime, layout | {"PAIR_NATIVE": True}, "paper", "float32", counts, seed,
+          local_size=local_size)
+
+
+@pytest.mark.parametrize("items", [2, 4])
+def test_items_per_work_item_are_deterministic(runtime, seed, items):
+    """The same inputs give the same bits on every launch, and each i's sum is the one
+    a single i per work item computes (same j order, same operations)."""
+    rng = np.random.default_rng(seed)
+    forces = LAWS["nbody+boids"]
+    n = 1000
+    pos, prev, mass, death = random_inputs(rng, n)
+    base = law_defines(forces) | {"HAS_LIFETIME": True, "PAIR_VARIANT": 2, "PAIR_TILE": 128,
+                                  "PAIR_UNROLL": 8}
+    for native in (False, True):
+        one = base | ({"PAIR_NATIVE": True} if native else {})
+        several = one | {"PAIR_I_PER_ITEM": items}
+        runs = [run_kernel(runtime, several, pos, prev, mass, death, 5,
+                           runtime.work_group_size, forces) for _ in range(3)]
+        for other in runs[1:]:
+            np.testing.assert_array_equal(other, runs[0])
+        single = run_kernel(runtime, one, pos, prev, mass, death, 5, runtime.work_group_size,
+                            forces)
+        np.testing.assert_array_equal(runs[0], single)
 
 
 def test_tuned_layout_of_this_device(runtime, seed):
@@ -192,7 +234,7 @@ def test_tuned_layout_of_this_device(runtime, seed):
 
 
 @pytest.mark.parametrize("native", [False, True])
-@pytest.mark.parametrize("layout", ["plain", "lanes-16x1", "tiled-128"])
+@pytest.mark.parametrize("layout", ["plain", "lanes-16x1", "tiled-128", "tiled-128-i2"])
 def test_coincident_and_overflowing_pairs_stay_finite(runtime, layout, native):
     """d = 0 contributes 0, and a d^2 that overflows float32 gives 0 (the law's limit)."""
     defines = law_defines(LAWS["nbody+boids"]) | LAYOUTS[layout]

@@ -9,7 +9,8 @@ are the same bits whatever the width (tests/test_integrator_lanes.py,
 tests/test_render_splat.py).
 ``kernels/pairwise.cl`` (see the comment at its top) has the same sum laid out for a
 CPU's vector units (``PAIR_VARIANT=1``: particles i in vector lanes) or for a GPU's
-local memory (``PAIR_VARIANT=2``: j tiles shared by a work-group); every variant keeps
+local memory (``PAIR_VARIANT=2``: j tiles shared by a work-group, ``PAIR_I_PER_ITEM``
+particles i per work item); every variant keeps
 the kernel's signature and its launch (one work item per slot, the runtime's fixed
 work-group size). Either choice is a set of ``-D`` defines added when the program is
 built and nothing else; on PoCL every program also gets ``PARTICLES_SQRT_BUILTIN``
@@ -44,6 +45,7 @@ class PairLayout:
     vectors: int = 1  # variant 1: vectors of i per work item
     tile: int = 128  # variant 2: j particles staged in local memory at a time
     unroll: int = 8  # variant 2: inner-loop unrolling
+    items: int = 1  # variant 2: particles i per work item (PAIR_I_PER_ITEM)
     native: bool = False  # float builds: native_rsqrt / native_recip
     sqrt_builtin: bool = False  # clang-based compilers: inline sqrt (PARTICLES_SQRT_BUILTIN)
 
@@ -55,6 +57,8 @@ class PairLayout:
         elif self.variant == 2:
             out["PAIR_TILE"] = self.tile
             out["PAIR_UNROLL"] = self.unroll
+            if self.items != 1:
+                out["PAIR_I_PER_ITEM"] = self.items
         if self.native:
             out["PAIR_NATIVE"] = True
         if self.sqrt_builtin:

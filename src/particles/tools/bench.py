@@ -869,10 +869,15 @@ def sweep_layouts(device) -> list[dict]:
         for native in (False, True):
             for tile in (128, 256, 512):
                 for unroll in (4, 8, 16):
-                    d = {"PAIR_VARIANT": 2, "PAIR_TILE": tile, "PAIR_UNROLL": unroll}
-                    if native:
-                        d["PAIR_NATIVE"] = True
-                    layouts.append(d)
+                    # Particles i per work item: the IEEE forms, which the native ones
+                    # beat by 1.5x, only at one.
+                    for items in (1, 2, 4) if native else (1,):
+                        d = {"PAIR_VARIANT": 2, "PAIR_TILE": tile, "PAIR_UNROLL": unroll}
+                        if items != 1:
+                            d["PAIR_I_PER_ITEM"] = items
+                        if native:
+                            d["PAIR_NATIVE"] = True
+                        layouts.append(d)
         return layouts
     layouts = [{"PAIR_VARIANT": 0}, {"PAIR_VARIANT": 2, "PAIR_TILE": 128}]
     for vw in (8, 16):
