@@ -170,9 +170,35 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
 
 #else /* the fast variants share the per-pair law */
 
-#if defined(PAIR_NATIVE) && !defined(PRECISION_DOUBLE)
+#if defined(PAIR_NATIVE) && defined(PAIR_PTX_FTZ) && !defined(PRECISION_DOUBLE)
+/* NVIDIA only (inline PTX), scalar layouts only: the flush-to-zero forms of the two
+ * special functions. Without -cl-denorms-are-zero NVIDIA's compiler wraps each
+ * rsqrt.approx / div.approx in a subnormal range check (a compare, a select and two
+ * multiplications: 27 SASS instructions a pair instead of ~19). Their inputs here are
+ * normal floats except d^2 < FLT_MIN (pairs closer than 1.1e-19), which this form
+ * counts as coincident (the select below), contributing 0; (d + 1)^2 is in [1, 1e36]. */
+#if PAIR_VARIANT == 1
+#error "PAIR_PTX_FTZ is scalar: not for the vector lanes of PAIR_VARIANT 1"
+#endif
+inline float pair_rsqrt_ftz(float x)
+{
+    float y;
+    asm("rsqrt.approx.ftz.f32 %0, %1;" : "=f"(y) : "f"(x));
+    return y;
+}
+inline float pair_rcp_ftz(float x)
+{
+    float y;
+    asm("rcp.approx.ftz.f32 %0, %1;" : "=f"(y) : "f"(x));
+    return y;
+}
+#define PAIR_RSQRT(x) pair_rsqrt_ftz(x)
+#define PAIR_RECIP(x) pair_rcp_ftz(x)
+#define PAIR_RINV_OK(d2) ((d2) >= FLT_MIN)
+#elif defined(PAIR_NATIVE) && !defined(PRECISION_DOUBLE)
 #define PAIR_RSQRT(x) native_rsqrt(x)
 #define PAIR_RECIP(x) native_recip(x)
+#define PAIR_RINV_OK(d2) ((d2) > R(0))
 #else
 #define PAIR_RSQRT(x) rsqrt(x)
 #define PAIR_RECIP(x) (R(1) / (x))
@@ -200,7 +226,7 @@ __kernel void pair_forces(PAIR_FORCES_ARGS)
     do {                                                                                \
         const T d2c_ = fmin((d2), (T)(R(1e36)));                                        \
         const T rs_ = PAIR_RSQRT(d2c_);                                                 \
-        const T rinv_ = (d2c_ > R(0)) ? rs_ : (T)(R(0));                                \
+        const T rinv_ = PAIR_RINV_OK(d2c_) ? rs_ : (T)(R(0));                           \
         const T d1_ = d2c_ * rinv_ + R(1);                                              \
         const T s_ = rinv_ * ((m) * PAIR_RECIP(d1_ * d1_));                             \
         ax += (rx) * s_; ay += (ry) * s_; az += (rz) * s_;                              \

@@ -52,6 +52,11 @@ LAYOUTS = {
     "tiled-96-i4": {"PAIR_VARIANT": 2, "PAIR_TILE": 96, "PAIR_UNROLL": 4, "PAIR_I_PER_ITEM": 4},
     "tiled-256-i2": {"PAIR_VARIANT": 2, "PAIR_TILE": 256, "PAIR_UNROLL": 16,
                      "PAIR_I_PER_ITEM": 2},
+    # NVIDIA only (inline PTX): native arithmetic in its flush-to-zero forms.
+    "tiled-128-ptx": {"PAIR_VARIANT": 2, "PAIR_TILE": 128, "PAIR_UNROLL": 8,
+                      "PAIR_NATIVE": True, "PAIR_PTX_FTZ": True},
+    "tiled-256-i2-ptx": {"PAIR_VARIANT": 2, "PAIR_TILE": 256, "PAIR_UNROLL": 16,
+                         "PAIR_I_PER_ITEM": 2, "PAIR_NATIVE": True, "PAIR_PTX_FTZ": True},
 }
 
 
@@ -126,6 +131,8 @@ def check(runtime, layout, law, precision, counts, seed, lifetime=True, local_si
           spread=1.0):
     if precision == "float64" and not runtime.has_fp64:
         pytest.skip("no float64 on this device")
+    if layout.get("PAIR_PTX_FTZ") and not runtime.traits.is_nvidia:
+        pytest.skip("PAIR_PTX_FTZ is inline PTX: NVIDIA only")
     rng = np.random.default_rng(seed)
     forces = LAWS[law]
     defines = law_defines(forces) | layout
@@ -168,14 +175,17 @@ def test_other_layout_parameters(runtime, seed, layout):
     check(runtime, LAYOUTS[layout], "nbody+boids", "float32", COUNTS, seed)
 
 
-@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-256-i2", "tiled-96-i4"])
+@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-256-i2", "tiled-96-i4",
+                                    "tiled-128-ptx", "tiled-256-i2-ptx"])
 def test_native_arithmetic_layouts(runtime, seed, layout):
     check(runtime, LAYOUTS[layout] | {"PAIR_NATIVE": True}, "paper", "float32", COUNTS, seed)
+    check(runtime, LAYOUTS[layout] | {"PAIR_NATIVE": True}, "nbody+boids", "float32", COUNTS,
+          seed)
 
 
 @pytest.mark.parametrize("native", [False, True])
 @pytest.mark.parametrize("scale", [1e13, 1e-13])
-@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-128-i2"])
+@pytest.mark.parametrize("layout", ["lanes-16x1", "tiled-128", "tiled-128-i2", "tiled-128-ptx"])
 def test_far_and_near_scales_keep_float32_precision(runtime, seed, layout, scale, native):
     """The fast forms keep every factor in range where the plain one does."""
     layout = LAYOUTS[layout] | ({"PAIR_NATIVE": True} if native else {})
@@ -234,9 +244,12 @@ def test_tuned_layout_of_this_device(runtime, seed):
 
 
 @pytest.mark.parametrize("native", [False, True])
-@pytest.mark.parametrize("layout", ["plain", "lanes-16x1", "tiled-128", "tiled-128-i2"])
+@pytest.mark.parametrize("layout", ["plain", "lanes-16x1", "tiled-128", "tiled-128-i2",
+                                    "tiled-128-ptx"])
 def test_coincident_and_overflowing_pairs_stay_finite(runtime, layout, native):
     """d = 0 contributes 0, and a d^2 that overflows float32 gives 0 (the law's limit)."""
+    if LAYOUTS[layout].get("PAIR_PTX_FTZ") and not runtime.traits.is_nvidia:
+        pytest.skip("PAIR_PTX_FTZ is inline PTX: NVIDIA only")
     defines = law_defines(LAWS["nbody+boids"]) | LAYOUTS[layout]
     if native:
         defines["PAIR_NATIVE"] = True

@@ -47,6 +47,7 @@ class PairLayout:
     unroll: int = 8  # variant 2: inner-loop unrolling
     items: int = 1  # variant 2: particles i per work item (PAIR_I_PER_ITEM)
     native: bool = False  # float builds: native_rsqrt / native_recip
+    ptx_ftz: bool = False  # with native, NVIDIA, variant 2: their flush-to-zero PTX forms
     sqrt_builtin: bool = False  # clang-based compilers: inline sqrt (PARTICLES_SQRT_BUILTIN)
 
     def defines(self) -> dict[str, Define]:
@@ -61,6 +62,8 @@ class PairLayout:
                 out["PAIR_I_PER_ITEM"] = self.items
         if self.native:
             out["PAIR_NATIVE"] = True
+            if self.ptx_ftz:
+                out["PAIR_PTX_FTZ"] = True
         if self.sqrt_builtin:
             out["PARTICLES_SQRT_BUILTIN"] = True
         return out

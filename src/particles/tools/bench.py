@@ -878,6 +878,15 @@ def sweep_layouts(device) -> list[dict]:
                         if native:
                             d["PAIR_NATIVE"] = True
                         layouts.append(d)
+        if DeviceTraits.of(device).is_nvidia:
+            # The special functions as flush-to-zero PTX (pairwise.cl, PAIR_PTX_FTZ).
+            for tile in (128, 256, 512):
+                for unroll in (8, 16):
+                    for items in (1, 2):
+                        d = {"PAIR_VARIANT": 2, "PAIR_TILE": tile, "PAIR_UNROLL": unroll}
+                        if items != 1:
+                            d["PAIR_I_PER_ITEM"] = items
+                        layouts.append(d | {"PAIR_NATIVE": True, "PAIR_PTX_FTZ": True})
         return layouts
     layouts = [{"PAIR_VARIANT": 0}, {"PAIR_VARIANT": 2, "PAIR_TILE": 128}]
     for vw in (8, 16):
