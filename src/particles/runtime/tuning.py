@@ -99,6 +99,11 @@ def pair_layout(device, double: bool) -> PairLayout:
         # Measured on an H200 (docs/benchmarks.md, "GPU"): rsqrt and reciprocal in
         # hardware make float 1.5x faster than IEEE; 256-particle tiles unrolled by 16
         # are 3% faster than 128 by 8, and every tiling from 128 to 512 is within 4%.
+        # Two or four i per work item (items=2, 4) measured slower at 262,144: 21.9% and
+        # 19.8% of FP32 peak against 29.9% (93.6 / 103.8 / 68.7 ms), since only 1 / items
+        # of the launch computes; no faster at 1M either (31.5% / 30.8% against 31.9%).
+        # ptx_ftz measured 40.2% (51.1 ms) but counts pairs closer than 1.1e-19 as
+        # coincident: opt-in through PARTICLES_PAIR_LAYOUT, not the default.
         return PairLayout(variant=2, tile=256, unroll=16, native=not double)
     # Other GPUs and accelerators: the local-memory layout, IEEE arithmetic.
     return PairLayout(variant=2, tile=128, unroll=8)
