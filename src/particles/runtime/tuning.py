@@ -9,7 +9,8 @@ are the same bits whatever the width (tests/test_integrator_lanes.py,
 tests/test_render_splat.py).
 ``kernels/pairwise.cl`` (see the comment at its top) has the same sum laid out for a
 CPU's vector units (``PAIR_VARIANT=1``: particles i in vector lanes) or for a GPU's
-local memory (``PAIR_VARIANT=2``: j tiles shared by a work-group); every variant keeps
+local memory (``PAIR_VARIANT=2``: j tiles shared by a work-group, ``PAIR_I_PER_ITEM``
+particles i per work item); every variant keeps
 the kernel's signature and its launch (one work item per slot, the runtime's fixed
 work-group size). Either choice is a set of ``-D`` defines added when the program is
 built and nothing else; on PoCL every program also gets ``PARTICLES_SQRT_BUILTIN``
@@ -44,7 +45,9 @@ class PairLayout:
     vectors: int = 1  # variant 1: vectors of i per work item
     tile: int = 128  # variant 2: j particles staged in local memory at a time
     unroll: int = 8  # variant 2: inner-loop unrolling
+    items: int = 1  # variant 2: particles i per work item (PAIR_I_PER_ITEM)
     native: bool = False  # float builds: native_rsqrt / native_recip
+    ptx_ftz: bool = False  # with native, NVIDIA, variant 2: their flush-to-zero PTX forms
     sqrt_builtin: bool = False  # clang-based compilers: inline sqrt (PARTICLES_SQRT_BUILTIN)
 
     def defines(self) -> dict[str, Define]:
@@ -55,8 +58,12 @@ class PairLayout:
         elif self.variant == 2:
             out["PAIR_TILE"] = self.tile
             out["PAIR_UNROLL"] = self.unroll
+            if self.items != 1:
+                out["PAIR_I_PER_ITEM"] = self.items
         if self.native:
             out["PAIR_NATIVE"] = True
+            if self.ptx_ftz:
+                out["PAIR_PTX_FTZ"] = True
         if self.sqrt_builtin:
             out["PARTICLES_SQRT_BUILTIN"] = True
         return out
@@ -92,6 +99,11 @@ def pair_layout(device, double: bool) -> PairLayout:
         # Measured on an H200 (docs/benchmarks.md, "GPU"): rsqrt and reciprocal in
         # hardware make float 1.5x faster than IEEE; 256-particle tiles unrolled by 16
         # are 3% faster than 128 by 8, and every tiling from 128 to 512 is within 4%.
+        # Two or four i per work item (items=2, 4) measured slower at 262,144: 21.9% and
+        # 19.8% of FP32 peak against 29.9% (93.6 / 103.8 / 68.7 ms), since only 1 / items
+        # of the launch computes; no faster at 1M either (31.5% / 30.8% against 31.9%).
+        # ptx_ftz measured 40.2% (51.1 ms) but counts pairs closer than 1.1e-19 as
+        # coincident: opt-in through PARTICLES_PAIR_LAYOUT, not the default.
         return PairLayout(variant=2, tile=256, unroll=16, native=not double)
     # Other GPUs and accelerators: the local-memory layout, IEEE arithmetic.
     return PairLayout(variant=2, tile=128, unroll=8)
