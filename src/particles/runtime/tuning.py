@@ -102,9 +102,13 @@ def pair_layout(device, double: bool) -> PairLayout:
         # Two or four i per work item (items=2, 4) measured slower at 262,144: 21.9% and
         # 19.8% of FP32 peak against 29.9% (93.6 / 103.8 / 68.7 ms), since only 1 / items
         # of the launch computes; no faster at 1M either (31.5% / 30.8% against 31.9%).
-        # ptx_ftz measured 40.2% (51.1 ms) but counts pairs closer than 1.1e-19 as
-        # coincident: opt-in through PARTICLES_PAIR_LAYOUT, not the default.
-        return PairLayout(variant=2, tile=256, unroll=16, native=not double)
+        # ptx_ftz measured 40.2% (51.1 ms): NVIDIA's OpenCL wraps native rsqrt and the
+        # approximate division in subnormal range checks (27 instructions a pair), the
+        # flush-to-zero PTX forms need 19. Its one difference: a pair closer than
+        # 1.1e-19 (r^2 subnormal) counts as coincident and adds nothing, as an exactly
+        # coincident pair already does; with any softening no force changes.
+        return PairLayout(variant=2, tile=256, unroll=16, native=not double,
+                          ptx_ftz=not double)
     # Other GPUs and accelerators: the local-memory layout, IEEE arithmetic.
     return PairLayout(variant=2, tile=128, unroll=8)
 
