@@ -379,7 +379,8 @@ void gather(__global const uint *tile_counts,
             __global real *depth)
 #elif defined(OVER)
             const real scale,
-            __global float *image)
+            __global float *image,
+            __global float *coverage)
 #else
             __global long *accum)
 #endif
@@ -492,6 +493,12 @@ void gather(__global const uint *tile_counts,
             if (c0 + j < w)
                 image[(at + (size_t)(c0 + j)) * CHANNELS + c] = (float)(out[j] * scale);
     }
+    /* The premultiplied alpha of the "over" particles: 1 - the light let through. */
+    real through[PIXEL_VEC];
+    STORE_LANES(trans, through);
+    for (int j = 0; j < PIXEL_VEC; ++j)
+        if (c0 + j < w)
+            coverage[at + (size_t)(c0 + j)] = (float)(R(1) - through[j]);
 #else
     const size_t pixels = (size_t)w * (size_t)h;
     for (int c = 0; c < CHANNELS; ++c) {

@@ -58,14 +58,24 @@ def scene(seed: int, looks: list[dict | None], render: dict | None = None,
                        **(render or {})}}
 
 
-def reference_frame(sim: Simulation) -> np.ndarray:
+def reference_frame(sim: Simulation, shift: float = 0.0, coverage: bool = False):
+    """The brute-force frame of ``sim``'s state, its particles moved ``shift`` (simulated
+    time) along their velocities (a motion-blur sample); with ``coverage`` also its
+    alpha."""
     system = sim.system
     st = system.render
     cam = camera_at(st, float(sim.frame))
     weights, alpha, size = looks_reference(system, float(sim.frame),
                                            emitters=sim.emitter_indices, ages=sim.ages,
                                            deaths=sim.deaths, ids=sim.ids)
-    u, v, z, rad = cam.project(sim.positions.astype(np.float32), st.resolution, st.epsilon)
+    drawn = sim.positions.astype(np.float32)
+    if shift:
+        # Along the velocity the blur reads: position Verlet's (p - p_prev) / dt_prev.
+        pos = sim.download("particle_pos")[:, :3].astype(np.float64)
+        prev = sim.download("particle_prev_pos")[:, :3].astype(np.float64)
+        velocity = ((pos - prev) / float(sim.dt_prev))[sim.alive_mask]
+        drawn = (drawn.astype(np.float64) + shift * velocity).astype(np.float32)
+    u, v, z, rad = cam.project(drawn, st.resolution, st.epsilon)
     if st.lights:
         # Lit "over" particles: their colour times the light reaching them.
         positions = sim.positions.astype(np.float32).astype(np.float64)
@@ -77,7 +87,7 @@ def reference_frame(sim: Simulation) -> np.ndarray:
     weights = weights * light[:, None]
     alpha = alpha * light
     if st.over:
-        return composite_reference(u, v, rad, z, st, weights, alpha)
+        return composite_reference(u, v, rad, z, st, weights, alpha, coverage)
     return render_screen_reference(u, v, rad, st, weights)
 
 
@@ -98,8 +108,30 @@ def looks_over(sim: Simulation) -> np.ndarray:
     return over[np.asarray(sim.emitter_indices) + 1]
 
 
-def assert_close(image, ref, seed, rtol):
+def edge_pixels(sim: Simulation) -> np.ndarray:
+    """(h, w): pixel centres within 1e-4 of a cloudy disc's edge (relative to its
+    radius), where the device's float32 disc test and the float64 reference may differ
+    by a whole hit; no pixel for smooth discs, whose profile is 0 at the edge."""
+    st = sim.system.render
+    w, h = st.resolution
+    mask = np.zeros((h, w), bool)
+    if st.mode != "cloudy" or not sim.count:
+        return mask
+    cam = camera_at(st, float(sim.frame))
+    _, _, size = _look_arrays(sim)
+    u, v, z, rad = cam.project(sim.positions.astype(np.float32), st.resolution, st.epsilon)
+    rad, _ = cam.defocus(z, rad * (size / st.epsilon), st.resolution)
+    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+    for i in np.flatnonzero(np.isfinite(u) & (rad > 0)):
+        d = np.hypot(cols - u[i], rows - v[i])
+        mask |= np.abs(d - rad[i]) <= 1e-4 * rad[i] + 1e-5
+    return mask
+
+
+def assert_close(image, ref, seed, rtol, exclude=None):
     err = np.abs(image.astype(np.float64) - ref)
+    if exclude is not None:
+        err[exclude] = 0.0
     tol = rtol * max(float(np.abs(ref).max()), 1e-30)
     worst = np.unravel_index(np.argmax(err), err.shape)
     assert err.max() <= tol, (f"seed={seed}: at {worst} {image[worst]!r} vs {ref[worst]!r} "
@@ -131,7 +163,8 @@ def test_a_frame_is_the_brute_force_image_of_its_looks(runtime, seed, looks, mod
     image = sim.render()
     over = any(k is not None and k.get("blend") == "over" for k in looks)
     assert sim.renderer.method == "exact"
-    assert_close(image, reference_frame(sim), seed, RTOL_OVER if over else RTOL)
+    assert_close(image, reference_frame(sim), seed, RTOL_OVER if over else RTOL,
+                 edge_pixels(sim))
 
 
 def test_a_perspective_camera_still_shrinks_sized_discs(runtime, seed):
@@ -200,6 +233,50 @@ def test_a_particle_behind_smoke_gets_less_light(runtime):
     got = [image[round(v[k]), round(u[k])][0] for k in range(3)]  # r of white
     # Each disc is drawn at alpha 0.5 over black: 0.5 x its light (1, 0.5, 0.25).
     assert np.allclose(got, [0.5, 0.25, 0.125], rtol=1e-5), got
+
+
+def test_a_blurred_over_frame_is_the_mean_of_its_samples_composited_apart(runtime, seed):
+    """N stacked copies of a particle would each hide what is behind it: an "over"
+    frame's motion blur composites every sample on its own and averages the images (and
+    their alphas)."""
+    render = {"motionBlur": {"shutter": 0.8, "samples": 3}}
+    sim = Simulation(from_dict(scene(seed % 2**31, LOOKS["over"], render)), runtime=runtime)
+    sim.step(9)
+    image = sim.render()
+    blur = sim.system.render.motion_blur
+    frame_time = sim.system.integration.substeps * sim.system.integration.timestep
+    refs = [reference_frame(sim, offset * frame_time, coverage=True)
+            for offset in blur.offsets()]
+    assert_close(image, np.mean([r[0] for r in refs], axis=0), seed, RTOL_OVER)
+    assert np.abs(sim.alpha - np.mean([r[1] for r in refs], axis=0)).max() <= 5e-4
+
+
+def test_the_alpha_is_the_coverage_of_the_over_particles(runtime, seed):
+    sim = Simulation(from_dict(scene(seed % 2**31, LOOKS["over only"])), runtime=runtime)
+    sim.step(10)
+    image = sim.render()
+    ref_image, ref_alpha = reference_frame(sim, coverage=True)
+    assert_close(image, ref_image, seed, RTOL_OVER)
+    assert sim.alpha.shape == image.shape[:2]
+    assert np.abs(sim.alpha - ref_alpha).max() <= 5e-4, f"seed={seed}"
+    assert sim.alpha.max() > 0.2
+
+
+def test_an_exr_frame_of_an_over_scene_carries_premultiplied_alpha(tmp_path, runtime):
+    pytest.importorskip("OpenEXR")
+    import OpenEXR
+
+    doc = scene(4, LOOKS["over"], resolution=(40, 30))
+    sim = Simulation(from_dict(doc), runtime=runtime)
+    sim.run(6, out=str(tmp_path / "f"), format="exr")
+    sim2 = Simulation(from_dict(doc), runtime=runtime)
+    sim2.step(6)
+    image = sim2.render()
+    with OpenEXR.File(str(tmp_path / "f" / "frame_0006.exr")) as f:
+        rgba = f.channels()["RGBA"].pixels  # OpenEXR's Python API groups R, G, B, A
+        assert rgba.shape == (*image.shape[:2], 4)
+        assert np.array_equal(rgba[:, :, 3], sim2.alpha)
+        assert np.array_equal(rgba[:, :, :3], image)
 
 
 def test_over_hides_what_is_behind_an_opaque_particle(runtime):

@@ -383,6 +383,8 @@ class CacheRenderer:
         self.buffers = CachedBuffers(runtime, system)
         self.limit = EXPLOSION_LIMIT[system.integration.real_bytes]
         self._state: DrawnState | None = None
+        #: The last render's premultiplied alpha (SimulationCore.alpha).
+        self.alpha: np.ndarray | None = None
 
     def load(self, number: int) -> None:
         frame = self.cache.frame(number, self.system)
@@ -402,7 +404,9 @@ class CacheRenderer:
 
     def render(self) -> np.ndarray:
         """The loaded frame in linear light (:meth:`SimulationCore.render`'s image)."""
-        return draw_state(self.renderer, self._state, self.system.render.exposure, self._check)
+        drawn = draw_state(self.renderer, self._state, self.system.render.exposure, self._check)
+        self.alpha = drawn.alpha
+        return drawn.image
 
     def render_depth(self) -> np.ndarray:
         if not self._state.count:
@@ -479,7 +483,7 @@ def render_cache(cache_path: str | os.PathLike, system: System, out: str | os.Pa
             timestep = float(system.integration.timestep)
             snapshot = Snapshot(number, number * system.integration.substeps * timestep,
                                 timestep)
-            sink.write(FrameOutput(number, snapshot, image, nearest))
+            sink.write(FrameOutput(number, snapshot, image, nearest, drawer.alpha))
         sink.flush()
         completed = True
     except BaseException as exc:

@@ -406,8 +406,17 @@ class SimulationCore:
         self.choose_view()
         # The drawing itself is shared with frames drawn from a point cache
         # (particles.engine.drawing), so that both draw a state the same way.
-        return drawing.draw_state(self._renderer, self._drawn(), self.system.render.exposure,
-                                  self._judge)
+        drawn = drawing.draw_state(self._renderer, self._drawn(), self.system.render.exposure,
+                                   self._judge)
+        self._alpha = drawn.alpha
+        return drawn.image
+
+    @property
+    def alpha(self) -> np.ndarray | None:
+        """The last :meth:`render`'s premultiplied alpha: per pixel the coverage of the
+        particles composited "over" ((h, w) float32), None in a scene without them
+        (additive light covers nothing)."""
+        return getattr(self, "_alpha", None)
 
     def _drawn(self) -> drawing.DrawnState:
         """The current state as the renderer reads it."""

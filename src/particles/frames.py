@@ -202,7 +202,8 @@ def run_frames(sim, frames: int, sinks: Sequence[Sink], *, progress: bool = Fals
             image = sim.render() if renders else None
             # The depth after render(): the same projection.
             nearest = sim.render_depth() if depth else None
-            out = FrameOutput(sim.frame, take_snapshot(sim, arrays), image, nearest)
+            out = FrameOutput(sim.frame, take_snapshot(sim, arrays), image, nearest,
+                              sim.alpha if image is not None else None)
             for sink in sinks:
                 sink.write(out)
             done = sim.frame

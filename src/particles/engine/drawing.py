@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import pyopencl as cl
@@ -67,24 +67,36 @@ def project(renderer: Renderer, state: DrawnState,
     return screen
 
 
+class Drawn(NamedTuple):
+    """A drawn frame: its image in linear light, before any tonemap, and the
+    premultiplied alpha of its particles composited "over" ((h, w) float32; None in a
+    scene without them: additive light covers nothing)."""
+
+    image: np.ndarray
+    alpha: np.ndarray | None
+
+
 def draw_state(renderer: Renderer, state: DrawnState, exposure: float | Curve,
-               check: Callable[[], None]) -> np.ndarray:
-    """The frame of ``state`` in linear light, before any tonemap (what
-    :meth:`SimulationCore.render` returns); ``exposure`` is the scene's
-    (``render.exposure``: an animated one scales the image made at its peak), ``check``
-    is run after every projection (it raises on a state found broken)."""
+               check: Callable[[], None]) -> Drawn:
+    """The frame of ``state`` (:meth:`SimulationCore.render` returns its image);
+    ``exposure`` is the scene's (``render.exposure``: an animated one scales the image
+    made at its peak), ``check`` is run after every projection (it raises on a state
+    found broken)."""
     if not state.count:
-        return renderer.rasterise(None, 0).image
+        blank = renderer.rasterise(None, 0).image
+        over = renderer.settings.over and renderer.tint_channels
+        return Drawn(blank, np.zeros(blank.shape[:2], np.float32) if over else None)
     blur = renderer.settings.motion_blur
     if renderer.settings.blur_samples == 1:  # no blur, or the preview's unblurred dots
         image = _draw(renderer, state, None, check)
+        alpha = renderer.last_alpha
     else:
-        image = _draw_blurred(renderer, state, blur.offsets(), check)
+        image, alpha = _draw_blurred(renderer, state, blur.offsets(), check)
     if not isinstance(exposure, Curve):
-        return image
+        return Drawn(image, alpha)
     # An animated exposure's frame: the image made at its peak, scaled to this frame.
     scale = exposure(float(state.frame)) / renderer.settings.exposure
-    return (image * np.float32(scale)).astype(np.float32, copy=False)
+    return Drawn((image * np.float32(scale)).astype(np.float32, copy=False), alpha)
 
 
 def _draw(renderer: Renderer, state: DrawnState, blur: tuple[cl.Buffer, float, float] | None,
@@ -108,7 +120,7 @@ def _tint(renderer: Renderer, state: DrawnState, screen: cl.Buffer, sample: int
 
 
 def _draw_blurred(renderer: Renderer, state: DrawnState, offsets: tuple[float, ...],
-                  check: Callable[[], None]) -> np.ndarray:
+                  check: Callable[[], None]) -> tuple[np.ndarray, np.ndarray | None]:
     """Motion blur: the frame drawn at each of ``offsets`` (frames from its time) along
     every particle's velocity, x + v t with t in simulated time (a frame lasts
     ``substeps`` steps), each sample with weight 1 / N, so the total light is the
@@ -126,10 +138,24 @@ def _draw_blurred(renderer: Renderer, state: DrawnState, offsets: tuple[float, .
         else:  # position Verlet: v = (p - p_prev) / dt_prev
             blurs.append((s.particle_motion, 1.0, -t / float(state.dt_prev)))
     n = len(offsets)
+    if not renderer.stacks_samples:
+        # Composited "over": each sample composited on its own, the images averaged
+        # (and their coverages, the frame's alpha).
+        total = alpha = None
+        for k, blur in enumerate(blurs):
+            screen = project(renderer, state, blur, k, check)
+            image = renderer.rasterise(screen, state.count,
+                                       _tint(renderer, state, screen, k)).image
+            total = image.astype(np.float64) if total is None else total + image
+            cover = renderer.last_alpha
+            if cover is not None:
+                alpha = cover.astype(np.float64) if alpha is None else alpha + cover
+        return ((total * (1.0 / n)).astype(np.float32),
+                None if alpha is None else (alpha / n).astype(np.float32))
     # Every sample into one screen buffer, one rasterisation of n times the records.
     tint = None
     for k, blur in enumerate(blurs):
         screen = project(renderer, state, blur, k, check)
         tint = _tint(renderer, state, screen, k)
     total = renderer.rasterise(screen, state.count * n, tint).image.astype(np.float64)
-    return (total * (1.0 / n)).astype(np.float32)
+    return (total * (1.0 / n)).astype(np.float32), None

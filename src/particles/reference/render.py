@@ -95,15 +95,16 @@ def render_screen_reference(u: np.ndarray, v: np.ndarray, radius: np.ndarray,
 
 
 def composite_reference(u: np.ndarray, v: np.ndarray, radius: np.ndarray, depth: np.ndarray,
-                        settings: Render, weights: np.ndarray, alpha: np.ndarray
-                        ) -> np.ndarray:
+                        settings: Render, weights: np.ndarray, alpha: np.ndarray,
+                        coverage: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """The image of projected particles composited front to back (a look's ``blend:
     over``), float64 per pixel-particle pair: at each pixel the discs over it in order of
     depth (nearest first, ties by index), each adding its profile times its weights
     times the transmittance of those in front of it, T = prod(1 - profile_j * alpha_j);
     an "add" particle has alpha 0. The profile is the disc's, normalised to 1 at its
     centre (cloudy 1, smooth 1 - d / radius), times exposure and, for smooth, epsilon
-    (the weights of "over" particles carry 1 / epsilon there: particles.look)."""
+    (the weights of "over" particles carry 1 / epsilon there: particles.look). With
+    ``coverage``, also the premultiplied alpha 1 - T per pixel ((h, w) float32)."""
     u, v, radius = (np.asarray(a, np.float64) for a in (u, v, radius))
     depth = np.asarray(depth, np.float64)
     n = len(u)
@@ -125,4 +126,7 @@ def composite_reference(u: np.ndarray, v: np.ndarray, radius: np.ndarray, depth:
         image += (trans * profile)[:, None] * wts[i] * settings.exposure * peak
         trans *= 1 - profile * alpha[i]
     out = image.reshape(h, w, -1).astype(np.float32)
-    return out[:, :, 0] if out.shape[2] == 1 else out
+    out = out[:, :, 0] if out.shape[2] == 1 else out
+    if coverage:
+        return out, (1.0 - trans).reshape(h, w).astype(np.float32)
+    return out

@@ -219,12 +219,16 @@ class ExactRasteriser:
         if self.over:
             self.list_capacity = max(min(max_entries, 2**32 - 1), self.tiles)
         self._sorted: cl.Buffer | None = None
+        #: The last frame's premultiplied alpha of the "over" particles ((h, w) float32;
+        #: None without "over" compositing).
+        self.last_alpha: np.ndarray | None = None
         ctx, mf = runtime.context, cl.mem_flags
         if depth_pass:
             self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * self.real.itemsize)
         else:
             self._accum = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * 8 * self.channels)
             self._image = cl.Buffer(ctx, mf.WRITE_ONLY, self.pixels * 4 * self.channels)
+            self._coverage = cl.Buffer(ctx, mf.READ_WRITE, self.pixels * 4)
         # tile_counts has one extra slot at the end: the non-finite counter.
         self._counts = cl.Buffer(ctx, mf.READ_WRITE, (self.tiles + 1) * _INDEX.itemsize)
         self._cursor = cl.Buffer(ctx, mf.READ_WRITE, self.tiles * _INDEX.itemsize)
@@ -366,6 +370,7 @@ class ExactRasteriser:
             # Composited straight into the image (gather's OVER), in light units.
             self._over_scale = st.exposure * MODES[st.mode].peak(st.epsilon)
             self.launcher.fill(self._image, np.float32(0), self.pixels * 4 * self.channels)
+            self.launcher.fill(self._coverage, np.float32(0), self.pixels * 4)
         self._bin_and_gather(screen, count, tint)
         if not self.over:
             scale = (st.exposure * MODES[st.mode].peak(st.epsilon)
@@ -374,6 +379,9 @@ class ExactRasteriser:
                                  self.real.type(scale), np.uint32(self.pixels), self._image)
         image = self.blank()
         self.launcher.download(image, self._image)
+        if self.over:
+            self.last_alpha = np.empty((self.height, self.width), np.float32)
+            self.launcher.download(self.last_alpha, self._coverage)
         return image, self._nonfinite_last
 
     def rasterise_depth(self, screen: cl.Buffer, count: int) -> np.ndarray:
@@ -445,7 +453,7 @@ class ExactRasteriser:
                         (t // v, t), self._counts, self._cursor, self._offsets, tile_list,
                         real(radius_px), real(1.0 / radius_px), np.int32(self.width),
                         np.int32(self.height), np.int32(self.tiles_x),
-                        real(self._over_scale), self._image)
+                        real(self._over_scale), self._image, self._coverage)
                     start += n
                     continue
                 launcher.launch_shaped(

@@ -393,9 +393,12 @@ class Renderer:
         """Whether a blurred frame's samples are rasterised together, from one screen
         buffer of ``samples`` times the slots (and, tinted, one tint buffer as long,
         each sample's weights in its range): the splat's FFT then runs once a frame
-        instead of once a sample. Every blurred frame is, tinted or not; past 2**32 - 1
-        records, more than a rasteriser takes, :meth:`project` refuses it."""
-        return self.settings.blur_samples > 1
+        instead of once a sample. Every blurred frame is, tinted or not, but one
+        composited "over": its samples are composited apart and averaged (N stacked
+        copies of a particle would each hide what is behind it, compounding its
+        opacity). Past 2**32 - 1 records, more than a rasteriser takes, :meth:`project`
+        refuses it."""
+        return self.settings.blur_samples > 1 and not self.settings.over
 
     def tint(self, screen: cl.Buffer, count: int, *, pos: cl.Buffer, motion: cl.Buffer | None,
              death: cl.Buffer | None, color: cl.Buffer | None, birth: cl.Buffer | None,
@@ -534,6 +537,12 @@ class Renderer:
         return self._render(buf, n, None, 0, lifetime=False)
 
     # -- what the tests and the plan read -------------------------------------------------
+
+    @property
+    def last_alpha(self) -> np.ndarray | None:
+        """The last image's premultiplied alpha ((h, w) float32: the coverage of the
+        particles composited "over"); None for a scene without them."""
+        return getattr(self.rasteriser, "last_alpha", None)
 
     @property
     def tile_size(self) -> int | None:

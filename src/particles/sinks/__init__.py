@@ -16,6 +16,7 @@ from particles.sinks.base import (
     AGES,
     COLORS,
     DEATHS,
+    ALPHA,
     DEPTH,
     EMITTERS,
     ENERGY,
@@ -38,7 +39,7 @@ from particles.sinks.ply import PlyCacheSink
 from particles.sinks.usd import UsdCacheSink
 from particles.sinks.video import VideoSink
 
-__all__ = ["AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEATHS", "DEPTH", "EMITTERS",
+__all__ = ["ALPHA", "AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEATHS", "DEPTH", "EMITTERS",
            "ENERGY", "FIXED", "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE",
            "VELOCITIES", "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink",
            "Sink", "Snapshot", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",

@@ -59,6 +59,7 @@ __all__ = ["AGES", "ARRAYS", "COLORS", "DEATHS", "DEPTH", "EMITTERS", "ENERGY", 
 #: ENERGY for what energies are computed from), and
 IMAGE = "image"  # the rendered frame (Simulation.render)
 DEPTH = "depth"  # the per-pixel depth of the nearest particle (Simulation.render_depth)
+ALPHA = "alpha"  # the premultiplied alpha of the "over" particles (Simulation.alpha)
 STATE = "state"  # every array of the snapshot (for a sink that wants the whole state)
 
 
@@ -80,6 +81,9 @@ class FrameOutput:
     #: Per pixel, the camera depth of the nearest particle drawn there (inf: none), for
     #: formats that store depth (EXR's Z); None unless a sink needs DEPTH.
     depth: np.ndarray | None = None
+    #: Per pixel, the premultiplied alpha of the particles composited "over" (EXR's A);
+    #: None unless a sink needs ALPHA and the scene composites "over".
+    alpha: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -10,7 +10,7 @@ it leaving exactly this run's sequence) are :mod:`particles.sinks.sequence`'s.
   a grey scene, RGB for a colour one.
 - ``png16``: the same at 16 bits per sample.
 - ``exr``: OpenEXR, linear float32 ``Y`` or ``R``, ``G``, ``B``, plus ``Z`` (depth) when
-  the simulation renders depth (:mod:`particles.sinks.exr`; the ``exr`` extra).
+  the simulation renders depth, and ``A`` (premultiplied alpha) in a scene composited "over" (:mod:`particles.sinks.exr`; the ``exr`` extra).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 from particles.errors import SceneError
 from particles.messages import shown
 from particles.resources import require
-from particles.sinks.base import DEPTH, IMAGE, FrameOutput
+from particles.sinks.base import ALPHA, DEPTH, IMAGE, FrameOutput
 from particles.sinks.sequence import MAX_PENDING_FRAMES as MAX_PENDING_FRAMES
 from particles.sinks.sequence import NumberedFilesSink, numbered_name
 
@@ -32,16 +32,17 @@ if TYPE_CHECKING:
     from particles.scene.model import System
 
 
-def _png(bits: int, path: Path, image, depth, tonemap: str, replace: bool = True) -> None:
+def _png(bits: int, path: Path, image, depth, alpha, tonemap: str, replace: bool = True
+         ) -> None:
     from particles.sinks.png import write_png
 
     write_png(path, image, bits=bits, tonemap=tonemap, replace=replace)
 
 
-def _exr(path: Path, image, depth, tonemap: str, replace: bool = True) -> None:
+def _exr(path: Path, image, depth, alpha, tonemap: str, replace: bool = True) -> None:
     from particles.sinks.exr import write_exr
 
-    write_exr(path, image, depth, replace=replace)
+    write_exr(path, image, depth, alpha, replace=replace)
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ class FrameFormat:
 
     name: str
     extension: str
-    #: encode(path, image, depth, tonemap, replace): write the file whole (atomically;
+    #: encode(path, image, depth, alpha, tonemap, replace): write the file whole (atomically;
     #: replace=False: never over an existing file, FileExistsError then).
     encode: Callable[..., None]
     needs: frozenset[str] = frozenset({IMAGE})
@@ -64,7 +65,7 @@ class FrameFormat:
 FORMATS: dict[str, FrameFormat] = {
     "png8": FrameFormat("png8", "png", partial(_png, 8)),
     "png16": FrameFormat("png16", "png", partial(_png, 16), label="16-bit PNG frames"),
-    "exr": FrameFormat("exr", "exr", _exr, frozenset({IMAGE, DEPTH}), ("OpenEXR", "exr"),
+    "exr": FrameFormat("exr", "exr", _exr, frozenset({IMAGE, DEPTH, ALPHA}), ("OpenEXR", "exr"),
                        label="EXR frames"),
 }
 
@@ -114,11 +115,11 @@ class FrameSequenceSink(NumberedFilesSink):
 
     def payload(self, out: FrameOutput):
         assert out.image is not None
-        return out.image, out.depth
+        return out.image, out.depth, out.alpha
 
     def encode(self, path: Path, payload) -> None:
-        image, depth = payload
-        self.format.encode(path, image, depth, self._tonemap, self.overwrite)
+        image, depth, alpha = payload
+        self.format.encode(path, image, depth, alpha, self._tonemap, self.overwrite)
 
     def summary(self) -> str:
         return f"{self.format.label} in {shown(self.folder)}"
