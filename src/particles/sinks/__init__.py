@@ -14,9 +14,9 @@ file is written.
 
 from particles.sinks.base import (
     AGES,
+    ALPHA,
     COLORS,
     DEATHS,
-    ALPHA,
     DEPTH,
     EMITTERS,
     ENERGY,
@@ -39,8 +39,34 @@ from particles.sinks.ply import PlyCacheSink
 from particles.sinks.usd import UsdCacheSink
 from particles.sinks.video import VideoSink
 
-__all__ = ["ALPHA", "AGES", "CACHE_FORMATS", "COLORS", "CONTAINERS", "DEATHS", "DEPTH", "EMITTERS",
-           "ENERGY", "FIXED", "FORMATS", "IDS", "IMAGE", "MASSES", "POSITIONS", "STATE",
-           "VELOCITIES", "EnergyLogSink", "FrameOutput", "FrameSequenceSink", "PlyCacheSink",
-           "Sink", "Snapshot", "UsdCacheSink", "VideoSink", "build_sinks", "cache_format_for",
-           "frame_name", "snapshot_arrays"]
+__all__ = [
+    "AGES",
+    "ALPHA",
+    "CACHE_FORMATS",
+    "COLORS",
+    "CONTAINERS",
+    "DEATHS",
+    "DEPTH",
+    "EMITTERS",
+    "ENERGY",
+    "FIXED",
+    "FORMATS",
+    "IDS",
+    "IMAGE",
+    "MASSES",
+    "POSITIONS",
+    "STATE",
+    "VELOCITIES",
+    "EnergyLogSink",
+    "FrameOutput",
+    "FrameSequenceSink",
+    "PlyCacheSink",
+    "Sink",
+    "Snapshot",
+    "UsdCacheSink",
+    "VideoSink",
+    "build_sinks",
+    "cache_format_for",
+    "frame_name",
+    "snapshot_arrays",
+]
