@@ -58,6 +58,10 @@ class Look:
     sized: bool = False
     #: Some particles are composited "over" (the exact rasteriser's OVER).
     over: bool = False
+    #: A look's number is a curve over frames: the table is uploaded when it changes.
+    animated: bool = False
+    #: Reals of the look buffer (its header, the ramp's stops, the looks' table).
+    table_reals: int = 0
 
     @property
     def needs_color_buffer(self) -> bool:
@@ -108,7 +112,9 @@ def look_of(system: System) -> Look:
     return Look(channels, tinted, emitter_colors, births, by,
                 max([fade_in, *(f.fade_in for f in look_fades)]),
                 max([fade_out, *(f.fade_out for f in look_fades)]),
-                looks=bool(looks), sized=render.particle_sizes, over=render.over)
+                looks=bool(looks), sized=render.particle_sizes, over=render.over,
+                animated=bool(looks) and looks_animated(system),
+                table_reals=TABLE_START + look_table(system, 0.0)[0].size if looks else 0)
 
 
 #: Header slots of the look buffer used by the emitters' looks (tint.cl's names).
@@ -263,10 +269,12 @@ def look_values(system: System) -> np.ndarray | Callable[[float], tuple[np.ndarr
 
 
 def looks_animated(system: System) -> bool:
-    """Whether the look buffer changes from frame to frame (a look's curve over frames)."""
+    """Whether the look buffer changes from frame to frame (a look's curve over frames,
+    a light's colour or direction animated)."""
     from particles.scene.curves import animated
 
-    return any(e.look is not None and animated(e.look) for e in system.emitters)
+    return any(k is not None and animated(k) for k in
+               (system.initial_particles.look, *(e.look for e in system.emitters)))
 
 
 def particle_draws(ids: np.ndarray, seed: int) -> np.ndarray:

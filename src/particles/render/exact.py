@@ -301,7 +301,8 @@ class ExactRasteriser:
                    condition=f"{chunk}; only when a disc is in view"),
             Launch("finish", source, WRITTEN, f"{w * h:,} pixels"),
         )
-        if composites_over(settings, tint_channels):
+        over = composites_over(settings, tint_channels)
+        if over:
             launches = (
                 launches[0],
                 Launch("sort_tiles", source, WRITTEN, f"{tiles} tiles (each list by depth, "
@@ -317,6 +318,10 @@ class ExactRasteriser:
             Transfer(f"rendered image ({w}x{h}x{channels} float32)", "device->host",
                      w * h * 4 * channels, WRITTEN),
         )
+        if over:
+            transfers += (Transfer(
+                f"the image's alpha ({w}x{h} float32: the \"over\" particles' coverage)",
+                "device->host", w * h * 4, WRITTEN),)
         return PlanPart((ProgramBuild(source, defines, "on the first written frame"),),
                         launches, transfers)
 

@@ -39,8 +39,9 @@ LIGHT_ENTRY = 8
 #: The largest cover alpha * profile counted (light.cl's ALPHA_MAX): an opaque disc
 #: lets through 2^-20 of the light, not 0, so optical depths stay finite.
 ALPHA_MAX = 1.0 - 2.0**-20
-#: Hash buckets: a power of two at least the slots, within these bounds.
-MIN_BUCKETS, MAX_BUCKETS = 1024, 1 << 20
+#: Hash buckets of the light cells (a power of two): fixed, so that what a frame copies
+#: is known before it runs (the plan); collisions cost a test each, never a wrong sum.
+LIGHT_BUCKETS = 1 << 16
 #: light.cl's defines, of the tint pass's (the look's structure, lifetimes, precision).
 LIGHT_DEFINES = ("PRECISION_DOUBLE", "HAS_LIFETIME", "PARTICLE_LOOKS", "FADE_IN", "FADE_OUT")
 
@@ -123,9 +124,7 @@ class LightPass:
                          for name in ("light_bin", "light_gather")}
 
     def _tables(self, count: int) -> int:
-        buckets = MIN_BUCKETS
-        while buckets < count and buckets < MAX_BUCKETS:
-            buckets *= 2
+        buckets = LIGHT_BUCKETS
         if buckets != self._buckets:
             ctx, mf = self.runtime.context, cl.mem_flags
             self._counts = cl.Buffer(ctx, mf.READ_WRITE, buckets * 4)

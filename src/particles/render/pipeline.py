@@ -32,7 +32,7 @@ from particles.errors import SceneError
 from particles.look import Look
 from particles.plan import WRITTEN, Footprint, Launch, PlanPart, ProgramBuild, Transfer
 from particles.render.exact import ExactRasteriser
-from particles.render.lights import LightPass, light_defines
+from particles.render.lights import LIGHT_BUCKETS, LightPass, light_defines
 from particles.render.preview import PreviewRasteriser
 from particles.render.splat import SplatRasteriser, choose_splat
 from particles.runtime.defines import Define
@@ -134,9 +134,12 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
     channels = tint_channels(settings, look)
     samples = settings.blur_samples
     programs, launches = [project], [launch]
+    # Once a frame whatever the samples: the lights' passes and the looks' table.
+    once: list[Launch] = []
+    once_transfers: list[Transfer] = []
     if channels:
         tint = dict(tint_defines or {})
-        if samples > 1:
+        if samples > 1 and not settings.over:
             # Each sample's weights into its own range of the N-fold tint buffer.
             tint["MOTION_BLUR"] = True
         programs.append(ProgramBuild("tint.cl", tuned_defines(traits, "tint.cl", tint), when))
@@ -144,20 +147,37 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
             lights = len(settings.lights)
             programs.append(ProgramBuild("light.cl", tuned_defines(
                 traits, "light.cl", light_defines(tint, settings)), when))
-            launches += [
+            once += [
                 Launch("light_bin", "light.cl", WRITTEN, "slots in use (count, then fill: "
                        "the \"over\" particles binned on the light's plane)",
-                       times=2 * lights, condition="per light"),
+                       times=2 * lights, condition="per light; the fill only when one is lit"),
                 Launch("light_gather", "light.cl", WRITTEN, "slots in use (each \"over\" "
                        "particle's optical depth towards the light)", times=lights,
-                       condition="per light"),
+                       condition="per light, only when one is lit"),
             ]
+            table = f"{LIGHT_BUCKETS} x 4 B, per light"
+            once_transfers += [
+                Transfer(f"light cell counts ({table})", "device->host",
+                         4 * LIGHT_BUCKETS * lights, WRITTEN),
+                Transfer(f"light cell offsets ({table})", "host->device",
+                         4 * LIGHT_BUCKETS * lights, WRITTEN, "only when one is lit")]
+        if look is not None and look.animated:
+            once_transfers.append(Transfer(
+                "the looks' table (a look's number is animated over frames)", "host->device",
+                look.table_reals * (8 if "PRECISION_DOUBLE" in shared else 4), WRITTEN,
+                "when it changed since the last written frame"))
         launches.append(Launch("tint", "tint.cl", WRITTEN,
                                f"slots in use ({channels} weight(s) each: colour, ramp, fade)"))
     part = RASTERISERS[method].plan_part(settings, traits, rasteriser_precision(shared),
                                          channels)
     flags = Transfer("state check flags (non-finite, exploded)", "device->host", 8, WRITTEN)
-    if samples > 1:
+    if samples > 1 and settings.over:
+        # Composited "over": every sample projected, tinted and rasterised on its own.
+        launches, transfers = _per_sample((*launches, *part.launches),
+                                          (flags, *part.transfers), samples)
+        reason += (f"; motion blur: {samples} samples a frame, each composited on its "
+                   "own and averaged")
+    elif samples > 1:
         # Every sample projected (and tinted) into one screen buffer, rasterised once (N
         # times the records: the splat's deposit grows, its FFT does not).
         launches, transfers = _per_sample((*launches,), (flags,), samples)
@@ -170,6 +190,7 @@ def render_plan(settings: Render, traits: DeviceTraits, shared: Mapping[str, Def
                    f"of {samples} x the slots, rasterised at once")
     else:
         launches, transfers = (*launches, *part.launches), (flags, *part.transfers)
+    launches, transfers = (*once, *launches), (*once_transfers, *transfers)
     return RenderPlan(PlanPart((*programs, *part.programs), launches, transfers), method,
                       reason)
 
@@ -195,10 +216,10 @@ def render_footprint(settings: Render, traits: DeviceTraits, real_bytes: int,
     if channels and look is not None and look.over and settings.lights:
         # The lights' pass: each slot's light, its hash tables and at most 4 entries a
         # slot (a disc touches at most 2 x 2 cells).
-        from particles.render.lights import LIGHT_ENTRY, MAX_BUCKETS
+        from particles.render.lights import LIGHT_ENTRY
 
         slots_ = max(capacity, 1)
-        per_slot += [slots_ * 4 * real_bytes, 3 * 4 * min(MAX_BUCKETS, 2 * slots_ + 1024),
+        per_slot += [slots_ * 4 * real_bytes, 3 * 4 * LIGHT_BUCKETS,
                      4 * slots_ * LIGHT_ENTRY * real_bytes]
     total = Footprint.buffers(*per_slot) + part
     if depth:
@@ -286,9 +307,11 @@ class Renderer:
         self._look_frame: float | None = None
         #: The light scale of the frame last tinted: the image is multiplied by it.
         self.light_scale = 1.0
+        self._look_values: np.ndarray | None = None
         if self._look_at is not None:
             look_values, self.light_scale = self._look_at(0.0)
             self._look_frame = 0.0
+            self._look_values = np.ascontiguousarray(look_values, dtype=self.real)
         if look_values is None:
             look_values = np.zeros(16)
         self._look = cl.Buffer(runtime.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
@@ -413,9 +436,12 @@ class Renderer:
         defines = self.planned("tint.cl")
         kernel = self.runtime.kernel("tint.cl", defines, "tint")
         if self._look_at is not None and now != self._look_frame:
+            # Uploaded only when a look's number animated over frames changed it.
             values, self.light_scale = self._look_at(now)
-            self.launcher.upload(self._look, np.ascontiguousarray(values, dtype=self.real),
-                                 blocking=True)
+            values = np.ascontiguousarray(values, dtype=self.real)
+            if self._look_values is None or not np.array_equal(values, self._look_values):
+                self.launcher.upload(self._look, values, blocking=True)
+                self._look_values = values
             self._look_frame = now
         stacked = self.stacks_samples
         out = self._tint.get(count * self.settings.blur_samples if stacked else count)

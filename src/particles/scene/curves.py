@@ -368,9 +368,12 @@ def value_at(value: Any, frame: float) -> Any:
 
 
 def animated(value: Any) -> bool:
-    """Whether a scene value (a number, a vector, a nested scene object) holds a curve."""
+    """Whether a scene value (a number, a vector, a nested scene object) holds a curve of
+    frames (an :class:`OverLife` curve follows each particle's life, not the frames)."""
     if isinstance(value, Curve):
         return True
+    if isinstance(value, OverLife):
+        return False
     if isinstance(value, (tuple, list)):
         return any(animated(x) for x in value)
     fields_ = getattr(value, "__dataclass_fields__", None)
@@ -386,6 +389,8 @@ def evaluated(obj: Any, frame: float) -> Any:
     holding no curve is returned as it is."""
     if isinstance(obj, Curve):
         return obj(frame)
+    if isinstance(obj, OverLife):
+        return obj
     if isinstance(obj, tuple):
         return tuple(evaluated(x, frame) for x in obj) if animated(obj) else obj
     fields_ = getattr(obj, "__dataclass_fields__", None)
