@@ -202,7 +202,9 @@ def test_usd_cache_holds_every_frame_of_the_state(runtime, tmp_path, monkeypatch
         np.testing.assert_allclose(np.asarray(points.GetVelocitiesAttr().Get(frame)),
                                    want["velocities"] * scale, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(np.asarray(age.Get(frame)), want["ages"], rtol=1e-6)
-        np.testing.assert_array_equal(np.asarray(color.Get(frame)),
+        # An indexed primvar: each distinct colour stored once a frame.
+        assert len(color.Get(frame)) < n
+        np.testing.assert_array_equal(np.asarray(color.ComputeFlattened(frame)),
                                       want["colors"].astype(np.float32))
         lo, hi = np.asarray(points.GetExtentAttr().Get(frame))
         np.testing.assert_allclose(lo, want["positions"].min(axis=0) - 0.1, rtol=1e-5)

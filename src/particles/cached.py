@@ -21,7 +21,11 @@ What is filled from the cache:
   written for scenes whose particles die), else -1 (never: every cached particle is
   alive at its frame, and only a fade out reads more);
 - ``particle_birth``: frame - age;
-- ``particle_color``: USD's ``displayColor`` where the scene's emitters have colours.
+- ``particle_color``: USD's ``displayColor`` where the scene's emitters have colours
+  (flattened: the cache writes it as an indexed primvar). A cache of a scene with
+  emitter looks (``particles:looks``) holds the looks' colour there instead, which a
+  render recomputes from the scene's current looks; a particle's emitter colour is then
+  the scene's, by its ``emitter`` primvar.
 
 A look that needs what no cache stores is refused before anything is written, naming
 the scene key: a fade out of mortal particles from a cache without ``deathFrame`` (a
@@ -61,7 +65,13 @@ from particles.sinks import DEPTH, FrameOutput, Snapshot
 from particles.sinks.frames import FrameSequenceSink
 from particles.sinks.lock import FolderLocks, remove_stale
 from particles.sinks.outputs import cache_format_for
-from particles.sinks.usd import DEATH_PRIMVAR, EMITTER_PRIMVAR, PRIM, velocity_scale
+from particles.sinks.usd import (
+    DEATH_PRIMVAR,
+    EMITTER_PRIMVAR,
+    LOOKS_ATTRIBUTE,
+    PRIM,
+    velocity_scale,
+)
 from particles.state import ATTRIBUTES
 
 __all__ = ["CachedFrame", "PointCache", "RenderCacheSummary", "open_cache", "render_cache"]
@@ -139,6 +149,11 @@ class UsdCache(PointCache):
         self.has_deaths = bool(self._death) and bool(self._death.GetAttr().GetTimeSamples())
         self.has_emitters = (bool(self._emitter) and bool(self._emitter.GetAttr().GetTimeSamples())
                              and bool(self._points.GetIdsAttr().GetTimeSamples()))
+        looks = prim.GetAttribute(LOOKS_ATTRIBUTE)
+        #: displayColor is the looks' colour: emitter colours come from the scene.
+        self.looks_colors = bool(looks) and bool(looks.Get())
+        if self.looks_colors:
+            self.has_colors = self.has_emitters
         self._stage = stage
 
     def frame(self, number: int, system: System) -> CachedFrame:
@@ -150,14 +165,22 @@ class UsdCache(PointCache):
             np.float64) / scale
         ages = np.asarray(self._age.Get(t), dtype=np.float32).reshape(-1)
         colors = None
-        if self.has_colors:
-            colors = _vectors(self._color.Get(t))
+        if self.has_colors and not self.looks_colors:
+            colors = _vectors(self._color.ComputeFlattened(t))
         deaths = ids = emitters = None
         if self.has_deaths:
             deaths = np.asarray(self._death.Get(t), dtype=np.int32).reshape(-1)
         if self.has_emitters:
             ids = np.asarray(self._points.GetIdsAttr().Get(t), dtype=np.int64).reshape(-1)
             emitters = np.asarray(self._emitter.Get(t), dtype=np.int32).reshape(-1)
+        if self.has_colors and self.looks_colors:
+            if len(emitters) and emitters.max() >= len(system.emitters):
+                raise self._bad(f"frame {number} has particles of emitter "
+                                f"{int(emitters.max())}, which the scene does not have")
+            table = np.array([(1.0, 1.0, 1.0), *((e.color if e.color is not None else
+                                                  (1.0, 1.0, 1.0)) for e in system.emitters)],
+                             np.float32)
+            colors = table[emitters + 1]
         n = len(positions)
         if len(velocities) != n or len(ages) != n or any(
                 a is not None and len(a) != n for a in (colors, deaths, ids, emitters)):

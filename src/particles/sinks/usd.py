@@ -58,6 +58,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from particles.errors import ParticlesError
+from particles.look import look_of
 from particles.messages import shown
 from particles.resources import require
 from particles.sinks.base import (
@@ -90,6 +91,14 @@ EMITTER_PRIMVAR = "emitter"
 #: The primvar of each point's id as Blender reads it (its point cloud's ``id``
 #: attribute; Blender's importer skips the Points schema's ``ids``).
 ID_PRIMVAR = "id"
+#: The prim's attribute saying that its ``displayColor`` is the looks' colour (bool,
+#: written once; a scene with emitter looks): the cache reader then takes each
+#: particle's emitter colour from the scene and the ``emitter`` primvar instead.
+LOOKS_ATTRIBUTE = "particles:looks"
+#: The prim's attributes naming each group and its blend (``token[]``, written once):
+#: element 0 the initial particles, element k + 1 emitter k (the ``emitter`` primvar + 1).
+GROUP_NAMES_ATTRIBUTE = "particles:groupNames"
+GROUP_BLENDS_ATTRIBUTE = "particles:groupBlends"
 #: Samples gathered before a binary cache is saved to its file (bounding the memory).
 FLUSH_BYTES = 64 * 2**20
 
@@ -98,6 +107,117 @@ def velocity_scale(timestep: float, substeps: int, fps: float) -> float:
     """USD velocity (units per second of playback) over simulation velocity (units per
     unit of simulated time): simulated time per frame, times frames per second."""
     return timestep * substeps * fps
+
+
+def look_primvars(system: System, now: float, *, emitters: np.ndarray, ages: np.ndarray,
+                  deaths: np.ndarray | None, ids: np.ndarray,
+                  velocities: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each particle's look as the cache writes it (the module docstring's definitions):
+    its colour (n, 3) float64 linear RGB, HDR (``displayColor``), its opacity (n,)
+    (``displayOpacity``) and its disc radius (n,) in scene units (``widths`` / 2), at
+    frame ``now``. The formulas are :func:`particles.look.looks_reference`'s: the
+    colour is its weight without the opacity, the fade and the smooth mode's size factor
+    (``rgb * ramp * intensity``); the opacity is its ``opacity * fade`` for every blend
+    (its alpha, which is 0 for "add"). ``velocities``: simulation units, for a ramp by
+    speed."""
+    from particles.look import particle_draws, ramp_colors
+    from particles.scene.curves import OverLife, value_at
+
+    render = system.render
+    eps = float(render.epsilon)
+    n = len(ages)
+    ages = np.asarray(ages, np.float64)
+    emitters = np.asarray(emitters)
+    births = now - ages
+    life = np.zeros(n)
+    if deaths is not None:
+        span = np.asarray(deaths, np.float64) - births
+        ok = (np.asarray(deaths) >= 0) & (span > 0)
+        life[ok] = np.clip((now - births[ok]) / span[ok], 0.0, 1.0)
+    draws = particle_draws(ids, system.seed)
+    colors = np.ones((n, 3))
+    opacity = np.ones(n)
+    size = np.full(n, eps)
+    for g in range(-1, len(system.emitters)):
+        where = emitters == g
+        count = int(where.sum())
+        if not count:
+            continue
+        emitter = system.emitters[g] if g >= 0 else None
+        look = emitter.look if emitter is not None else system.initial_particles.look
+
+        def at(value, where=where, count=count):
+            if isinstance(value, OverLife):
+                return np.asarray(value(life[where]), np.float64)
+            return np.full(count, float(value_at(value, now)))
+
+        s = at(look.size) if look is not None and look.size is not None else np.full(count, eps)
+        if look is not None and look.size_range is not None:
+            lo, hi = look.size_range
+            s = s * (lo + (hi - lo) * draws[where])
+        o = np.clip(at(look.opacity), 0, 1) if look is not None else np.ones(count)
+        intensity = np.maximum(at(look.intensity), 0) if look is not None else np.ones(count)
+        if look is not None and look.color_over_life is not None:
+            t = np.array([x[0] for x in look.color_over_life])
+            c = np.array([x[1] for x in look.color_over_life], np.float64)
+            rgb = np.stack([np.interp(life[where], t, c[:, k]) for k in range(3)], axis=1)
+        else:
+            color = (look.color if look is not None and look.color is not None
+                     else (emitter.color if emitter is not None and emitter.color else
+                           (1.0, 1.0, 1.0)))
+            rgb = np.tile(np.asarray(color, np.float64), (count, 1))
+        fade = look.fade if look is not None and look.fade is not None else render.fade
+        f = np.ones(count)
+        if fade is not None and fade.fade_in > 0:
+            f *= np.clip(ages[where] / fade.fade_in, 0, 1)
+        if fade is not None and fade.fade_out > 0 and deaths is not None:
+            d = np.asarray(deaths)[where]
+            f *= np.where(d >= 0, np.clip((d + 1.0 - now) / fade.fade_out, 0, 1), 1.0)
+        colors[where] = rgb * intensity[:, None]
+        opacity[where] = o * f
+        size[where] = s
+    ramp = render.color
+    if ramp is not None and ramp.by != "depth":  # the depth is the view's, not the particle's
+        values = {"age": ages, "emitter": emitters.astype(np.float64),
+                  "speed": (np.linalg.norm(np.asarray(velocities, np.float64).reshape(-1, 3),
+                                           axis=1) if velocities is not None else None)
+                  }[ramp.by]
+        if values is not None:
+            colors = colors * ramp_colors(system, values)
+    return colors, opacity, size
+
+
+def sizes_vary(system: System) -> bool:
+    """Whether particles of one frame can have different disc sizes: a size over life or
+    a ``sizeRange``, or groups of different sizes (else one width a frame)."""
+    from particles.scene.curves import OverLife
+
+    eps = system.render.epsilon
+    groups = [e.look for e in system.emitters]
+    if system.initial_particles.count or not groups:  # a group with particles
+        groups.insert(0, system.initial_particles.look)
+    sizes = set()
+    for look in groups:
+        if look is not None and (look.size_range is not None
+                                 or isinstance(look.size, OverLife)):
+            return True
+        sizes.add(repr(look.size) if look is not None and look.size is not None else eps)
+    return len(sizes) > 1
+
+
+def _indexed(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (n, k) as an indexed primvar's distinct values, in the order each first
+    occurs, and each row's index into them (int32): ``distinct[indices] == values``. In
+    first-occurrence order a run of distinct rows gets consecutive indices, which the
+    crate's integer compression keeps to a few bits each."""
+    if not len(values):
+        return values, np.zeros(0, np.int32)
+    _, first, inverse = np.unique(values, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return values[first[order]], rank[inverse.reshape(-1)].astype(np.int32)
 
 
 class UsdCacheSink(WholeFileSink):
@@ -120,6 +240,9 @@ class UsdCacheSink(WholeFileSink):
         self._death = None
         self._id = None
         self._emitter = None
+        self._opacity = None
+        self._system = None
+        self._looks = self._vertex_widths = self._animated_width = False
         self._width = 0.0
         self._substeps = 1
         self._crate = True
@@ -149,24 +272,53 @@ class UsdCacheSink(WholeFileSink):
         points.CreatePointsAttr()
         points.CreateVelocitiesAttr()
         points.CreateIdsAttr()
-        # One width for every particle of the run (the scene has one disc size): written
-        # once with constant interpolation, not per point per frame.
+        primvars = UsdGeom.PrimvarsAPI(points)
+        self._system = system
+        self._looks = look_of(system).looks
+        self._vertex_widths = self._looks and sizes_vary(system)
         self._width = 2.0 * float(system.render.epsilon)
-        points.CreateWidthsAttr().Set(Vt.FloatArray([self._width]))
-        points.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        widths = points.CreateWidthsAttr()
+        if self._vertex_widths:  # each particle its own disc: a width per point per frame
+            points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+        else:
+            # One width for every particle of a frame: constant interpolation, written
+            # once (or once a frame where a look's size is a curve over frames).
+            if self._looks:
+                self._width = 2.0 * float(look_primvars(
+                    system, float(first), emitters=np.array([_first_group(system)]),
+                    ages=np.zeros(1), deaths=None, ids=np.zeros(1, np.int64))[2][0])
+            widths.Set(Vt.FloatArray([self._width]))
+            points.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        self._animated_width = (self._looks and not self._vertex_widths
+                                and _sizes_animated(system))
         points.CreateExtentAttr()
-        self._age = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
-            "age", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
-        self._color = None
+        self._age = primvars.CreatePrimvar("age", Sdf.ValueTypeNames.FloatArray,
+                                           UsdGeom.Tokens.vertex)
+        self._color = self._opacity = None
+        if self._looks:
+            # The looks' colour and opacity (look_primvars), and which the looks are.
+            self._color = points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
+            self._opacity = points.CreateDisplayOpacityPrimvar(UsdGeom.Tokens.vertex)
+            prim = points.GetPrim()
+            prim.CreateAttribute(LOOKS_ATTRIBUTE, Sdf.ValueTypeNames.Bool,
+                                 custom=True).Set(True)
+            looks = [system.initial_particles.look, *(e.look for e in system.emitters)]
+            names = ["initial", *(e.name or f"emitter {i}"
+                                  for i, e in enumerate(system.emitters))]
+            prim.CreateAttribute(GROUP_NAMES_ATTRIBUTE, Sdf.ValueTypeNames.TokenArray,
+                                 custom=True).Set(Vt.TokenArray(names))
+            prim.CreateAttribute(GROUP_BLENDS_ATTRIBUTE, Sdf.ValueTypeNames.TokenArray,
+                                 custom=True).Set(Vt.TokenArray(
+                                     [k.blend if k is not None else "add" for k in looks]))
         self._death = None
         if system.has_mortal_particles:
-            self._death = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+            self._death = primvars.CreatePrimvar(
                 DEATH_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
-        self._id = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+        self._id = primvars.CreatePrimvar(
             ID_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._emitter = None
         if system.emitters:  # which emitter each point came from (-1: an initial particle)
-            self._emitter = UsdGeom.PrimvarsAPI(points).CreatePrimvar(
+            self._emitter = primvars.CreatePrimvar(
                 EMITTER_PRIMVAR, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._points = points
         self._substeps = system.integration.substeps
@@ -187,25 +339,52 @@ class UsdCacheSink(WholeFileSink):
         points.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(ids), t)
         # Wrapped to 32 bits (numpy's cast is modular): still distinct for 2**32 births.
         self._id.Set(Vt.IntArray.FromNumpy(ids.astype(np.int32)), t)
-        points.GetExtentAttr().Set(_extent(snap.positions, self._width), t)
         self._age.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(snap.ages, np.float32)), t)
-        colors = snap.colors
-        if colors is not None:
+        n = len(positions)
+        width = self._width
+        if self._looks:
+            emitters = (snap.emitter_indices if snap.emitter_indices is not None
+                        else np.full(n, -1, np.int32))
+            colors, opacity, size = look_primvars(
+                self._system, t, emitters=emitters, ages=snap.ages, deaths=snap.deaths,
+                ids=snap.ids, velocities=snap.velocities)
+            self._set_colors(_f32(colors), t)
+            self._opacity.Set(Vt.FloatArray.FromNumpy(
+                np.ascontiguousarray(opacity, np.float32)), t)
+            widths = np.ascontiguousarray(2.0 * size, np.float32)
+            if self._vertex_widths:
+                points.GetWidthsAttr().Set(Vt.FloatArray.FromNumpy(widths), t)
+                width = float(widths.max()) if n else 0.0
+            elif self._animated_width and n:
+                width = float(widths[0])
+                points.GetWidthsAttr().Set(Vt.FloatArray([width]), t)
+        elif snap.colors is not None:
             if self._color is None:
                 self._color = points.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
-            self._color.Set(Vt.Vec3fArray.FromNumpy(_f32(colors)), t)
+            self._set_colors(_f32(snap.colors), t)
+        points.GetExtentAttr().Set(_extent(snap.positions, width), t)
         if self._emitter is not None and snap.emitter_indices is not None:
             self._emitter.Set(Vt.IntArray.FromNumpy(
                 np.ascontiguousarray(snap.emitter_indices, dtype=np.int32)), t)
         if self._death is not None and snap.deaths is not None:
             self._death.Set(Vt.IntArray.FromNumpy(
                 np.ascontiguousarray(snap.deaths, dtype=np.int32)), t)
-        self._unsaved += len(positions) * ((40 if colors is None else 52)
-                                           + (4 if self._death is not None else 0)
-                                           + (4 if self._emitter is not None else 0))
+        self._unsaved += n * (40 + (24 if self._looks else 0)
+                              + (4 if self._color is not None else 0)
+                              + (4 if self._death is not None else 0)
+                              + (4 if self._emitter is not None else 0))
         if self._crate and self._unsaved >= FLUSH_BYTES:
             self._save()
             self._unsaved = 0
+
+    def _set_colors(self, colors: np.ndarray, t: float) -> None:
+        """displayColor at ``t`` as an indexed primvar (its distinct colours and each
+        point's index): a colour shared by many points is stored once a frame."""
+        from pxr import Vt
+
+        distinct, indices = _indexed(colors)
+        self._color.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(distinct)), t)
+        self._color.SetIndices(Vt.IntArray.FromNumpy(indices), t)
 
     def finish(self) -> None:
         self._save()
@@ -222,7 +401,21 @@ class UsdCacheSink(WholeFileSink):
     def _release(self) -> None:
         # The stage's layer stays registered (by the temporary file's name) while held.
         self._stage = self._points = self._age = self._color = self._death = None
-        self._emitter = self._id = None
+        self._emitter = self._id = self._opacity = self._system = None
+
+
+def _first_group(system: System) -> int:
+    """The group whose particles a one-size scene's width is taken from (one that has
+    particles: :func:`sizes_vary` leaves out initial particles where there are none)."""
+    return 0 if system.emitters else -1
+
+
+def _sizes_animated(system: System) -> bool:
+    """Whether a look's size is a curve over frames (one width a frame, time-sampled)."""
+    from particles.scene.curves import animated
+
+    return any(k is not None and animated(k.size)
+               for k in (system.initial_particles.look, *(e.look for e in system.emitters)))
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
