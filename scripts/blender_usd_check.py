@@ -1,15 +1,17 @@
 """Blender imports the USD point cache with its colours: what Blender's own USD importer
 (``bpy``, Blender as a Python module) makes of a cache, against the cache's samples.
 
-    python scripts/blender_usd_check.py --blender-python PY [--scene S] [--frames N]
+    python scripts/blender_usd_check.py --blender-python PY [--scene S ...] [--frames N]
                                         [--keep DIR]
     PY scripts/blender_usd_check.py --check CACHE.usdc REFERENCE.json
 
 The first form (the project's environment: particles and usd-core) makes a small cache
-from a shipped scene with emitter colours (``systems/portal.psys`` by default: two
-coloured emitters, births and deaths, so the point count changes every frame), writes
-what the cache itself holds, read with usd-core, to a JSON file beside it, and runs the
-second form under ``PY``, a Python with ``bpy`` (PyPI's ``bpy`` needs CPython 3.11:
+of each scene (by default two shipped ones: ``systems/portal.psys``, two coloured
+emitters, births and deaths, so the point count changes every frame; and
+``systems/campfire.psys``, emitters with looks: per-point widths, the looks' HDR
+``displayColor`` and ``displayOpacity``, "add" and "over" groups), writes what the
+cache itself holds, read with usd-core, to a JSON file beside it, and runs the second
+form under ``PY``, a Python with ``bpy`` (PyPI's ``bpy`` needs CPython 3.11:
 ``python3.11 -m venv V && V/bin/pip install bpy``). The second form, run there, imports
 the cache with ``bpy.ops.wm.usd_import`` into an empty scene and requires
 
@@ -17,11 +19,14 @@ the cache with ``bpy.ops.wm.usd_import`` into an empty scene and requires
 2. at every frame, as many points as the cache's sample holds (births and deaths);
 3. at the first, a middle and the last frame: ``position`` (the object's own space) the
    cache's ``points``, and in the world the stage's Y up turned to Blender's Z up;
-   ``radius`` half the cache's ``widths``; ``velocity`` its ``velocities``; and the
-   colours: a colour attribute ``displayColor`` on the points holding the cache's
-   ``primvars:displayColor`` (alpha 1); the other primvars (``age``, ``emitter``,
-   ``deathFrame``, ``id``) as attributes of their names. Floats within 1e-6, integers
-   exactly.
+   ``radius`` half the cache's ``widths`` (the constant one, or each point's own where
+   the widths are per point); ``velocity`` its ``velocities``; and the colours: a
+   colour attribute ``displayColor`` on the points holding the cache's
+   ``primvars:displayColor`` flattened (an indexed primvar; alpha 1, HDR values kept
+   past 1), and where the cache has it a float attribute ``displayOpacity`` holding
+   ``primvars:displayOpacity``; the other primvars (``age``, ``emitter``,
+   ``deathFrame``, ``id``) as attributes of their names. Floats within 1e-6 (relative
+   to the largest value for HDR colours and velocities), integers exactly.
 
 Notes (not failures): what Blender does not take from the stage (its frame rate).
 Exit 0 when everything holds, 1 on a mismatch (each named: frame, attribute, largest
@@ -40,8 +45,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-#: The shipped scene the cache is made from, and its frames (a few seconds).
-SCENE = REPO / "systems" / "portal.psys"
+#: The shipped scenes caches are made from (emitter colours; emitter looks), and their
+#: frames (a few seconds each).
+SCENES = (REPO / "systems" / "portal.psys", REPO / "systems" / "campfire.psys")
 FRAMES = 12
 #: Largest difference allowed between float values Blender holds and the cache's.
 TOLERANCE = 1e-6
@@ -77,15 +83,21 @@ def reference(cache: Path) -> dict:
            "fps": stage.GetFramesPerSecond(), "up": str(UsdGeom.GetStageUpAxis(stage)),
            "widths": array(points.GetWidthsAttr().Get(), np.float64),
            "widths_interpolation": str(points.GetWidthsInterpolation()),
+           "widths_sampled": bool(points.GetWidthsAttr().GetTimeSamples()),
            "counts": {str(f): len(points.GetPointsAttr().Get(f)) for f in frames},
            "frames": {}}
     for f in sample_frames(frames):
         sample = {"points": array(points.GetPointsAttr().Get(f), np.float64),
                   "velocities": array(points.GetVelocitiesAttr().Get(f), np.float64),
                   "ids": array(points.GetIdsAttr().Get(f), np.int64)}
+        if out["widths_sampled"]:
+            sample["widths"] = array(points.GetWidthsAttr().Get(f), np.float64)
         color = points.GetDisplayColorPrimvar()
         if color and color.HasValue():
-            sample["displayColor"] = array(color.Get(f), np.float64)
+            sample["displayColor"] = array(color.ComputeFlattened(f), np.float64)
+        opacity = points.GetDisplayOpacityPrimvar()
+        if opacity and opacity.HasValue():
+            sample["displayOpacity"] = array(opacity.ComputeFlattened(f), np.float64)
         for name in PRIMVARS:
             primvar = primvars.GetPrimvar(name)
             if primvar and primvar.HasValue():
@@ -103,21 +115,24 @@ def make_cache(folder: Path, scene: Path, frames: int) -> Path:
 
 
 def drive(args: argparse.Namespace) -> int:
+    codes = []
     with tempfile.TemporaryDirectory(prefix="blender-usd-") as tmp:
-        folder = Path(args.keep) if args.keep else Path(tmp)
-        folder.mkdir(parents=True, exist_ok=True)
-        start = time.monotonic()
-        cache = make_cache(folder, Path(args.scene), args.frames)
-        ref = folder / "reference.json"
-        ref.write_text(json.dumps(reference(cache)))
-        made = time.monotonic() - start
-        print(f"cache: {cache.name} of {Path(args.scene).name}, {args.frames} frames "
-              f"({cache.stat().st_size / 1e6:.2f} MB, {made:.1f} s)", flush=True)
-        start = time.monotonic()
-        code = subprocess.run([args.blender_python, __file__, "--check", str(cache),
-                               str(ref)]).returncode
-        print(f"blender check: {time.monotonic() - start:.1f} s, exit {code}")
-        return code
+        for scene in map(Path, args.scene or SCENES):
+            folder = (Path(args.keep) if args.keep else Path(tmp)) / scene.stem
+            folder.mkdir(parents=True, exist_ok=True)
+            start = time.monotonic()
+            cache = make_cache(folder, scene, args.frames)
+            ref = folder / "reference.json"
+            ref.write_text(json.dumps(reference(cache)))
+            made = time.monotonic() - start
+            print(f"cache: {cache.name} of {scene.name}, {args.frames} frames "
+                  f"({cache.stat().st_size / 1e6:.2f} MB, {made:.1f} s)", flush=True)
+            start = time.monotonic()
+            code = subprocess.run([args.blender_python, __file__, "--check", str(cache),
+                                   str(ref)]).returncode
+            print(f"blender check: {time.monotonic() - start:.1f} s, exit {code}", flush=True)
+            codes.append(code)
+    return 2 if 2 in codes else max(codes)
 
 
 # -- Blender's side (run under the bpy Python) ------------------------------------------
@@ -218,7 +233,15 @@ def check(cache: Path, ref_path: Path) -> int:
             world = position @ matrix[:3, :3].T + matrix[:3, 3]
             close(f"{at}: world position = the Y-up points turned Z up", world,
                   np.stack([points[:, 0], -points[:, 2], points[:, 1]], axis=1))
-        if radius is not None:
+        if "widths" in sample:  # time-sampled: per point (or one a frame)
+            ours, _, _ = attribute(data, "radius")
+            widths = np.asarray(sample["widths"], np.float64)
+            per_point = ref["widths_interpolation"] == "vertex"
+            close(f"{at}: radius = widths / 2 " + ("per point" if per_point else
+                                                  f"= {widths[0] / 2:g}"),
+                  ours, widths / 2 if per_point else np.full(len(points), widths[0] / 2),
+                  tol=1e-7)
+        elif radius is not None:
             ours, _, _ = attribute(data, "radius")
             close(f"{at}: radius = widths / 2 = {radius:g}", ours,
                   np.full(len(points), radius), tol=1e-7)
@@ -232,10 +255,18 @@ def check(cache: Path, ref_path: Path) -> int:
                           f"{at}: displayColor is a colour attribute of the points",
                           f"{kind} on {domain}")
             colors = np.asarray(sample["displayColor"], np.float64).reshape(-1, 3)
-            close(f"{at}: displayColor RGB = primvars:displayColor", None if ours is None
-                  else ours[:, :3], colors)
+            peak = max(float(colors.max()) if colors.size else 0.0, 1.0)  # HDR
+            close(f"{at}: displayColor RGB = primvars:displayColor (peak {peak:g})",
+                  None if ours is None else ours[:, :3], colors, tol=TOLERANCE * peak)
             if ours is not None:
                 close(f"{at}: displayColor alpha = 1", ours[:, 3], np.ones(len(ours)))
+        if "displayOpacity" in sample:
+            ours, kind, domain = attribute(data, "displayOpacity")
+            checks.expect(kind == "FLOAT" and domain == "POINT",
+                          f"{at}: displayOpacity is a float attribute of the points",
+                          f"{kind} on {domain}")
+            close(f"{at}: displayOpacity = primvars:displayOpacity", ours,
+                  sample["displayOpacity"])
         for name in PRIMVARS:
             if name in sample:
                 ours, kind, _ = attribute(data, name)
@@ -256,7 +287,8 @@ def check(cache: Path, ref_path: Path) -> int:
               f"import of {cache} and the cache: {'; '.join(checks.failures)}",
               file=sys.stderr)
         return 1
-    print("Blender imports the cache with its points, colours, widths and velocities")
+    print("Blender imports the cache with its points, colours, opacities, widths and "
+          "velocities")
     return 0
 
 
@@ -266,7 +298,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="(under the bpy Python) import CACHE and compare")
     parser.add_argument("--blender-python", default=os.environ.get("BLENDER_PYTHON"),
                         help="a Python with bpy (default: $BLENDER_PYTHON)")
-    parser.add_argument("--scene", default=str(SCENE), help="the scene (default: portal)")
+    parser.add_argument("--scene", action="append",
+                        help="a scene to cache and check (repeatable; default: portal "
+                             "and campfire)")
     parser.add_argument("--frames", type=int, default=FRAMES, help="frames to cache")
     parser.add_argument("--keep", metavar="DIR", help="write the cache and JSON here")
     args = parser.parse_args(argv)
