@@ -8,27 +8,68 @@ through Pixar's ``usd-core`` (the ``usd`` extra):
   frame number) of ``points`` (position, scene units), ``velocities`` (scene units per
   second of playback, see below), ``ids`` (:attr:`Simulation.ids`, int64; the same
   particle keeps its id, so importers can follow particles whose count changes),
-  and ``extent``; ``widths`` once, not time-sampled (``2 * render.epsilon``, the
-  diameter of every particle's disc, constant interpolation); the primvars ``age``
-  (float, vertex: frames since the particle's birth) and, for a colour scene,
-  ``displayColor`` (vertex: the particle's own linear RGB colour,
-  :attr:`Simulation.colors`) and, for a scene whose particles die, ``deathFrame`` (int,
-  vertex: the last frame the particle is drawn at, :attr:`Simulation.deaths`; what
-  ``particles-sim render`` needs for a fade out) and, for a scene with emitters,
-  ``emitter`` (int, vertex: the point's emitter index, -1 for an initial particle), and
-  :data:`ID_PRIMVAR` (int, vertex: ``ids`` again, as 32-bit integers), all from the
-  frame's :class:`~particles.snapshot.Snapshot`;
+  and ``extent``; ``widths`` (diameters: ``2 * render.epsilon`` once, not time-sampled,
+  constant interpolation, for a scene without emitter looks; see below for looks); the
+  primvars ``age`` (float, vertex: frames since the particle's birth) and, for a colour
+  scene, ``displayColor`` (vertex: the particle's own linear RGB colour,
+  :attr:`Simulation.colors`, the emitter's) and, for a scene whose particles die,
+  ``deathFrame`` (int, vertex: the last frame the particle is drawn at,
+  :attr:`Simulation.deaths`; what ``particles-sim render`` needs for a fade out) and,
+  for a scene with emitters, ``emitter`` (int, vertex: the point's emitter index, -1
+  for an initial particle), and :data:`ID_PRIMVAR` (int, vertex: ``ids`` again, as
+  32-bit integers), all from the frame's :class:`~particles.snapshot.Snapshot`.
+  ``displayColor`` is an *indexed* primvar: each frame's distinct colours once, in the
+  order they first occur, and ``primvars:displayColor:indices`` (int, per point); a
+  colour that a whole group shares is stored once a frame (what USD's
+  ``ComputeFlattened``, Blender and Houdini expand back per point);
 - stage metadata: ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``,
   ``startTimeCode`` / ``endTimeCode`` = the run's first and last frame, ``upAxis`` = ``Y``
   (the renderer's views are y-up: the original's view looks down -z with +y up, and a
   camera's default ``up`` is +y), ``metersPerUnit`` = 1 (a scene unit is taken as one
   metre; scenes have no physical unit).
 
+A scene with emitter looks (``emitters[i].look`` or ``initialParticles.look``) writes
+each particle's look as :func:`look_primvars` computes it (the formulas of
+:func:`particles.look.looks_reference`, curves over life evaluated exactly where the
+device samples them), at frame ``now`` with the particle's normalised age ``a``:
+
+- ``displayColor`` = ``rgb(a) * ramp * intensity(a)``: the particle's own colour
+  (the look's colour, over life or constant, else its emitter's, else white) times the
+  ``render.color`` ramp where the scene has one by ``age``, ``speed`` or ``emitter`` (a
+  ramp by ``depth`` is the camera's, not the particle's, and is left out) times its
+  intensity: linear RGB, HDR (past 1 where the intensity makes it), *not* multiplied by
+  its opacity or fade (straight, not premultiplied: Houdini's ``Cd``);
+- ``displayOpacity`` = ``opacity(a) * fade`` (the look's fade, else ``render.fade``)
+  for every particle, "add" and "over" alike: what the renderer draws of a particle is
+  ``displayColor * displayOpacity`` (premultiplied), which an "over" particle
+  composites with coverage ``displayOpacity`` and an "add" one adds, occluding nothing
+  (in the renderer's tint an "add" particle's alpha is 0; the opacity is kept here so
+  that a downstream shader gets its light without knowing the blend). Which groups are
+  "over" is :data:`GROUP_BLENDS_ATTRIBUTE`;
+- ``widths`` = ``2 * size`` (the disc's diameter, scene units, the ``sizeRange`` draw
+  applied), per point (vertex interpolation) where sizes differ within a frame (a size
+  over life, a ``sizeRange``, groups of different sizes); else one constant width,
+  written once (or once a frame where a look's size is a curve over frames);
+- once, not time-sampled, as custom attributes of the prim (not primvars: Blender's
+  importer, 5.0.1, stops reading a prim's primvars at the first it does not convert,
+  such as a constant string array or a ``half[]`` one, and drops those after it):
+  :data:`LOOKS_ATTRIBUTE` (bool, true), :data:`GROUP_NAMES_ATTRIBUTE` and
+  :data:`GROUP_BLENDS_ATTRIBUTE` (``token[]``: element 0 the initial particles, element
+  ``k + 1`` emitter ``k``, so that the ``emitter`` primvar + 1 indexes them).
+
+Neither the smooth mode's size factor (the renderer's taller cone for a bigger disc,
+``size / epsilon``), nor the light scale, nor the lights' shading of "over" particles
+(``render.lights``), nor motion blur or depth of field is in these values: they are
+the particle's, not the view's. ``particles-sim render`` of such a cache reads none of
+them: it recomputes the looks from the scene's current ones (``emitter``, ``ids``,
+``age``, ``deathFrame``).
+
 Blender (its USD importer, 5.0; ``scripts/blender_usd_check.py`` checks what it makes of
 a cache) reads the prim as a point cloud animated by a Mesh Sequence Cache modifier:
-``points`` as ``position``, ``widths`` as ``radius`` (half of them, the constant one
-given to every point), ``velocities`` as ``velocity``, every primvar as an attribute of
-its name (``displayColor`` a colour attribute), the stage's Y up as a rotation of the
+``points`` as ``position``, ``widths`` as ``radius`` (half of them: the constant one
+given to every point, or each point's own), ``velocities`` as ``velocity``, every
+primvar as an attribute of its name (``displayColor`` a colour attribute, flattened,
+HDR values kept; ``displayOpacity`` a float one), the stage's Y up as a rotation of the
 object. It does not read the Points schema's ``ids``; Blender's own point identity is
 an ``id`` integer attribute (what Geometry Nodes' *ID* input and *Random Value* read, so
 that a particle keeps its random values while others are born and die), hence the
@@ -46,8 +87,8 @@ The file is in place only when the run ends well (:mod:`particles.sinks.whole`).
 binary (crate) cache is saved to its temporary file whenever :data:`FLUSH_BYTES` of
 samples have gathered, which usd-core appends to the file and then no longer holds in
 memory; a text (``.usda``) one can only be written whole, so its samples (40 bytes per
-particle per frame, 12 more with colours, 4 more with emitters, 4 more with death
-frames) stay in memory until the end.
+particle per frame, about 4 more with (indexed) colours, 24 more with looks, 4 more with
+emitters, 4 more with death frames) stay in memory until the end.
 """
 
 from __future__ import annotations
