@@ -205,3 +205,26 @@ def test_a_look_cache_draws_a_scene_without_looks_from_its_emitters(tmp_path, ca
         theirs = read_exr(tmp_path / "run" / f"frame_{n:04d}.exr")[0]
         assert theirs.max() > 0
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5 * theirs.max())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_indexed_colours_are_the_rows_bit_for_bit(seed):
+    """displayColor's distinct rows and indices (sinks.usd._indexed) on fresh random
+    rows, many repeated: flattened back bit for bit, each distinct row once, in the
+    order rows first occur (np.unique's rows, reordered)."""
+    from particles.sinks.usd import _indexed
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 5000))
+    pool = rng.normal(size=(int(rng.integers(1, 50)), 3)).astype(np.float32)
+    rows = np.where(rng.random((n, 1)) < 0.7, pool[rng.integers(0, len(pool), n)],
+                    rng.normal(size=(n, 3)).astype(np.float32))
+    rows[rng.random(n) < 0.05, 2] = -0.0  # bit patterns, not values: -0 is its own row
+    distinct, indices = _indexed(rows)
+    assert indices.dtype == np.int32
+    np.testing.assert_array_equal(distinct[indices].view(np.uint32), rows.view(np.uint32))
+    _, first = np.unique(rows.view(np.uint32), axis=0, return_index=True)
+    np.testing.assert_array_equal(distinct.view(np.uint32), rows[np.sort(first)].view(np.uint32))
+    seen = np.maximum.accumulate(indices)
+    assert indices[0] == 0 and (indices <= np.concatenate([[0], seen[:-1] + 1])).all()
+    assert _indexed(np.zeros((0, 3), np.float32))[1].shape == (0,)

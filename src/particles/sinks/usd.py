@@ -248,17 +248,30 @@ def sizes_vary(system: System) -> bool:
 
 
 def _indexed(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``values`` (n, k) as an indexed primvar's distinct values, in the order each first
-    occurs, and each row's index into them (int32): ``distinct[indices] == values``. In
-    first-occurrence order a run of distinct rows gets consecutive indices, which the
-    crate's integer compression keeps to a few bits each."""
-    if not len(values):
+    """Float32 rows ``values`` (n, 3) as an indexed primvar's distinct rows, in the order
+    each first occurs, and each row's index into them (int32): ``distinct[indices] ==
+    values``, bit for bit. In first-occurrence order a run of distinct rows gets
+    consecutive indices, which the crate's integer compression keeps to a few bits
+    each. (A sort of the rows' bit patterns: np.unique(axis=0) takes 3x as long.)"""
+    values = np.ascontiguousarray(values, np.float32).reshape(-1, 3)
+    n = len(values)
+    if not n:
         return values, np.zeros(0, np.int32)
-    _, first, inverse = np.unique(values, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return values[first[order]], rank[inverse.reshape(-1)].astype(np.int32)
+    bits = values.view(np.uint32).astype(np.uint64)
+    high = (bits[:, 0] << np.uint64(32)) | bits[:, 1]
+    low = bits[:, 2]
+    order = np.lexsort((low, high))
+    high, low = high[order], low[order]
+    new = np.empty(n, bool)
+    new[0] = True
+    new[1:] = (high[1:] != high[:-1]) | (low[1:] != low[:-1])
+    group = np.cumsum(new) - 1  # each sorted row's distinct row
+    first = np.minimum.reduceat(order, np.flatnonzero(new))  # where each first occurs
+    rank = np.empty(len(first), np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    indices = np.empty(n, np.int32)
+    indices[order] = rank[group]
+    return values[np.sort(first)], indices
 
 
 class UsdCacheSink(WholeFileSink):
