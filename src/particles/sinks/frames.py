@@ -10,7 +10,8 @@ it leaving exactly this run's sequence) are :mod:`particles.sinks.sequence`'s.
   a grey scene, RGB for a colour one.
 - ``png16``: the same at 16 bits per sample.
 - ``exr``: OpenEXR, linear float32 ``Y`` or ``R``, ``G``, ``B``, plus ``Z`` (depth) when
-  the simulation renders depth, and ``A`` (premultiplied alpha) in a scene composited "over" (:mod:`particles.sinks.exr`; the ``exr`` extra).
+  the simulation renders depth, and ``A`` (premultiplied alpha) in a scene composited
+  "over" (:mod:`particles.sinks.exr`; the ``exr`` extra).
 """
 
 from __future__ import annotations
