@@ -194,8 +194,8 @@ def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(sh
 
 
 def test_shots_looks_rows_have_their_ratios_and_targets(shots_quick):
-    """``bench --shots --quick``'s looks: motion blur untinted and tinted, depth of field
-    and the USD cache, each case beside its baseline with a positive, finite ratio and
+    """``bench --shots --quick``'s looks: motion blur untinted and tinted, depth of field,
+    "over" compositing, a light and the USD cache, each case beside its baseline with a positive, finite ratio and
     its target (the cache row is a note where usd-core is missing). No timing is
     asserted."""
     import importlib.util
@@ -204,7 +204,8 @@ def test_shots_looks_rows_have_their_ratios_and_targets(shots_quick):
     cases = {r["variant"].split(", ")[0]: [] for r in looks}
     for r in looks:
         cases[r["variant"].split(", ")[0]].append(r)
-    assert set(cases) == {"motion blur", "depth of field", "USD cache"}
+    assert set(cases) == {"motion blur", "depth of field", '"over" compositing',
+                          "a light with shadows", "USD cache"}
     blur = [r for r in cases["motion blur"] if r["ratio"]]
     assert [r["variant"].split(", ")[-1] for r in blur] == [
         "untinted: 8 samples", "tinted by age: 8 samples"]

@@ -22,8 +22,9 @@ Every number is measured in this run, beside its reference (each device in turn)
   drawn from a USD point cache (read, uploaded and drawn, as ``particles-sim render``
   does less the PNG) beside the same frame drawn in the run (goal: at most 1.2x;
   a note instead where usd-core is missing); "over" compositing (half-opaque discs
-  sorted front to back per tile) beside the same discs added (goal: at most 3x). Each
-  row says its target met or not.
+  sorted front to back per tile) beside the same discs added (goal: at most 3x); one
+  light with shadows on those discs beside them unlit (goal: at most 2.5x). Each row
+  says its target met or not.
 
 Variants are timed in turn, round after round; each figure is the median of its rounds,
 each ratio the median of the rounds' ratios. Import-light: NumPy and pyopencl are
@@ -224,7 +225,9 @@ BLUR_RADIUS_PX = 64.0
 LENS_DISTANCE = 2.5
 LENS_RADIUS_PX = 4.0
 LENS = {"fStop": 0.5, "focusDistance": LENS_DISTANCE}
-LOOK_TARGETS = {"blur": 3.0, "lens": 1.5, "cache": 1.2, "over": 3.0}
+LOOK_TARGETS = {"blur": 3.0, "lens": 1.5, "cache": 1.2, "over": 3.0, "light": 2.5}
+#: One light with shadows, on the "over" discs (beside the same discs unlit).
+ONE_LIGHT = [{"direction": [0.4, -1.0, -0.3], "intensity": 1.5}]
 #: "over" compositing: every particle a half-opaque grey disc of 4 pixels (exact, the
 #: only rasteriser that composites), beside the same discs added.
 OVER_RADIUS_PX = 4.0
@@ -234,7 +237,8 @@ OVER_LOOK = {"blend": "over", "opacity": 0.5, "color": "#c0c8d0"}
 def _look_system(n: int, size: tuple[int, int], *, blur: dict | None = None,
                  color: dict | None = None, lens: dict | None = None,
                  camera: bool = False, radius_px: float = BLUR_RADIUS_PX,
-                 method: str = "splat", look: dict | None = None):
+                 method: str = "splat", look: dict | None = None,
+                 lights: list | None = None):
 
     w, h = size
     render = {"mode": "smooth", "resolution": [w, h], "exposure": 0.001}
@@ -255,6 +259,8 @@ def _look_system(n: int, size: tuple[int, int], *, blur: dict | None = None,
         render["motionBlur"] = blur
     if color is not None:
         render["color"] = color
+    if lights is not None:
+        render["lights"] = lights
     return _vortex_scene(n, render, look)
 
 
@@ -312,6 +318,14 @@ def bench_looks(runtime, rounds: int, quick: bool) -> list[ShotRow]:
     times = _in_turns(sims, rounds)
     rows += _ratio_row("looks", f"\"over\" compositing, exact {OVER_RADIUS_PX:g} px, {res}",
                        runtime, n, times, "add", "over, sorted", LOOK_TARGETS["over"], "add")
+    sims = {"unlit": sims["over, sorted"],
+            "one light": Simulation(_look_system(n, size, radius_px=OVER_RADIUS_PX,
+                                                 method="exact", look=OVER_LOOK,
+                                                 lights=ONE_LIGHT), runtime=runtime)}
+    sims["one light"].step(2)
+    times = _in_turns(sims, rounds)
+    rows += _ratio_row("looks", f"a light with shadows, \"over\" {OVER_RADIUS_PX:g} px, {res}",
+                       runtime, n, times, "unlit", "one light", LOOK_TARGETS["light"], "unlit")
     rows += bench_cache(runtime, rounds, n, size, blur_px)
     return rows
 
