@@ -195,9 +195,9 @@ def test_shots_tables_time_colour_preview_and_outputs_beside_their_references(sh
 
 def test_shots_looks_rows_have_their_ratios_and_targets(shots_quick):
     """``bench --shots --quick``'s looks: motion blur untinted and tinted, depth of field,
-    "over" compositing, a light and the USD cache, each case beside its baseline with a positive, finite ratio and
-    its target (the cache row is a note where usd-core is missing). No timing is
-    asserted."""
+    "over" compositing, a light and the USD cache, each case beside its baseline with a
+    positive, finite ratio and its target (the cache row is a note where usd-core is
+    missing). No timing is asserted."""
     import importlib.util
 
     looks = [r for r in shots_quick[0] if r["table"] == "looks"]
