@@ -1088,6 +1088,8 @@ class MotionBlur:
 
 #: The most lights a scene may have (render.lights).
 MAX_LIGHTS = 4
+#: The kinds of render.lights: parallel rays along a direction.
+LIGHT_KINDS = ("directional",)
 
 
 @dataclass(frozen=True)

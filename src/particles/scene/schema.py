@@ -67,6 +67,7 @@ ENUM_SOURCES: dict[str, Callable[[], tuple[str, ...]]] = {
     "COLOR_ATTRIBUTES": _model("COLOR_ATTRIBUTES"),
     "CAMERA_PROJECTIONS": _model("CAMERA_PROJECTIONS"),
     "BLENDS": _model("BLENDS"),
+    "LIGHT_KINDS": _model("LIGHT_KINDS"),
     "TONEMAPS": lambda: __import__("particles.render.tonemap", fromlist=["TONEMAPS"]).TONEMAPS,
     "INTERPOLATIONS": lambda: __import__("particles.scene.curves",
                                          fromlist=["INTERPOLATIONS"]).INTERPOLATIONS,
