@@ -453,8 +453,9 @@ class Renderer:
         if "LOOK_DEFOCUS" in defines:
             args.append(self.camera.lens_values(self.settings.resolution).astype(self.real))
         if self._lights is not None:
-            # Once a frame: every motion-blur sample is lit as the frame's particles are.
-            if self._lit is None or self._lit[:2] != (now, count):
+            # Once a drawn frame, at its first sample: every motion-blur sample is lit as
+            # the frame's particles are.
+            if sample == 0 or self._lit is None or self._lit[:2] != (now, count):
                 size = self._over_size(now) if self._over_size else self.settings.epsilon
                 lit = self._lights.run(pos=pos, death=death, color=color, birth=birth,
                                        look=self._look, count=count, shown_frame=shown_frame,
