@@ -55,6 +55,14 @@ inline uint cell_hash(int ca, int cb, uint mask)
     return h & mask;
 }
 
+/* A position in the light's frame: (a, b) across its rays, z the depth along them. */
+inline real4 light_coords(real4 p, basis_t basis)
+{
+    return (real4)(p.x * basis.s0 + p.y * basis.s1 + p.z * basis.s2,
+                   p.x * basis.s4 + p.y * basis.s5 + p.z * basis.s6,
+                   p.x * basis.s8 + p.y * basis.s9 + p.z * basis.sa, R(0));
+}
+
 /* Whether slot i is an "over" particle alive and finite, with its look. */
 inline int lit_particle(__global const real4 *particle_pos, __global const int *particle_death,
                         __global const real4 *particle_color,
@@ -98,9 +106,8 @@ __kernel void light_bin(__global const real4 *particle_pos,
     const real alpha = pl.opacity * pl.fade;
     if (!(alpha > R(0)))
         return;
-    const real a = p.x * basis.s0 + p.y * basis.s1 + p.z * basis.s2;
-    const real b = p.x * basis.s4 + p.y * basis.s5 + p.z * basis.s6;
-    const real z = p.x * basis.s8 + p.y * basis.s9 + p.z * basis.sa;
+    const real4 q = light_coords(p, basis);
+    const real a = q.x, b = q.y, z = q.z;
     const real s = pl.size;
     const int a0 = (int)floor((a - s) * inv_cell), a1 = (int)floor((a + s) * inv_cell);
     const int b0 = (int)floor((b - s) * inv_cell), b1 = (int)floor((b + s) * inv_cell);
@@ -152,9 +159,8 @@ __kernel void light_gather(__global const real4 *particle_pos,
     if (!lit_particle(particle_pos, particle_death, particle_color, particle_birth, look, i,
                       frame, now, &p, &pl))
         return;
-    const real a = p.x * basis.s0 + p.y * basis.s1 + p.z * basis.s2;
-    const real b = p.x * basis.s4 + p.y * basis.s5 + p.z * basis.s6;
-    const real z = p.x * basis.s8 + p.y * basis.s9 + p.z * basis.sa;
+    const real4 q = light_coords(p, basis);
+    const real a = q.x, b = q.y, z = q.z;
     const int ca = (int)floor(a * inv_cell), cb = (int)floor(b * inv_cell);
     const uint bucket = cell_hash(ca, cb, mask);
     const uint n = min(counts[bucket], cursor[bucket]);

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -370,70 +371,95 @@ def tint_defines(system: System, shared: Mapping[str, Define], *,
     return defines
 
 
-def looks_reference(system: System, now: float, *, emitters: np.ndarray, ages: np.ndarray,
-                    deaths: np.ndarray | None, ids: np.ndarray, seed: int | None = None
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The emitters' looks per particle in NumPy (kernels/tint.cl's formula, written from
-    the scene rather than from its packed table): the weights (n, channels) before the
-    light scale, the alphas (n,) (0 for "add") and the disc sizes (n,) in scene units.
-    ``deaths``: death indices (-1 never; None: none die); the curves over life are
-    evaluated exactly (the device samples them: :data:`LIFE_SAMPLES`)."""
+class LookValues(NamedTuple):
+    """Each particle's look at one frame, the numbers of kernels/look.h (n rows)."""
+
+    rgb: np.ndarray  # (n, 3) colour: the look's (constant or over life), else the emitter's
+    intensity: np.ndarray
+    opacity: np.ndarray
+    fade: np.ndarray  # the group's fade in and out
+    size: np.ndarray  # disc radius, scene units, the size draw applied
+    over: np.ndarray  # bool: composited "over"
+
+
+def look_values_of(system: System, now: float, *, emitters: np.ndarray, ages: np.ndarray,
+                   deaths: np.ndarray | None, ids: np.ndarray, seed: int | None = None
+                   ) -> LookValues:
+    """The looks' numbers per particle in NumPy, written from the scene rather than from
+    its packed table (curves over life evaluated exactly; the device samples them:
+    :data:`LIFE_SAMPLES`). ``deaths``: death indices (-1 never; None: none die)."""
     render = system.render
     eps = render.epsilon
-    sized_peak = MODES[render.mode].peak(2.0) != MODES[render.mode].peak(1.0)
     n = len(ages)
-    channels = look_of(system).channels
-    births = now - np.asarray(ages, np.float64)
+    ages = np.asarray(ages, np.float64)
+    emitters = np.asarray(emitters)
+    births = now - ages
     life = np.zeros(n)
     if deaths is not None:
         span = np.asarray(deaths, np.float64) - births
         ok = (np.asarray(deaths) >= 0) & (span > 0)
         life[ok] = np.clip((now - births[ok]) / span[ok], 0.0, 1.0)
     draws = particle_draws(ids, system.seed if seed is None else seed)
-
-    def at(value, where):
-        if isinstance(value, OverLife):
-            return np.asarray(value(life[where]), np.float64)
-        return np.full(int(where.sum()), float(value_at(value, now)))
-
-    weights = np.zeros((n, 3))
-    alpha = np.zeros(n)
-    size = np.full(n, eps)
+    out = LookValues(np.ones((n, 3)), np.ones(n), np.ones(n), np.ones(n), np.full(n, eps),
+                     np.zeros(n, bool))
     for g in range(-1, len(system.emitters)):
-        where = np.asarray(emitters) == g
-        if not where.any():
+        where = emitters == g
+        count = int(where.sum())
+        if not count:
             continue
         emitter = system.emitters[g] if g >= 0 else None
         look = emitter.look if emitter is not None else system.initial_particles.look
-        s = at(look.size, where) if look is not None and look.size is not None else \
-            np.full(int(where.sum()), eps)
-        if look is not None and look.size_range is not None:
-            lo, hi = look.size_range
-            s = s * (lo + (hi - lo) * draws[where])
-        opacity = np.clip(at(look.opacity, where), 0, 1) if look else np.ones(where.sum())
-        intensity = np.maximum(at(look.intensity, where), 0) if look else np.ones(where.sum())
+
+        def at(value, where=where, count=count):
+            if isinstance(value, OverLife):
+                return np.asarray(value(life[where]), np.float64)
+            return np.full(count, float(value_at(value, now)))
+
+        if look is not None:
+            size = at(look.size) if look.size is not None else np.full(count, eps)
+            if look.size_range is not None:
+                lo, hi = look.size_range
+                size = size * (lo + (hi - lo) * draws[where])
+            out.size[where] = size
+            out.opacity[where] = np.clip(at(look.opacity), 0, 1)
+            out.intensity[where] = np.maximum(at(look.intensity), 0)
+            out.over[where] = look.blend == "over"
         if look is not None and look.color_over_life is not None:
             t = np.array([x[0] for x in look.color_over_life])
             c = np.array([x[1] for x in look.color_over_life], np.float64)
-            rgb = np.stack([np.interp(life[where], t, c[:, k]) for k in range(3)], axis=1)
+            out.rgb[where] = np.stack([np.interp(life[where], t, c[:, k]) for k in range(3)],
+                                      axis=1)
         else:
             color = (look.color if look is not None and look.color is not None
                      else (emitter.color if emitter is not None and emitter.color else
                            (1.0, 1.0, 1.0)))
-            rgb = np.tile(np.asarray(color, np.float64), (int(where.sum()), 1))
+            out.rgb[where] = np.asarray(color, np.float64)
         fade = look.fade if look is not None and look.fade is not None else render.fade
-        f = np.ones(int(where.sum()))
+        f = np.ones(count)
         if fade is not None and fade.fade_in > 0:
-            f *= np.clip(np.asarray(ages, np.float64)[where] / fade.fade_in, 0, 1)
+            f *= np.clip(ages[where] / fade.fade_in, 0, 1)
         if fade is not None and fade.fade_out > 0 and deaths is not None:
             d = np.asarray(deaths)[where]
             f *= np.where(d >= 0, np.clip((d + 1.0 - now) / fade.fade_out, 0, 1), 1.0)
-        over = look is not None and look.blend == "over"
-        a = opacity * f
-        m = (1.0 / eps if over else s / eps) if sized_peak else np.ones_like(s)
-        weights[where] = rgb * (intensity * a * m)[:, None]
-        alpha[where] = a if over else 0.0
-        size[where] = s
-    if channels == 1:
+        out.fade[where] = f
+    return out
+
+
+def looks_reference(system: System, now: float, *, emitters: np.ndarray, ages: np.ndarray,
+                    deaths: np.ndarray | None, ids: np.ndarray, seed: int | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The emitters' looks per particle in NumPy (kernels/tint.cl's formula, from
+    :func:`look_values_of`): the weights (n, channels) before the light scale, the
+    alphas (n,) (0 for "add") and the disc sizes (n,) in scene units."""
+    render = system.render
+    eps = render.epsilon
+    sized_peak = MODES[render.mode].peak(2.0) != MODES[render.mode].peak(1.0)
+    v = look_values_of(system, now, emitters=emitters, ages=ages, deaths=deaths, ids=ids,
+                       seed=seed)
+    a = v.opacity * v.fade
+    m = np.where(v.over, 1.0 / eps, v.size / eps) if sized_peak else np.ones_like(a)
+    weights = v.rgb * (v.intensity * a * m)[:, None]
+    alpha = np.where(v.over, a, 0.0)
+    if look_of(system).channels == 1:
         weights = weights[:, :1]
-    return weights, alpha, size
+    return weights, alpha, v.size

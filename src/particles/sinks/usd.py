@@ -162,62 +162,15 @@ def look_primvars(system: System, now: float, *, emitters: np.ndarray, ages: np.
     (``rgb * ramp * intensity``); the opacity is its ``opacity * fade`` for every blend
     (its alpha, which is 0 for "add"). ``velocities``: simulation units, for a ramp by
     speed."""
-    from particles.look import particle_draws, ramp_colors
-    from particles.scene.curves import OverLife, value_at
+    from particles.look import look_values_of, ramp_colors
 
     render = system.render
-    eps = float(render.epsilon)
-    n = len(ages)
     ages = np.asarray(ages, np.float64)
     emitters = np.asarray(emitters)
-    births = now - ages
-    life = np.zeros(n)
-    if deaths is not None:
-        span = np.asarray(deaths, np.float64) - births
-        ok = (np.asarray(deaths) >= 0) & (span > 0)
-        life[ok] = np.clip((now - births[ok]) / span[ok], 0.0, 1.0)
-    draws = particle_draws(ids, system.seed)
-    colors = np.ones((n, 3))
-    opacity = np.ones(n)
-    size = np.full(n, eps)
-    for g in range(-1, len(system.emitters)):
-        where = emitters == g
-        count = int(where.sum())
-        if not count:
-            continue
-        emitter = system.emitters[g] if g >= 0 else None
-        look = emitter.look if emitter is not None else system.initial_particles.look
-
-        def at(value, where=where, count=count):
-            if isinstance(value, OverLife):
-                return np.asarray(value(life[where]), np.float64)
-            return np.full(count, float(value_at(value, now)))
-
-        s = at(look.size) if look is not None and look.size is not None else np.full(count, eps)
-        if look is not None and look.size_range is not None:
-            lo, hi = look.size_range
-            s = s * (lo + (hi - lo) * draws[where])
-        o = np.clip(at(look.opacity), 0, 1) if look is not None else np.ones(count)
-        intensity = np.maximum(at(look.intensity), 0) if look is not None else np.ones(count)
-        if look is not None and look.color_over_life is not None:
-            t = np.array([x[0] for x in look.color_over_life])
-            c = np.array([x[1] for x in look.color_over_life], np.float64)
-            rgb = np.stack([np.interp(life[where], t, c[:, k]) for k in range(3)], axis=1)
-        else:
-            color = (look.color if look is not None and look.color is not None
-                     else (emitter.color if emitter is not None and emitter.color else
-                           (1.0, 1.0, 1.0)))
-            rgb = np.tile(np.asarray(color, np.float64), (count, 1))
-        fade = look.fade if look is not None and look.fade is not None else render.fade
-        f = np.ones(count)
-        if fade is not None and fade.fade_in > 0:
-            f *= np.clip(ages[where] / fade.fade_in, 0, 1)
-        if fade is not None and fade.fade_out > 0 and deaths is not None:
-            d = np.asarray(deaths)[where]
-            f *= np.where(d >= 0, np.clip((d + 1.0 - now) / fade.fade_out, 0, 1), 1.0)
-        colors[where] = rgb * intensity[:, None]
-        opacity[where] = o * f
-        size[where] = s
+    v = look_values_of(system, now, emitters=emitters, ages=ages, deaths=deaths, ids=ids)
+    colors = v.rgb * v.intensity[:, None]
+    opacity = v.opacity * v.fade
+    size = v.size
     ramp = render.color
     if ramp is not None and ramp.by != "depth":  # the depth is the view's, not the particle's
         values = {"age": ages, "emitter": emitters.astype(np.float64),
