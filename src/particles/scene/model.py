@@ -1086,8 +1086,6 @@ class MotionBlur:
         return {"shutter": self.shutter, "samples": self.samples}
 
 
-#: The most lights a scene may have (render.lights).
-MAX_LIGHTS = 4
 #: The kinds of render.lights: parallel rays along a direction.
 LIGHT_KINDS = ("directional",)
 

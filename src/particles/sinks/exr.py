@@ -32,18 +32,14 @@ def exr_channels(image: np.ndarray, depth: np.ndarray | None = None,
     else:
         raise ValueError(f"a frame must be (h, w) greyscale or (h, w, 3) RGB, got shape "
                          f"{img.shape}")
-    if depth is not None:
-        z = np.asarray(depth, dtype=np.float32)
-        if z.shape != img.shape[:2]:
-            raise ValueError(f"the depth's shape {z.shape} differs from the image's "
+    for name, label, plane in (("Z", "depth", depth), ("A", "alpha", alpha)):
+        if plane is None:
+            continue
+        plane = np.asarray(plane, dtype=np.float32)
+        if plane.shape != img.shape[:2]:
+            raise ValueError(f"the {label}'s shape {plane.shape} differs from the image's "
                              f"{img.shape[:2]}")
-        channels["Z"] = z
-    if alpha is not None:
-        a = np.asarray(alpha, dtype=np.float32)
-        if a.shape != img.shape[:2]:
-            raise ValueError(f"the alpha's shape {a.shape} differs from the image's "
-                             f"{img.shape[:2]}")
-        channels["A"] = a
+        channels[name] = plane
     return {name: np.ascontiguousarray(c) for name, c in channels.items()}
 
 
